@@ -1,0 +1,171 @@
+"""Relation typing rules: which agents interact, and through which relation.
+
+A rule looks at a window's observed positions and returns, for each observed
+frame, the directed pairs (source row 0, target row 1, as global agent indices
+of the window) that it relates. :class:`~metatra_pyg.data.SceneBuilder` turns
+these into one PyG edge type :obj:`(type(src), rule.name, type(dst))` per pair
+of node types.
+"""
+import math
+from typing import List, Optional, Sequence, Tuple
+
+import networkx as nx
+import torch
+from torch import Tensor
+
+from metatra_pyg.data.neighborhood import radius_edges
+
+Pair = Tuple[str, str]
+
+
+class RelationRule:
+    r"""Base class of relation rules.
+
+    Args:
+        name (str): The relation name, the middle of the PyG edge type.
+        pairs (Sequence[Tuple[str, str]], optional): The (source type, target
+            type) pairs this relation connects; all pairs if :obj:`None`.
+    """
+    def __init__(self, name: str, pairs: Optional[Sequence[Pair]] = None):
+        self.name = name
+        self.pairs = None if pairs is None else tuple(map(tuple, pairs))
+
+    def edge_types(self, node_types: Sequence[str]
+                   ) -> List[Tuple[str, str, str]]:
+        r"""The PyG edge types this rule can produce."""
+        pairs = self.pairs or [(s, d) for s in node_types for d in node_types]
+        return [(s, self.name, d) for s, d in pairs]
+
+    def __call__(self, obs_pos: Tensor, node_type: Sequence[str],
+                 team: Tensor, dt: float) -> List[Tensor]:
+        r"""Relates the agents of one window.
+
+        Args:
+            obs_pos (Tensor): Observed positions, shape :obj:`[N, T_obs, 2]`.
+            node_type (Sequence[str]): Node type of each agent, length N.
+            team (Tensor): Team of each agent (:obj:`-1` unknown), :obj:`[N]`.
+            dt (float): Seconds per step.
+
+        Returns:
+            List[Tensor]: For each observed frame, an :obj:`edge_index` of
+            shape :obj:`[2, E_t]` (no self-loops).
+        """
+        raise NotImplementedError
+
+    def _keep_pairs(self, edge_index: Tensor,
+                    node_type: Sequence[str]) -> Tensor:
+        if self.pairs is None or edge_index.numel() == 0:
+            return edge_index
+        keep = [(node_type[s], node_type[d]) in self.pairs
+                for s, d in edge_index.t().tolist()]
+        return edge_index[:, torch.tensor(keep, dtype=torch.bool)]
+
+    def __repr__(self) -> str:
+        return f'{self.__class__.__name__}({self.name!r})'
+
+
+class NeighborRelation(RelationRule):
+    r"""Agents within :obj:`radius` of each other at each frame.
+
+    Args:
+        radius (float): Distance threshold in the data's unit
+            (:obj:`math.inf` relates everyone, e.g. on a court).
+        name (str): Relation name.
+        pairs: See :class:`RelationRule`.
+    """
+    def __init__(self, radius: float, name: str = 'neighbor',
+                 pairs: Optional[Sequence[Pair]] = None):
+        super().__init__(name, pairs)
+        self.radius = radius
+
+    def __call__(self, obs_pos, node_type, team, dt):
+        out = []
+        for t in range(obs_pos.size(1)):
+            if math.isinf(self.radius):
+                n = obs_pos.size(0)
+                full = torch.ones(n, n, dtype=torch.bool)
+                full.fill_diagonal_(False)
+                dst, src = full.nonzero(as_tuple=True)
+                edge_index = torch.stack([src, dst])
+            else:
+                edge_index = radius_edges(obs_pos[:, t], self.radius)
+            out.append(self._keep_pairs(edge_index, node_type))
+        return out
+
+    def __repr__(self) -> str:
+        return f'{self.__class__.__name__}({self.name!r}, radius={self.radius})'
+
+
+class GroupRelation(RelationRule):
+    r"""Agents walking together during the observed window.
+
+    Two agents are linked when their mean distance over the observed frames
+    is at most :obj:`radius` and their mean velocities differ by at most
+    :obj:`velocity_tolerance` (unit per second); a group is a connected
+    component of these links (found with :obj:`networkx`), and every ordered
+    pair of members is related at every observed frame.
+
+    Args:
+        radius (float): Largest mean distance of linked agents.
+        velocity_tolerance (float): Largest difference of mean velocities.
+        name (str): Relation name.
+        pairs: See :class:`RelationRule`.
+    """
+    def __init__(self, radius: float = 2.0, velocity_tolerance: float = 0.5,
+                 name: str = 'group', pairs: Optional[Sequence[Pair]] = None):
+        super().__init__(name, pairs)
+        self.radius = radius
+        self.velocity_tolerance = velocity_tolerance
+
+    def groups(self, obs_pos: Tensor, dt: float) -> List[List[int]]:
+        r"""The groups (of size at least 2) as lists of agent indices."""
+        n, t = obs_pos.shape[:2]
+        dist = (obs_pos[:, None] - obs_pos[None]).norm(dim=-1).mean(-1)
+        vel = (obs_pos[:, -1] - obs_pos[:, 0]) / (max(t - 1, 1) * dt)
+        vdiff = torch.cdist(vel, vel)
+        link = (dist <= self.radius) & (vdiff <= self.velocity_tolerance)
+        graph = nx.Graph()
+        graph.add_nodes_from(range(n))
+        graph.add_edges_from(
+            (i, j) for i, j in link.triu(1).nonzero().tolist())
+        return [sorted(c) for c in nx.connected_components(graph)
+                if len(c) > 1]
+
+    def __call__(self, obs_pos, node_type, team, dt):
+        pairs = [(s, d) for g in self.groups(obs_pos, dt)
+                 for s in g for d in g if s != d]
+        edge_index = (torch.tensor(pairs, dtype=torch.long).t()
+                      if pairs else torch.empty(2, 0, dtype=torch.long))
+        edge_index = self._keep_pairs(edge_index, node_type)
+        return [edge_index] * obs_pos.size(1)
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}({self.name!r}, '
+                f'radius={self.radius}, '
+                f'velocity_tolerance={self.velocity_tolerance})')
+
+
+class TeamRelation(RelationRule):
+    r"""Agents of the same team (:obj:`same=True`) or of opposing teams,
+    within :obj:`radius`; agents of unknown team (:obj:`-1`) are never
+    related.
+
+    Args:
+        name (str): Relation name, e.g. :obj:`"teammate"`, :obj:`"opponent"`.
+        same (bool): Relate teammates (:obj:`True`) or opponents.
+        radius (float): Distance threshold (:obj:`math.inf` for all).
+        pairs: See :class:`RelationRule`.
+    """
+    def __init__(self, name: str, same: bool, radius: float = math.inf,
+                 pairs: Optional[Sequence[Pair]] = None):
+        super().__init__(name, pairs)
+        self.same = same
+        self.near = NeighborRelation(radius, name)
+
+    def __call__(self, obs_pos, node_type, team, dt):
+        out = []
+        for edge_index in self.near(obs_pos, node_type, team, dt):
+            src, dst = team[edge_index[0]], team[edge_index[1]]
+            keep = (src >= 0) & (dst >= 0) & ((src == dst) == self.same)
+            out.append(self._keep_pairs(edge_index[:, keep], node_type))
+        return out

@@ -1,0 +1,171 @@
+r"""The ``metatra-pyg`` command line: a thin layer over the library."""
+import argparse
+import json
+import os
+import os.path as osp
+import sys
+from typing import Dict, List, Optional
+
+import torch
+
+from metatra_pyg.datasets import registry
+
+
+def _add_dataset_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--dataset', default='eth_ucy',
+                   choices=sorted(registry.DATASETS))
+    p.add_argument('--root', help='dataset folder (default: '
+                   '$METATRA_DATA/<dataset> or datasets/<dataset>)')
+    p.add_argument('--obs-len', type=int)
+    p.add_argument('--pred-len', type=int)
+    p.add_argument('--unit', help='unit, where the dataset offers several')
+    p.add_argument('--dt', type=float, help='seconds per step')
+
+
+def _dataset_options(args) -> Dict:
+    return registry.accepted_options(args.dataset, {
+        'obs_len': args.obs_len, 'pred_len': args.pred_len,
+        'unit': args.unit, 'dt': args.dt})
+
+
+def _root(args) -> str:
+    return args.root or registry.default_root(args.dataset)
+
+
+def _folds(args) -> List[str]:
+    all_folds = registry.folds(args.dataset)
+    if args.fold == 'all':
+        return all_folds
+    if args.fold not in all_folds:
+        raise SystemExit(f'error: --fold {args.fold!r} is not one of '
+                         f'{all_folds + ["all"]}')
+    return [args.fold]
+
+
+def _baseline(name: str, pred_len: int, sigma: float):
+    from metatra_pyg.models.baselines import CVMS, ConstantVelocity
+    if name == 'cv':
+        return ConstantVelocity(pred_len)
+    return CVMS(pred_len, sigma)
+
+
+def cmd_stats(args) -> None:
+    from metatra_pyg import stats
+    cls = registry.dataset_class(args.dataset)
+    tables = cls.domain_tables(_root(args), **registry.accepted_options(
+        args.dataset, {'unit': args.unit, 'dt': args.dt}))
+    result = stats.domain_statistics(tables)
+    print(stats.format_table(result))
+    os.makedirs(args.out, exist_ok=True)
+    stats.save_statistics(result, osp.join(args.out,
+                                           f'{args.dataset}_stats.json'))
+    png = osp.join(args.out, f'{args.dataset}_stats.png')
+    stats.plot_statistics(result, png, title=args.dataset)
+    print(f'wrote {png}', file=sys.stderr)
+
+
+def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
+                   k: int, options: Dict, reduction: str = 'agent',
+                   horizons_s=(), batch_size: int = 256, seed: int = 0,
+                   progress: bool = True) -> Dict:
+    r"""Scores :obj:`model` on the target test split of each fold."""
+    from metatra_pyg.evaluation import evaluate
+    cls = registry.dataset_class(dataset)
+    out = {'dataset': dataset, 'k': k, 'folds': {}}
+    for fold in fold_names:
+        test = cls.leave_one_domain_out(fold, root, **options)[2]
+        res = evaluate(model, test, k=k, batch_size=batch_size,
+                       reduction=reduction, horizons_s=horizons_s,
+                       seed=seed, progress=progress, desc=fold)
+        out['folds'][fold] = res
+        out['protocol'] = res['protocol']
+        print(f'{fold:<14} windows {res["num_windows"]:>6}  agents '
+              f'{res["num_agents"]:>6}  minADE{k} {res["minADE"]:.3f}  '
+              f'minFDE{k} {res["minFDE"]:.3f}  ({res["seconds"]:.1f} s)',
+              file=sys.stderr)
+    if len(fold_names) > 1:
+        vals = list(out['folds'].values())
+        out['average'] = {m: sum(v[m] for v in vals) / len(vals)
+                          for m in ('minADE', 'minFDE')}
+        print(f'{"average":<14} minADE{k} {out["average"]["minADE"]:.3f}  '
+              f'minFDE{k} {out["average"]["minFDE"]:.3f}', file=sys.stderr)
+    return out
+
+
+def cmd_evaluate(args) -> None:
+    torch.set_num_threads(args.threads)
+    options = _dataset_options(args)
+    pred_len = args.pred_len or registry.dataset_class(
+        args.dataset).default_pred_len
+    model = _baseline(args.baseline, pred_len, args.sigma)
+    k = args.k or (1 if args.baseline == 'cv' else 20)
+    result = evaluate_folds(args.dataset, _root(args), _folds(args), model,
+                            k, options, args.reduction, args.horizons,
+                            args.batch_size, args.seed)
+    result['model'] = repr(model)
+    if args.json:
+        os.makedirs(osp.dirname(osp.abspath(args.json)), exist_ok=True)
+        with open(args.json, 'w') as f:
+            json.dump(result, f, indent=1)
+        print(f'wrote {args.json}', file=sys.stderr)
+    else:
+        print(json.dumps(result, indent=1))
+
+
+def cmd_demo(args) -> None:
+    from metatra_pyg.demo import run_demo
+    torch.set_num_threads(args.threads)
+    run_demo(args.out, seed=args.seed)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='metatra-pyg', description='Domain-generalizing multi-agent '
+        'trajectory prediction on PyTorch Geometric.')
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    p = sub.add_parser('stats', help='density, speed and acceleration per '
+                       'domain (table + bar plot PNG)')
+    _add_dataset_args(p)
+    p.add_argument('--out', default='reports/stats',
+                   help='folder for the JSON and PNG')
+    p.set_defaults(func=cmd_stats)
+
+    p = sub.add_parser('evaluate', help='best-of-K minADE/minFDE on the '
+                       'held-out domain(s) of the leave-one-out protocol')
+    _add_dataset_args(p)
+    p.add_argument('--fold', default='all',
+                   help='target domain, or "all" (default)')
+    p.add_argument('--baseline', choices=['cv', 'cvm-s'], required=True)
+    p.add_argument('--k', type=int,
+                   help='samples per agent (default: 1 for cv, 20 otherwise)')
+    p.add_argument('--sigma', type=float, default=25.0,
+                   help='CVM-S heading noise in degrees')
+    p.add_argument('--reduction', default='agent',
+                   choices=['agent', 'scene', 'fde'],
+                   help='minimum per agent (default), per scene, or the '
+                   'FDE-selected sample')
+    p.add_argument('--horizons', type=float, nargs='*', default=[],
+                   help='also report these horizons (seconds)')
+    p.add_argument('--batch-size', type=int, default=256)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    p.add_argument('--json', help='write the results here')
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser('demo', help='end to end on the built-in synthetic '
+                       'domains; writes a report folder')
+    p.add_argument('--out', default='reports/demo')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    args = build_parser().parse_args(argv)
+    args.func(args)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,45 @@
+r"""Datasets by name, for the command line and the benchmarks."""
+import importlib
+import inspect
+import os
+import os.path as osp
+from typing import Dict, List, Tuple, Type
+
+from metatra_pyg.datasets.base import TrajectoryDataset
+
+#: name -> (module, class, folder under the data root)
+DATASETS: Dict[str, Tuple[str, str, str]] = {
+    'eth_ucy': ('metatra_pyg.datasets.eth_ucy', 'ETHUCY', 'eth_ucy'),
+    'synthetic': ('metatra_pyg.datasets.synthetic', 'SyntheticCrowds',
+                  'synthetic'),
+}
+
+
+def dataset_class(name: str) -> Type[TrajectoryDataset]:
+    r"""The dataset class registered as :obj:`name`."""
+    if name not in DATASETS:
+        raise ValueError(f'unknown dataset {name!r}; choose from '
+                         f'{sorted(DATASETS)}')
+    module, cls, _ = DATASETS[name]
+    return getattr(importlib.import_module(module), cls)
+
+
+def default_root(name: str) -> str:
+    r""":obj:`$METATRA_DATA/<folder>` when set, else
+    :obj:`datasets/<folder>` (the project's default data root)."""
+    folder = DATASETS[name][2]
+    base = os.environ.get('METATRA_DATA')
+    return osp.join(base, folder) if base else osp.join('datasets', folder)
+
+
+def folds(name: str) -> List[str]:
+    r"""The target domains of the dataset's leave-one-domain-out protocol."""
+    return list(dataset_class(name).FOLDS)
+
+
+def accepted_options(name: str, options: Dict) -> Dict:
+    r"""The entries of :obj:`options` (not :obj:`None`) that the dataset's
+    constructor takes."""
+    params = inspect.signature(dataset_class(name).__init__).parameters
+    return {k: v for k, v in options.items()
+            if v is not None and k in params}

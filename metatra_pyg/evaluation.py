@@ -1,0 +1,79 @@
+r"""Scoring any predictor on a dataset under an explicit protocol.
+
+A predictor is anything with ``sample(batch, k, generator=None)`` returning
+``{node_type: [K, N, T_pred, 2]}`` positions relative to each scene's origin
+(the frame of ``batch[nt].y``); the baselines and the learned models all
+follow it.
+"""
+import time
+from typing import Dict, Optional, Sequence
+
+import torch
+from torch_geometric.loader import DataLoader
+from tqdm import tqdm
+
+from metatra_pyg.metrics import ErrorAccumulator, Protocol
+
+
+def horizon_steps(seconds: Sequence[float], dt: float,
+                  pred_len: int) -> list:
+    r"""The step counts of the given horizons (in seconds) that fit."""
+    steps = [int(round(s / dt)) for s in seconds]
+    return [s for s in steps if 1 <= s <= pred_len]
+
+
+@torch.no_grad()
+def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
+             reduction: str = 'agent', horizons_s: Sequence[float] = (),
+             node_types: Optional[Sequence[str]] = None, seed: int = 0,
+             progress: bool = True, desc: str = 'evaluate') -> Dict:
+    r"""Best-of-K figures of :obj:`model` on :obj:`dataset`.
+
+    Args:
+        model: A predictor (see the module docstring).
+        dataset: A :class:`~metatra_pyg.datasets.TrajectoryDataset`.
+        k (int): Samples per agent.
+        batch_size (int): Scenes per batch.
+        reduction (str): See :mod:`metatra_pyg.metrics`.
+        horizons_s (Sequence[float]): Horizons in seconds to report as well.
+        node_types (Sequence[str], optional): The agent types scored (all by
+            default).
+        seed (int): Seed of the sampling generator.
+        progress (bool): Show a tqdm bar on stderr.
+
+    Returns:
+        Dict: :obj:`num_windows`, :obj:`num_agents`, :obj:`minADE`,
+        :obj:`minFDE`, :obj:`k`, :obj:`protocol`, :obj:`seconds` and,
+        with horizons, :obj:`horizons`.
+    """
+    if len(dataset) == 0:
+        raise ValueError(f'{dataset!r} has no scenes to evaluate')
+    first = dataset[0]
+    dt, unit = float(first.dt), first.unit
+    pred_len = dataset.pred_len
+    node_types = list(node_types or dataset.schema.node_types)
+    acc = ErrorAccumulator(reduction,
+                           horizon_steps(horizons_s, dt, pred_len))
+    generator = torch.Generator().manual_seed(seed)
+    if isinstance(model, torch.nn.Module):
+        model.eval()
+    start = time.perf_counter()
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    for batch in tqdm(loader, desc=desc, disable=not progress, leave=False):
+        samples = model.sample(batch, k, generator=generator)
+        for nt in node_types:
+            store = batch[nt]
+            if store.y.size(0) == 0:
+                continue
+            acc.update(samples[nt], store.y, store.batch, num_windows=0)
+        acc.num_windows += batch.num_graphs
+    out = acc.compute()
+    if 'horizons' in out:
+        out['horizons'] = {f'{int(h) * dt:g}s': v
+                           for h, v in out['horizons'].items()}
+    out['k'] = k
+    out['protocol'] = Protocol(dataset.obs_len, pred_len, dt, unit, k,
+                               reduction).to_dict()
+    out['protocol']['node_types'] = node_types
+    out['seconds'] = time.perf_counter() - start
+    return out

@@ -95,8 +95,8 @@ def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
 def cmd_evaluate(args) -> None:
     torch.set_num_threads(args.threads)
     options = _dataset_options(args)
-    pred_len = args.pred_len or registry.dataset_class(
-        args.dataset).default_pred_len
+    pred_len = args.pred_len or registry.default_option(args.dataset,
+                                                        'pred_len')
     model = _baseline(args.baseline, pred_len, args.sigma)
     k = args.k or (1 if args.baseline == 'cv' else 20)
     result = evaluate_folds(args.dataset, _root(args), _folds(args), model,

@@ -43,3 +43,10 @@ def accepted_options(name: str, options: Dict) -> Dict:
     params = inspect.signature(dataset_class(name).__init__).parameters
     return {k: v for k, v in options.items()
             if v is not None and k in params}
+
+
+def default_option(name: str, option: str):
+    r"""The default of a constructor argument of the dataset, e.g. its
+    :obj:`pred_len`."""
+    params = inspect.signature(dataset_class(name).__init__).parameters
+    return params[option].default

@@ -1,0 +1,176 @@
+r"""ERM training on the union of the source domains.
+
+Any model with ``loss(batch) -> Tensor``, ``sample(batch, k, generator)``
+(see :mod:`metatra_pyg.evaluation`) and a ``config`` dict of constructor
+arguments can be trained. Model selection uses the source-domain validation
+split only (best validation minADE_K); the held-out target domain is never
+read here.
+
+Resuming: ``train`` checkpoints ``last.pt`` after every epoch (weights,
+optimizer, scheduler, RNG states, history) and, when ``out_dir`` already holds
+one, continues from it. Shuffling uses a generator re-seeded per epoch from
+``seed + epoch``, and the global RNG state is restored, so a run killed after
+any epoch and resumed ends with the same weights as an uninterrupted run.
+"""
+import json
+import os
+import os.path as osp
+import random
+import time
+from dataclasses import asdict, dataclass
+from typing import Dict, Optional
+
+import numpy as np
+import torch
+from torch_geometric.loader import DataLoader
+from tqdm import tqdm
+
+from metatra_pyg.checkpoint import (load_checkpoint, model_entry,
+                                    save_checkpoint)
+from metatra_pyg.evaluation import evaluate
+
+
+@dataclass
+class TrainConfig:
+    r"""Options of :func:`train`.
+
+    Args:
+        epochs (int): Passes over the training scenes.
+        batch_size (int): Scenes per batch.
+        lr (float): Adam learning rate.
+        weight_decay (float): Adam weight decay.
+        lr_step (int): Epochs between learning-rate decays (0: none).
+        lr_gamma (float): Decay factor.
+        grad_clip (float): Max gradient norm (0: none).
+        val_k (int): Samples per agent in validation.
+        val_every (int): Epochs between validations.
+        seed (int): Seed of initialisation, shuffling and sampling.
+        threads (int): torch CPU threads.
+        progress (bool): Show tqdm bars.
+    """
+    epochs: int = 50
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    lr_step: int = 0
+    lr_gamma: float = 0.5
+    grad_clip: float = 1.0
+    val_k: int = 20
+    val_every: int = 1
+    seed: int = 0
+    threads: int = 2
+    progress: bool = True
+
+
+def seed_everything(seed: int) -> None:
+    r"""Seeds Python, NumPy and torch."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
+          out_dir: str, extra: Optional[Dict] = None) -> Dict:
+    r"""Trains :obj:`model` (in place), resuming from :obj:`out_dir`.
+
+    Args:
+        model (torch.nn.Module): A freshly built model (its initial weights
+            are replaced by the checkpoint's when resuming).
+        train_set: Source-domain training scenes.
+        val_set: Source-domain validation scenes.
+        config (TrainConfig): Options.
+        out_dir (str): Where :obj:`last.pt`, :obj:`best.pt` and
+            :obj:`history.json` go.
+        extra (Dict, optional): JSON-able facts stored in the checkpoints
+            (e.g. dataset, fold).
+
+    Returns:
+        Dict: The history: per epoch the mean training loss, validation
+        figures and seconds, plus the best epoch.
+    """
+    torch.set_num_threads(config.threads)
+    os.makedirs(out_dir, exist_ok=True)
+    last_path, best_path = osp.join(out_dir, 'last.pt'), osp.join(
+        out_dir, 'best.pt')
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
+                                 weight_decay=config.weight_decay)
+    scheduler = (torch.optim.lr_scheduler.StepLR(
+        optimizer, config.lr_step, config.lr_gamma)
+                 if config.lr_step > 0 else None)
+    history = {'epochs': [], 'best_epoch': None, 'best_val_minADE': None}
+    start_epoch = 0
+    if osp.isfile(last_path):
+        ckpt = load_checkpoint(last_path)
+        if ckpt['train_config'] != asdict(config):
+            raise ValueError(f'{last_path} was written with another '
+                             f'training config; use a new --out folder')
+        model.load_state_dict(ckpt['state_dict'])
+        optimizer.load_state_dict(ckpt['optimizer'])
+        if scheduler is not None:
+            scheduler.load_state_dict(ckpt['scheduler'])
+        torch.set_rng_state(ckpt['rng_state'])
+        history = json.loads(ckpt['history'])
+        start_epoch = ckpt['epoch'] + 1
+    else:
+        seed_everything(config.seed)
+
+    def checkpoint(epoch: int) -> Dict:
+        return {'model': model_entry(model),
+                'state_dict': model.state_dict(),
+                'train_config': asdict(config), 'epoch': epoch,
+                'extra': dict(extra or {}),
+                'history': json.dumps(history)}
+
+    for epoch in range(start_epoch, config.epochs):
+        start = time.perf_counter()
+        model.train()
+        shuffle = torch.Generator().manual_seed(config.seed * 100003 + epoch)
+        loader = DataLoader(train_set, batch_size=config.batch_size,
+                            shuffle=True, generator=shuffle)
+        total, count = 0.0, 0
+        bar = tqdm(loader, desc=f'epoch {epoch + 1}/{config.epochs}',
+                   disable=not config.progress, leave=False)
+        for batch in bar:
+            optimizer.zero_grad()
+            loss = model.loss(batch)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(
+                    f'non-finite training loss at epoch {epoch + 1}; '
+                    f'lower --lr or check the data')
+            loss.backward()
+            if config.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(),
+                                               config.grad_clip)
+            optimizer.step()
+            total += float(loss.detach()) * batch.num_graphs
+            count += batch.num_graphs
+            bar.set_postfix(loss=f'{total / count:.4f}')
+        if scheduler is not None:
+            scheduler.step()
+        record = {'epoch': epoch + 1, 'train_loss': total / max(count, 1)}
+        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+            rng = torch.get_rng_state()
+            val = evaluate(model, val_set, k=config.val_k,
+                           batch_size=max(config.batch_size, 128),
+                           seed=config.seed, progress=False)
+            torch.set_rng_state(rng)
+            record['val_minADE'], record['val_minFDE'] = (val['minADE'],
+                                                          val['minFDE'])
+            best = history['best_val_minADE']
+            if best is None or val['minADE'] < best:
+                history['best_epoch'] = epoch + 1
+                history['best_val_minADE'] = val['minADE']
+                save_checkpoint(checkpoint(epoch), best_path)
+        record['seconds'] = time.perf_counter() - start
+        history['epochs'].append(record)
+        if config.progress:
+            tqdm.write(json.dumps(record))
+        ckpt = checkpoint(epoch)
+        ckpt.update(optimizer=optimizer.state_dict(),
+                    rng_state=torch.get_rng_state())
+        if scheduler is not None:
+            ckpt['scheduler'] = scheduler.state_dict()
+        save_checkpoint(ckpt, last_path)
+    with open(osp.join(out_dir, 'history.json'), 'w') as f:
+        json.dump(history, f, indent=1)
+    return history

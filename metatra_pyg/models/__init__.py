@@ -1,4 +1,5 @@
 r"""Complete predictors: baselines and learned models."""
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
+from metatra_pyg.models.prediction import Prediction
 
-__all__ = ['ConstantVelocity', 'CVMS']
+__all__ = ['ConstantVelocity', 'CVMS', 'Prediction']

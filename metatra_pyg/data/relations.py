@@ -56,9 +56,14 @@ class RelationRule:
                     node_type: Sequence[str]) -> Tensor:
         if self.pairs is None or edge_index.numel() == 0:
             return edge_index
-        keep = [(node_type[s], node_type[d]) in self.pairs
-                for s, d in edge_index.t().tolist()]
-        return edge_index[:, torch.tensor(keep, dtype=torch.bool)]
+        names = sorted(set(node_type))
+        code = torch.tensor([names.index(nt) for nt in node_type])
+        allowed = torch.zeros(len(names), len(names), dtype=torch.bool)
+        for s, d in self.pairs:
+            if s in names and d in names:
+                allowed[names.index(s), names.index(d)] = True
+        return edge_index[:, allowed[code[edge_index[0]],
+                                     code[edge_index[1]]]]
 
     def __repr__(self) -> str:
         return f'{self.__class__.__name__}({self.name!r})'
@@ -79,18 +84,20 @@ class NeighborRelation(RelationRule):
         self.radius = radius
 
     def __call__(self, obs_pos, node_type, team, dt):
-        out = []
-        for t in range(obs_pos.size(1)):
-            if math.isinf(self.radius):
-                n = obs_pos.size(0)
-                full = torch.ones(n, n, dtype=torch.bool)
-                full.fill_diagonal_(False)
-                dst, src = full.nonzero(as_tuple=True)
-                edge_index = torch.stack([src, dst])
-            else:
-                edge_index = radius_edges(obs_pos[:, t], self.radius)
-            out.append(self._keep_pairs(edge_index, node_type))
-        return out
+        n, t = obs_pos.shape[:2]
+        if math.isinf(self.radius):
+            full = torch.ones(n, n, dtype=torch.bool)
+            full.fill_diagonal_(False)
+            dst, src = full.nonzero(as_tuple=True)
+            edges = [torch.stack([src, dst])] * t
+        else:
+            # One call over all frames: node t * N + i, frames as batches.
+            flat = obs_pos.transpose(0, 1).reshape(t * n, 2)
+            frame = torch.arange(t).repeat_interleave(n)
+            edge_index = radius_edges(flat, self.radius, frame)
+            when = edge_index[1] // n
+            edges = [edge_index[:, when == k] % n for k in range(t)]
+        return [self._keep_pairs(e, node_type) for e in edges]
 
     def __repr__(self) -> str:
         return f'{self.__class__.__name__}({self.name!r}, radius={self.radius})'

@@ -29,7 +29,7 @@ Both index attributes contain ``index`` and are therefore offset per graph
 when PyG batches scenes; ``frame_edge_time`` is not.
 """
 from dataclasses import dataclass
-from typing import Dict, List, Sequence, Tuple
+from typing import List, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -154,24 +154,30 @@ class SceneBuilder:
             data[nt].team = team[mask]
 
         obs = rel[:, :self.obs_len]
+        type_names = list(self.schema.node_types)
+        type_code = torch.tensor([type_names.index(t) for t in node_type],
+                                 dtype=torch.long)
+        num_types = len(type_names)
         declared = set(self.schema.edge_types)
         for rule in self.schema.relations:
             per_frame = rule(obs, node_type, team, tracks.dt)
-            found: Dict[EdgeType, List[Tuple[int, int, int]]] = {}
-            for t, edge_index in enumerate(per_frame):
-                for s, d in edge_index.t().tolist():
-                    et = (node_type[s], rule.name, node_type[d])
-                    found.setdefault(et, []).append((s, d, t))
-            for et, rows in found.items():
+            pairs = torch.cat(per_frame, dim=1)
+            when = torch.cat([torch.full((e.size(1), ), t, dtype=torch.long)
+                              for t, e in enumerate(per_frame)])
+            kind = type_code[pairs[0]] * num_types + type_code[pairs[1]]
+            for code in kind.unique().tolist():
+                et = (type_names[code // num_types], rule.name,
+                      type_names[code % num_types])
                 if et not in declared:
                     raise ValueError(f'{tracks.source}: relation {rule!r} '
                                      f'produced undeclared edge type {et}')
-                arr = torch.tensor(rows, dtype=torch.long)
-                pairs = torch.stack([local[arr[:, 0]], local[arr[:, 1]]])
-                last = arr[:, 2] == self.obs_len - 1
-                data[et].edge_index = pairs[:, last]
-                data[et].frame_edge_index = pairs
-                data[et].frame_edge_time = arr[:, 2]
+                mask = kind == code
+                local_pairs = local[pairs[:, mask]]
+                frame = when[mask]
+                data[et].edge_index = local_pairs[:, frame ==
+                                                  self.obs_len - 1]
+                data[et].frame_edge_index = local_pairs
+                data[et].frame_edge_time = frame
 
         data.origin = torch.from_numpy(origin).float().view(1, 2)
         data.start_frame = torch.tensor([window.start_frame],

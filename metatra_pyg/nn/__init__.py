@@ -1,0 +1,17 @@
+r"""Layers: temporal mining, relation attention, Dual-TT, CVAE, decoders."""
+from metatra_pyg.nn.temporal_mining import (TemporalEncoderLayer,
+                                            TemporalMining,
+                                            sinusoidal_encoding)
+from metatra_pyg.nn.relation_attention import RelationAttention
+from metatra_pyg.nn.dual_tt import DualTT
+from metatra_pyg.nn.cvae import (CVAE, LatentStats, cvae_loss, gaussian_kl,
+                                 reparameterize, trajectory_error)
+from metatra_pyg.nn.residual_decoder import (DecodedTrajectory,
+                                             ResidualDecoder, ResidualStage)
+
+__all__ = [
+    'sinusoidal_encoding', 'TemporalEncoderLayer', 'TemporalMining',
+    'RelationAttention', 'DualTT', 'CVAE', 'LatentStats', 'cvae_loss',
+    'gaussian_kl', 'reparameterize', 'trajectory_error', 'DecodedTrajectory',
+    'ResidualDecoder', 'ResidualStage'
+]

@@ -1,0 +1,145 @@
+import numpy as np
+import pytest
+import torch
+from torch.func import functional_call
+from torch_geometric.data import Batch
+
+from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneBuilder,
+                              SceneSchema, Tracks, scenes_from_tracks)
+from metatra_pyg.nn import DualTT
+
+SCHEMA = SceneSchema(('pedestrian', 'cyclist'),
+                     (NeighborRelation(2.0), GroupRelation(1.0, 0.3)))
+OBS, PRED, HIDDEN = 8, 4, 8
+
+
+def toy_scenes(seed, num_agents=4, num_frames=14, obs=OBS):
+    # Random walks near each other; agent 0 is a cyclist.
+    rng = np.random.default_rng(seed)
+    rows = []
+    for a in range(num_agents):
+        pos = np.array([0.0, 0.6 * a]) + rng.normal(0, 0.2, 2)
+        for f in range(num_frames):
+            pos = pos + np.array([0.4, 0.0]) + rng.normal(0, 0.05, 2)
+            rows.append((f, a, *pos))
+    r = np.array(rows)
+    tracks = Tracks(r[:, 0], r[:, 1], r[:, 2:], 0.4, 'm', f'toy{seed}.txt',
+                    agent_type={0: 'cyclist'})
+    return scenes_from_tracks(tracks, SceneBuilder(SCHEMA, obs, PRED), 'toy')
+
+
+def model(**kwargs):
+    torch.manual_seed(0)
+    return DualTT(4, HIDDEN, SCHEMA.metadata(), heads=2, **kwargs).eval()
+
+
+def test_shapes_and_single_scene():
+    scenes = toy_scenes(0)
+    dual = model()
+    out, steps = dual(*DualTT.scene_inputs(Batch.from_data_list(scenes)),
+                      return_step_features=True)
+    num = {'pedestrian': 3 * len(scenes), 'cyclist': len(scenes)}
+    for nt, n in num.items():
+        assert out[nt].shape == (n, 2 * HIDDEN)
+        assert steps[nt].shape == (n, OBS, 2 * HIDDEN)
+        assert torch.isfinite(out[nt]).all()
+    # A plain scene (no batch vector) is one graph.
+    alone = dual(*DualTT.scene_inputs(scenes[0]))
+    for nt in num:
+        assert torch.allclose(alone[nt], out[nt][:alone[nt].size(0)],
+                              atol=1e-5)
+
+
+def test_scene_independence():
+    a, b = toy_scenes(1)[0], toy_scenes(2, num_agents=5)[0]
+    for pooling in ['graph', 'batch']:
+        dual = model(semantic_pooling=pooling)
+        alone = dual(*DualTT.scene_inputs(Batch.from_data_list([a])))
+        both = dual(*DualTT.scene_inputs(Batch.from_data_list([a, b])))
+        same = all(torch.allclose(both[nt][:a[nt].num_nodes], alone[nt],
+                                  atol=1e-5) for nt in SCHEMA.node_types)
+        assert same == (pooling == 'graph')
+
+
+def test_paths_use_their_relations():
+    scene = toy_scenes(3)[0]
+    dual = model()
+    inputs = list(DualTT.scene_inputs(scene))
+    base = dual(*inputs)
+    et = ('pedestrian', 'neighbor', 'pedestrian')
+    assert scene[et].edge_index.size(1) > 0
+
+    # Dropping frame 0's relations changes only the IT half.
+    time = inputs[3][et]
+    frame_edges = dict(inputs[2])
+    frame_time = dict(inputs[3])
+    frame_edges[et] = inputs[2][et][:, time > 0]
+    frame_time[et] = time[time > 0]
+    it_changed = dual(inputs[0], inputs[1], frame_edges, frame_time)
+    ped = base['pedestrian']
+    assert not torch.allclose(it_changed['pedestrian'][:, :HIDDEN],
+                              ped[:, :HIDDEN])
+    assert torch.equal(it_changed['pedestrian'][:, HIDDEN:], ped[:, HIDDEN:])
+
+    # Dropping the last frame's relations changes only the TI half.
+    edges = dict(inputs[1])
+    edges[et] = edges[et][:, :0]
+    ti_changed = dual(inputs[0], edges, inputs[2], inputs[3])
+    assert torch.equal(ti_changed['pedestrian'][:, :HIDDEN], ped[:, :HIDDEN])
+    assert not torch.allclose(ti_changed['pedestrian'][:, HIDDEN:],
+                              ped[:, HIDDEN:])
+
+
+def test_functional_call_second_order():
+    batch = Batch.from_data_list(toy_scenes(4))
+    inputs = DualTT.scene_inputs(batch)
+    dual = model()
+    params = dict(dual.named_parameters())
+
+    def loss(p):
+        out = functional_call(dual, p, inputs)
+        return sum(o.pow(2).mean() for o in out.values())
+
+    grads = torch.autograd.grad(loss(params), list(params.values()),
+                                create_graph=True)
+    fast = {k: v - 0.1 * g for (k, v), g in zip(params.items(), grads)}
+    meta = torch.autograd.grad(loss(fast), list(params.values()),
+                               allow_unused=True)
+    assert all(g is not None and torch.isfinite(g).all() for g in meta)
+
+
+def test_gradgradcheck():
+    scene = toy_scenes(5, num_agents=3, num_frames=7, obs=3)[0]
+    torch.manual_seed(0)
+    dual = DualTT(4, 4, SCHEMA.metadata(), heads=2, num_layers=1).double()
+    _, edges, frame_edges, frame_time, _ = DualTT.scene_inputs(scene)
+    x_ped = scene['pedestrian'].x.double().requires_grad_()
+    x_cyc = scene['cyclist'].x.double().requires_grad_()
+
+    def run(x_ped, x_cyc):
+        out = dual({'pedestrian': x_ped, 'cyclist': x_cyc}, edges,
+                   frame_edges, frame_time)
+        return out['pedestrian'], out['cyclist']
+
+    assert torch.autograd.gradgradcheck(run, (x_ped, x_cyc), fast_mode=True)
+
+
+def test_bad_input_raises():
+    scene = toy_scenes(6)[0]
+    x_dict, *rest = DualTT.scene_inputs(scene)
+    x_dict = dict(x_dict, cyclist=x_dict['cyclist'][:, :5])
+    with pytest.raises(ValueError, match='different numbers of observed'):
+        model()(x_dict, *rest)
+
+
+def test_repr_and_reset_parameters():
+    dual = model()
+    assert repr(dual) == 'DualTT(4, 8, node_types=2, relations=8)'
+    with torch.no_grad():
+        for p in dual.parameters():
+            p.zero_()
+    dual.reset_parameters()
+    for name in ['step_embed.weight', 'it_relation.q',
+                 'it_temporal.lin.weight', 'ti_temporal.layers.0.qkv.weight',
+                 'ti_relation.proj.cyclist.weight']:
+        assert dict(dual.named_parameters())[name].abs().sum() > 0, name

@@ -95,14 +95,23 @@ def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
 def cmd_evaluate(args) -> None:
     torch.set_num_threads(args.threads)
     options = _dataset_options(args)
-    pred_len = args.pred_len or registry.default_option(args.dataset,
-                                                        'pred_len')
-    model = _baseline(args.baseline, pred_len, args.sigma)
+    if (args.baseline is None) == (args.checkpoint is None):
+        raise SystemExit('error: give exactly one of --baseline, '
+                         '--checkpoint')
+    if args.checkpoint:
+        from metatra_pyg.checkpoint import load_model
+        model = load_model(args.checkpoint)
+    else:
+        pred_len = args.pred_len or registry.default_option(args.dataset,
+                                                            'pred_len')
+        model = _baseline(args.baseline, pred_len, args.sigma)
     k = args.k or (1 if args.baseline == 'cv' else 20)
     result = evaluate_folds(args.dataset, _root(args), _folds(args), model,
                             k, options, args.reduction, args.horizons,
                             args.batch_size, args.seed)
     result['model'] = repr(model)
+    if args.checkpoint:
+        result['checkpoint'] = args.checkpoint
     if args.json:
         os.makedirs(osp.dirname(osp.abspath(args.json)), exist_ok=True)
         with open(args.json, 'w') as f:
@@ -112,10 +121,27 @@ def cmd_evaluate(args) -> None:
         print(json.dumps(result, indent=1))
 
 
+def cmd_train(args) -> None:
+    from metatra_pyg.experiment import load_config, train_fold
+    config = load_config(args.config)
+    if args.epochs is not None:
+        config['train']['epochs'] = args.epochs
+    (fold, ) = _folds(args) if args.fold != 'all' else (None, )
+    if fold is None:
+        raise SystemExit('error: train needs one --fold')
+    history = train_fold(args.dataset, _root(args), fold, args.out, config,
+                         seed=args.seed, threads=args.threads,
+                         options=_dataset_options(args))
+    print(f'best epoch {history["best_epoch"]}: source-val minADE '
+          f'{history["best_val_minADE"]:.3f}; checkpoint '
+          f'{osp.join(args.out, "best.pt")}', file=sys.stderr)
+
+
 def cmd_demo(args) -> None:
     from metatra_pyg.demo import run_demo
     torch.set_num_threads(args.threads)
-    run_demo(args.out, seed=args.seed)
+    run_demo(args.out, target=args.target, epochs=args.epochs,
+             seed=args.seed, data_root=args.data_root)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -136,7 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset_args(p)
     p.add_argument('--fold', default='all',
                    help='target domain, or "all" (default)')
-    p.add_argument('--baseline', choices=['cv', 'cvm-s'], required=True)
+    p.add_argument('--baseline', choices=['cv', 'cvm-s'])
+    p.add_argument('--checkpoint', help='a trained model (best.pt)')
     p.add_argument('--k', type=int,
                    help='samples per agent (default: 1 for cv, 20 otherwise)')
     p.add_argument('--sigma', type=float, default=25.0,
@@ -153,9 +180,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--json', help='write the results here')
     p.set_defaults(func=cmd_evaluate)
 
+    p = sub.add_parser('train', help='train MetaTra on the source domains '
+                       'of one fold (resumes from --out)')
+    _add_dataset_args(p)
+    p.add_argument('--fold', required=True, help='the held-out domain')
+    p.add_argument('--out', required=True, help='run folder')
+    p.add_argument('--config', help='JSON run config (see '
+                   'metatra_pyg.experiment.DEFAULT_CONFIG)')
+    p.add_argument('--epochs', type=int, help='override train.epochs')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    p.set_defaults(func=cmd_train)
+
     p = sub.add_parser('demo', help='end to end on the built-in synthetic '
                        'domains; writes a report folder')
     p.add_argument('--out', default='reports/demo')
+    p.add_argument('--target', default='erratic',
+                   help='the synthetic domain held out as unseen')
+    p.add_argument('--epochs', type=int, default=3)
+    p.add_argument('--data-root', default='datasets/synthetic',
+                   help='cache of the generated scenes')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=torch.get_num_threads())
     p.set_defaults(func=cmd_demo)

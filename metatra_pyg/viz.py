@@ -26,6 +26,8 @@ def plot_scene(scene: HeteroData, path: str,
     import matplotlib.pyplot as plt
 
     origin = scene.origin.view(1, 1, 2)
+    samples = None if samples is None else {
+        nt: s.detach() for nt, s in samples.items()}
     fig, ax = plt.subplots(figsize=(6, 6))
     for c, nt in enumerate(scene.node_types):
         store = scene[nt]

@@ -133,8 +133,8 @@ class GroupRelation(RelationRule):
         link = (dist <= self.radius) & (vdiff <= self.velocity_tolerance)
         graph = nx.Graph()
         graph.add_nodes_from(range(n))
-        graph.add_edges_from(
-            (i, j) for i, j in link.triu(1).nonzero().tolist())
+        pairs = link.nonzero()
+        graph.add_edges_from(pairs[pairs[:, 0] < pairs[:, 1]].tolist())
         return [sorted(c) for c in nx.connected_components(graph)
                 if len(c) > 1]
 

@@ -2,6 +2,7 @@
 import hashlib
 import os
 import os.path as osp
+import tempfile
 from collections import defaultdict
 from typing import Callable, Dict, List, Optional, Tuple
 
@@ -36,6 +37,24 @@ def verify_checksums(folder: str, checksums: Dict[str, str]) -> None:
         if actual != expected:
             raise TrackFormatError(
                 f'sha256 mismatch: expected {expected}, got {actual}', path)
+
+
+def is_writable(folder: str) -> bool:
+    r"""Whether :obj:`folder` (or its nearest existing parent) is meant to
+    be written to: it has a write permission bit and a file can really be
+    created in it. Checks both, since root may write to a folder whose
+    write bits are off (e.g. a read-only copy of staged data), and
+    :func:`os.access` says yes to root regardless."""
+    folder = osp.abspath(folder)
+    while not osp.isdir(folder):
+        folder = osp.dirname(folder)
+    if not os.stat(folder).st_mode & 0o222:
+        return False
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            return True
+    except OSError:
+        return False
 
 
 def default_cache_dir() -> str:
@@ -84,9 +103,7 @@ class TrajectoryDataset(InMemoryDataset):
         self.pred_len = pred_len
         self.min_agents = min_agents
         root = osp.expanduser(root)
-        if processed_dir is None and not os.access(
-                root if osp.isdir(root) else osp.dirname(osp.abspath(root))
-                or '.', os.W_OK):
+        if processed_dir is None and not is_writable(root):
             key = hashlib.sha256(osp.abspath(root).encode()).hexdigest()[:12]
             processed_dir = osp.join(default_cache_dir(),
                                      type(self).__name__.lower(), key)

@@ -1,5 +1,6 @@
 r"""Complete predictors: baselines and learned models."""
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 from metatra_pyg.models.prediction import Prediction
+from metatra_pyg.models.metatra import MetaTra
 
-__all__ = ['ConstantVelocity', 'CVMS', 'Prediction']
+__all__ = ['ConstantVelocity', 'CVMS', 'Prediction', 'MetaTra']

@@ -12,6 +12,11 @@ DATASETS: Dict[str, Tuple[str, str, str]] = {
     'eth_ucy': ('metatra_pyg.datasets.eth_ucy', 'ETHUCY', 'eth_ucy'),
     'synthetic': ('metatra_pyg.datasets.synthetic', 'SyntheticCrowds',
                   'synthetic'),
+    'sdd': ('metatra_pyg.datasets.sdd', 'SDD', 'sdd'),
+    'sdd_all': ('metatra_pyg.datasets.sdd', 'SDDAllAgents', 'sdd'),
+    'nba': ('metatra_pyg.datasets.nba', 'NBA', 'nba'),
+    'metrica': ('metatra_pyg.datasets.metrica', 'Metrica', 'metrica'),
+    'files': ('metatra_pyg.datasets.track_files', 'TrackFiles', 'files'),
 }
 
 

@@ -1,0 +1,184 @@
+import gzip
+import os.path as osp
+
+import numpy as np
+import pytest
+import torch
+
+from metatra_pyg.data import NeighborRelation, TrackFormatError, Tracks
+from metatra_pyg.datasets.track_files import (TrackFiles, hold_out_by_time,
+                                              read_lines, resample_tracks)
+
+CLASSES = {'person': 'pedestrian', 'bike': 'cyclist'}
+
+
+def write_plaza(path):
+    # The README's worked example: 10 Hz, frames numbered 0..99, two people
+    # walking side by side at 1 m/s and a bike crossing at 4 m/s.
+    rows = ['frame,agent,x,y,class']
+    for f in range(100):
+        t = f / 10
+        rows += [f'{f},1,{t:.2f},0.00,person', f'{f},2,{t:.2f},0.80,person',
+                 f'{f},7,{20 - 4 * t:.2f},3.00,bike']
+    path.write_text('\n'.join(rows) + '\n')
+
+
+def plaza(root, **kwargs):
+    options = dict(files=['plaza.csv'], dt=0.4, unit='m',
+                   columns=('frame', 'agent', 'x', 'y', 'class'),
+                   delimiter=',', header=True, classes=CLASSES,
+                   source_dt=0.1)
+    options.update(kwargs)
+    return TrackFiles(str(root), **options)
+
+
+def test_worked_example(tmp_path):
+    write_plaza(tmp_path / 'plaza.csv')
+    ds = plaza(tmp_path)
+    # 25 frames at 0.4 s (frames 0, 4, ..., 96) give 6 windows of 20.
+    assert len(ds) == 6 and ds.domains == ['plaza']
+    assert ds.num_agents() == 18
+    data = ds[0]
+    assert data.node_types == ['cyclist', 'pedestrian']
+    assert data['pedestrian'].agent_id.tolist() == [1, 2]
+    assert float(data.start_frame) == 0 and data.dt == pytest.approx(0.4)
+    # Positions are the recorded ones, every 4th frame.
+    pos = data['pedestrian'].x[:, :, :2] + data.origin
+    steps = torch.arange(8, dtype=torch.float32) * 0.4
+    torch.testing.assert_close(pos[0, :, 0], steps)
+    torch.testing.assert_close(data['cyclist'].x[0, :, 2],
+                               torch.full((8,), -1.6), atol=1e-5, rtol=0)
+    group = data['pedestrian', 'group', 'pedestrian'].edge_index
+    assert sorted(group.t().tolist()) == [[0, 1], [1, 0]]
+    assert [float(d.start_frame) for d in ds] == [0, 4, 8, 12, 16, 20]
+
+
+def test_without_resampling(tmp_path):
+    path = tmp_path / 'hall.txt'
+    path.write_text('\n'.join(f'{10 * f} 3 {0.5 * f} 1.0' for f in range(25)))
+    ds = TrackFiles(str(tmp_path), ['hall.txt'], dt=0.4, unit='m')
+    assert len(ds) == 6 and ds.domains == ['hall']
+    assert ds[0].node_types == ['pedestrian']
+
+
+def test_resample_tracks_interpolates_and_keeps_gaps():
+    frame = np.r_[np.arange(0, 11), np.arange(20, 31)].astype(float)
+    tracks = Tracks(frame, np.zeros(len(frame)), np.stack(
+        [frame * 0.5, np.zeros(len(frame))], 1), 0.1, 'm', 'a.txt').validate()
+    out = resample_tracks(tracks, source_dt=0.1, dt=0.25)
+    # Grid every 2.5 frames; the 1 s gap between frames 10 and 20 is not
+    # bridged.
+    assert out.frame.tolist() == [0, 2.5, 5, 7.5, 10, 20, 22.5, 25, 27.5, 30]
+    np.testing.assert_allclose(out.xy[:, 0], out.frame * 0.5)
+    assert out.dt == 0.25
+    # Each resampled row names the line of the sample at or before it.
+    assert out.line.tolist() == [1, 3, 6, 8, 11, 12, 14, 17, 19, 22]
+    # Samples 1 s apart are never bridged, and none lies on a 0.4 s grid.
+    odd = tracks.subset(np.flatnonzero(tracks.frame % 2 == 1))
+    with pytest.raises(TrackFormatError, match='no agent has samples'):
+        resample_tracks(odd, source_dt=1.0, dt=0.4)
+
+
+def test_hold_out_by_time():
+    tracks = Tracks(np.arange(10.0), np.zeros(10), np.zeros((10, 2)), 0.4,
+                    'm', 'a.txt')
+    train, val = hold_out_by_time(tracks, 0.2)
+    assert train.frame.tolist() == list(range(8))
+    assert val.frame.tolist() == [8, 9]
+    with pytest.raises(ValueError, match='val_fraction'):
+        hold_out_by_time(tracks, 1.0)
+
+
+def write_walk(path, frames=60, agents=2):
+    rows = [f'{f} {a} {0.3 * f} {a:.1f}' for f in range(frames)
+            for a in range(agents)]
+    text = '\n'.join(rows) + '\n'
+    if str(path).endswith('.gz'):
+        path.write_bytes(gzip.compress(text.encode()))
+    else:
+        path.write_text(text)
+
+
+def test_domains_splits_and_leave_one_out(tmp_path):
+    write_walk(tmp_path / 'north.txt.gz')
+    write_walk(tmp_path / 'south.txt')
+    files = ['north.txt.gz', 'south.txt']
+    ds = TrackFiles(str(tmp_path), files, dt=0.4, unit='m')
+    assert ds.domains == ['north', 'south'] and len(ds) == 2 * 41
+    renamed = TrackFiles(str(tmp_path), files, dt=0.4, unit='m',
+                         domain_of={'north.txt.gz': 'a', 'south.txt': 'b'})
+    assert renamed.domains == ['a', 'b']
+    one = TrackFiles(str(tmp_path), files, dt=0.4, unit='m',
+                     domain_of=lambda f: 'campus')
+    assert one.domains == ['campus']
+    # 60 frames: the first 48 for training (29 windows), the last 12 for
+    # validation (none of 20 frames).
+    train = TrackFiles(str(tmp_path), files, dt=0.4, unit='m', split='train')
+    assert len(train) == 2 * 29
+    source_train, source_val, target_test = TrackFiles.leave_one_domain_out(
+        'north', str(tmp_path), files=files, dt=0.4, unit='m',
+        val_fraction=0.5)
+    assert target_test.domains == ['north'] and len(target_test) == 41
+    assert source_train.domains == source_val.domains == ['south']
+    assert len(source_train) == len(source_val) == 11
+    assert osp.basename(target_test.processed_paths[0]).startswith(
+        'loo-north_test_')
+    with pytest.raises(ValueError, match='unknown target'):
+        TrackFiles(str(tmp_path), files, dt=0.4, unit='m', target='west')
+
+
+def test_changed_file_is_reprocessed(tmp_path):
+    write_walk(tmp_path / 'hall.txt', frames=20)
+    assert len(TrackFiles(str(tmp_path), ['hall.txt'], 0.4, 'm')) == 1
+    write_walk(tmp_path / 'hall.txt', frames=21)
+    assert len(TrackFiles(str(tmp_path), ['hall.txt'], 0.4, 'm')) == 2
+
+
+@pytest.mark.parametrize('row, message', [
+    ('40,1,1.0,0.0', 'expected 5 fields'),
+    ('40,1,1.0,north,person', "y 'north' is not a number"),
+    ('40,1.5,1.0,0.0,person', 'agent id 1.5 is not an integer'),
+    ('40,1,1.0,0.0,horse', "class 'horse' is not in classes"),
+    ('40,1,1.0,0.0,bike', "agent 1 changes class from 'person' to 'bike'"),
+    ('39,1,3.9,0.0,person', 'duplicate row for frame 39, agent 1'),
+    ('40,1,nan,0.0,person', 'non-finite value'),
+])
+def test_bad_rows_name_file_and_line(tmp_path, row, message):
+    write_plaza(tmp_path / 'plaza.csv')
+    path = tmp_path / 'plaza.csv'
+    lines = path.read_text().splitlines()
+    lines[121] = row  # line 122 of the file
+    path.write_text('\n'.join(lines))
+    with pytest.raises(TrackFormatError, match=message) as e:
+        plaza(tmp_path)
+    assert (e.value.path, e.value.line) == (str(path), 122)
+
+
+def test_missing_and_truncated_files(tmp_path):
+    with pytest.raises(TrackFormatError, match='file is missing') as e:
+        TrackFiles(str(tmp_path), ['gone.txt'], 0.4, 'm')
+    assert e.value.path == str(tmp_path / 'gone.txt')
+    write_walk(tmp_path / 'walk.txt.gz', frames=2000)
+    raw = (tmp_path / 'walk.txt.gz').read_bytes()
+    (tmp_path / 'walk.txt.gz').write_bytes(raw[:len(raw) // 2])
+    with pytest.raises(TrackFormatError, match='truncated') as e:
+        read_lines(str(tmp_path / 'walk.txt.gz'))
+    assert e.value.line > 100
+
+
+def test_bad_options(tmp_path):
+    with pytest.raises(ValueError, match="name 'y' exactly once"):
+        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
+                   columns=('frame', 'agent', 'x'))
+    with pytest.raises(ValueError, match='unknown column'):
+        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
+                   columns=('frame', 'agent', 'x', 'y', 'speed'))
+    with pytest.raises(ValueError, match='go together'):
+        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
+                   columns=('frame', 'agent', 'x', 'y', 'class'))
+    with pytest.raises(ValueError, match='give relations'):
+        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'px')
+    write_walk(tmp_path / 'a.txt', frames=20)
+    ds = TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'px',
+                    relations=[NeighborRelation(50.0)])
+    assert ds[0].unit == 'px'

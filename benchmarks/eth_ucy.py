@@ -1,0 +1,166 @@
+r"""ETH-UCY leave-one-scene-out benchmark of Dual-TT (MetaTra backbone), ERM.
+
+For every fold (eth, hotel, univ, zara1, zara2) and seed: train on the four
+source scenes' ``_train`` files, select the epoch by minADE20 on their
+``_val`` files (never the held-out scene), then score the selected
+checkpoint on the held-out scene with K=20 independent prior samples,
+per-agent minimum, meters, 8 observed + 12 predicted steps at 0.4 s.
+
+Runs are resumable: each run lives in ``runs/eth_ucy_<method>/<fold>_s<seed>``
+and a rerun continues where a killed one stopped; finished runs are skipped.
+Writes ``benchmarks/results/eth_ucy_<name>.json`` (per fold and seed, mean and
+std over seeds, the budget and the commit), a markdown table beside it, and
+copies each selected checkpoint to ``benchmarks/checkpoints/eth_ucy_<name>/``
+for ``benchmarks/reproduce.py``.
+
+    python benchmarks/eth_ucy.py --seeds 0 1 2 --jobs 2
+"""
+import argparse
+import json
+import multiprocessing as mp
+import os
+import os.path as osp
+import shutil
+import statistics
+import subprocess
+import time
+
+import torch
+
+from metatra_pyg.checkpoint import load_model
+from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
+from metatra_pyg.evaluation import evaluate
+from metatra_pyg.experiment import load_config, train_fold
+
+HERE = osp.dirname(osp.abspath(__file__))
+#: The evaluation protocol of every committed number (reproduce.py uses it).
+EVAL = {'k': 20, 'batch_size': 256, 'reduction': 'agent', 'seed': 0}
+
+
+def default_root() -> str:
+    return osp.join(os.environ.get('METATRA_DATA', 'datasets'), 'eth_ucy')
+
+
+def run_one(job) -> dict:
+    fold, seed, args = job
+    torch.set_num_threads(args.threads)
+    run_dir = osp.join(args.runs, f'{fold}_s{seed}')
+    done = osp.join(run_dir, 'result.json')
+    if osp.isfile(done):
+        with open(done) as f:
+            return json.load(f)
+    config = load_config(args.config)
+    start = time.perf_counter()
+    history = train_fold('eth_ucy', args.root, fold, run_dir, config,
+                         seed=seed, threads=args.threads,
+                         progress=args.progress)
+    train_seconds = time.perf_counter() - start
+    model = load_model(osp.join(run_dir, 'best.pt'))
+    test = ETHUCY.leave_one_domain_out(fold, args.root)[2]
+    res = evaluate(model, test, progress=False, **EVAL)
+    result = {'fold': fold, 'seed': seed, 'minADE': res['minADE'],
+              'minFDE': res['minFDE'], 'num_windows': res['num_windows'],
+              'num_agents': res['num_agents'],
+              'best_epoch': history['best_epoch'],
+              'best_val_minADE': history['best_val_minADE'],
+              'train_seconds': train_seconds,
+              'protocol': res['protocol']}
+    with open(done, 'w') as f:
+        json.dump(result, f, indent=1)
+    print(f'{fold} seed {seed}: minADE20 {res["minADE"]:.3f} minFDE20 '
+          f'{res["minFDE"]:.3f} (best epoch {history["best_epoch"]}, '
+          f'{train_seconds / 60:.1f} min)', flush=True)
+    return result
+
+
+def summarize(results, config, args) -> dict:
+    folds = {}
+    for fold in args.folds:
+        runs = sorted((r for r in results if r['fold'] == fold),
+                      key=lambda r: r['seed'])
+        entry = {'runs': runs}
+        for m in ('minADE', 'minFDE'):
+            vals = [r[m] for r in runs]
+            entry[m] = statistics.mean(vals)
+            entry[f'{m}_std'] = statistics.stdev(vals) if len(vals) > 1 \
+                else 0.0
+        folds[fold] = entry
+    per_seed = {s: [r for r in results if r['seed'] == s] for s in args.seeds}
+    avg = {}
+    for m in ('minADE', 'minFDE'):
+        seed_avgs = [statistics.mean(r[m] for r in rs)
+                     for rs in per_seed.values() if len(rs) == len(args.folds)]
+        avg[m] = statistics.mean(seed_avgs)
+        avg[f'{m}_std'] = statistics.stdev(seed_avgs) if len(seed_avgs) > 1 \
+            else 0.0
+    commit = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=HERE,
+                            capture_output=True, text=True).stdout.strip()
+    return {
+        'benchmark': 'eth_ucy leave-one-scene-out', 'method': args.name,
+        'protocol': results[0]['protocol'], 'evaluation': EVAL,
+        'seeds': args.seeds, 'folds': folds, 'average': avg,
+        'budget': {'epochs': config['train']['epochs'],
+                   'threads_per_run': args.threads,
+                   'train_minutes_total': sum(r['train_seconds']
+                                              for r in results) / 60,
+                   'device': 'CPU'},
+        'config': config, 'commit': commit,
+        'command': (f'python benchmarks/eth_ucy.py --name {args.name} '
+                    f'--seeds {" ".join(map(str, args.seeds))}'),
+    }
+
+
+def markdown(summary: dict) -> str:
+    rows = ['| fold | minADE20 (m) | minFDE20 (m) | windows | agents |',
+            '| --- | --- | --- | --- | --- |']
+    for fold, e in summary['folds'].items():
+        r = e['runs'][0]
+        rows.append(f'| {fold} | {e["minADE"]:.3f} ± {e["minADE_std"]:.3f} '
+                    f'| {e["minFDE"]:.3f} ± {e["minFDE_std"]:.3f} | '
+                    f'{r["num_windows"]} | {r["num_agents"]} |')
+    a = summary['average']
+    rows.append(f'| **average** | **{a["minADE"]:.3f} ± {a["minADE_std"]:.3f}**'
+                f' | **{a["minFDE"]:.3f} ± {a["minFDE_std"]:.3f}** | | |')
+    return '\n'.join(rows) + '\n'
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--root', default=default_root())
+    p.add_argument('--folds', nargs='+', default=list(FOLDS))
+    p.add_argument('--seeds', nargs='+', type=int, default=[0, 1, 2])
+    p.add_argument('--config', default=osp.join(HERE, 'configs',
+                                                'eth_ucy_erm.json'))
+    p.add_argument('--name', default='dualtt_erm')
+    p.add_argument('--jobs', type=int, default=1,
+                   help='runs in parallel (one process each)')
+    p.add_argument('--threads', type=int, default=1,
+                   help='torch threads per run')
+    p.add_argument('--runs', help='run folder (default runs/eth_ucy_<name>)')
+    p.add_argument('--progress', action='store_true')
+    args = p.parse_args()
+    args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
+    jobs = [(f, s, args) for s in args.seeds for f in args.folds]
+    for fold in args.folds:  # process the caches once, before any worker
+        ETHUCY.leave_one_domain_out(fold, args.root)
+    if args.jobs > 1:
+        with mp.get_context('spawn').Pool(args.jobs) as pool:
+            results = pool.map(run_one, jobs, chunksize=1)
+    else:
+        results = [run_one(j) for j in jobs]
+    summary = summarize(results, load_config(args.config), args)
+    out = osp.join(HERE, 'results', f'eth_ucy_{args.name}')
+    with open(out + '.json', 'w') as f:
+        json.dump(summary, f, indent=1)
+    with open(out + '.md', 'w') as f:
+        f.write(markdown(summary))
+    ckpt_dir = osp.join(HERE, 'checkpoints', f'eth_ucy_{args.name}')
+    os.makedirs(ckpt_dir, exist_ok=True)
+    for fold, seed, _ in jobs:
+        shutil.copy(osp.join(args.runs, f'{fold}_s{seed}', 'best.pt'),
+                    osp.join(ckpt_dir, f'{fold}_s{seed}.pt'))
+    print(markdown(summary))
+
+
+if __name__ == '__main__':
+    main()

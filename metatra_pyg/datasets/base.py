@@ -1,4 +1,5 @@
 """The base class of every trajectory dataset of the library."""
+import fcntl
 import hashlib
 import os
 import os.path as osp
@@ -145,6 +146,14 @@ class TrajectoryDataset(InMemoryDataset):
     @property
     def builder(self) -> SceneBuilder:
         return SceneBuilder(self.schema, self.obs_len, self.pred_len)
+
+    def _process(self) -> None:
+        # Several processes (parallel benchmark runs) may open the same
+        # dataset at once: one processes, the others wait and then load.
+        os.makedirs(self.processed_dir, exist_ok=True)
+        with open(osp.join(self.processed_dir, '.lock'), 'w') as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            super()._process()
 
     def process(self) -> None:
         verify_checksums(self.raw_dir, self.checksums)

@@ -28,7 +28,7 @@ from metatra_pyg.train import TrainConfig, seed_everything, train
 from metatra_pyg.viz import plot_scene
 
 
-def run_demo(out: str, target: str = 'erratic', epochs: int = 3,
+def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
              seed: int = 0, data_root: str = 'datasets/synthetic',
              progress: bool = True) -> Dict:
     r"""Runs the demo and returns the report (also written as JSON).
@@ -62,8 +62,9 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 3,
     seed_everything(seed)
     model = MetaTra(*train_set.schema.metadata(), obs_len=train_set.obs_len,
                     pred_len=train_set.pred_len, hidden_channels=32,
-                    latent_dim=8, num_layers=1)
-    config = TrainConfig(epochs=epochs, batch_size=32, lr=2e-3, seed=seed,
+                    latent_dim=8, num_layers=1, variety_k=20)
+    config = TrainConfig(epochs=epochs, batch_size=32, lr=2e-3, lr_step=3,
+                         seed=seed,
                          threads=torch.get_num_threads(), progress=progress)
     history = train(model, train_set, val_set, config, osp.join(out, 'run'),
                     extra={'dataset': 'synthetic', 'target': target})

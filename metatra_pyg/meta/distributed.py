@@ -1,0 +1,157 @@
+r"""The parallel paths of MGTP as processes of :mod:`torch.distributed`.
+
+Each of :obj:`W` processes runs the paths :obj:`rank, rank + W, ...` of the
+:obj:`C` paths of every outer step; their end points are summed with one
+all-reduce and divided by :obj:`C`, so every process holds the same
+:math:`\bar\theta_J` and takes the same outer step. Since every path runs
+under its own seed (:mod:`metatra_pyg.meta.mgtp`), a :obj:`W`-process run
+gives the parameters of the single-process run with the same seed (up to
+the summation order of the all-reduce). Rank 0 validates and writes the
+checkpoints; all ranks resume from :obj:`last.pt`.
+
+Backends: gloo on CPU, NCCL on GPUs (one GPU per process,
+:obj:`cuda:LOCAL_RANK`). Launch with :obj:`torchrun`, e.g. the paper's
+:obj:`C = 4` paths on a 4-GPU machine::
+
+    torchrun --standalone --nproc_per_node=4 -m metatra_pyg.meta.distributed \
+        --dataset eth_ucy --root /data/eth_ucy --fold eth --out runs/mgtp-eth \
+        --config mgtp.json
+
+where :obj:`mgtp.json` may hold :obj:`{"model": {...MetaTra arguments...},
+"mgtp": {...MGTPConfig fields...}}`, and :obj:`"model_class": "LSTMCVAE"`
+for the LSTM-CVAE backbone. :obj:`--nproc_per_node` must not exceed
+:obj:`C`; with fewer processes each runs several paths. On CPU the same
+command runs :obj:`W` gloo processes (set :obj:`"threads"` so that
+:obj:`W * threads` fits the cores).
+"""
+import argparse
+import json
+import os
+from typing import Dict, List, Optional
+
+import torch
+import torch.distributed as dist
+from torch import Tensor
+
+from metatra_pyg.datasets import registry
+from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup, train_mgtp
+from metatra_pyg.models.lstm_cvae import LSTMCVAE
+from metatra_pyg.models.metatra import MetaTra
+from metatra_pyg.train import seed_everything
+
+
+class DistributedPaths(PathGroup):
+    r"""The paths of this process in an initialised process group.
+
+    Args:
+        num_paths (int): :obj:`C` (at least the world size).
+        group (dist.ProcessGroup, optional): The group (the default one if
+            :obj:`None`).
+    """
+    def __init__(self, num_paths: int,
+                 group: Optional[dist.ProcessGroup] = None) -> None:
+        super().__init__(num_paths)
+        if not dist.is_initialized():
+            raise RuntimeError('torch.distributed is not initialised; call '
+                               'init_distributed() (or run under torchrun)')
+        self.group = group
+        self.rank = dist.get_rank(group)
+        self.world_size = dist.get_world_size(group)
+        if self.world_size > num_paths:
+            raise ValueError(f'{self.world_size} processes for {num_paths} '
+                             f'paths: every process needs at least one path')
+
+    @property
+    def paths(self) -> range:
+        return range(self.rank, self.num_paths, self.world_size)
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    def average(self, totals: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        r"""All-reduces the per-process sums (one flat buffer) and divides
+        by :obj:`C`."""
+        names = list(totals)
+        values = [totals[n] for n in names]
+        flat = torch.cat([v.reshape(-1) for v in values])
+        dist.all_reduce(flat, op=dist.ReduceOp.SUM, group=self.group)
+        parts = flat.split([v.numel() for v in values])
+        return {n: p.view_as(v) / self.num_paths
+                for n, p, v in zip(names, parts, values)}
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}({self.num_paths}, '
+                f'rank={self.rank}, world_size={self.world_size})')
+
+
+def init_distributed(backend: Optional[str] = None) -> torch.device:
+    r"""Initialises the default process group from the :obj:`torchrun`
+    environment (:obj:`RANK`, :obj:`WORLD_SIZE`, :obj:`MASTER_ADDR`, ...)
+    and returns this process's device: :obj:`cuda:LOCAL_RANK` with NCCL
+    when CUDA is available, else the CPU with gloo."""
+    if backend is None:
+        backend = 'nccl' if torch.cuda.is_available() else 'gloo'
+    if backend == 'nccl':
+        device = torch.device('cuda', int(os.environ.get('LOCAL_RANK', 0)))
+        torch.cuda.set_device(device)
+    else:
+        device = torch.device('cpu')
+    dist.init_process_group(backend)
+    return device
+
+
+def broadcast_parameters(model: torch.nn.Module, src: int = 0) -> None:
+    r"""Copies rank :obj:`src`'s weights to every process."""
+    for tensor in model.state_dict().values():
+        dist.broadcast(tensor, src)
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    r"""The :obj:`torchrun` entry point (see the module docstring)."""
+    parser = argparse.ArgumentParser(
+        prog='python -m metatra_pyg.meta.distributed',
+        description='MGTP with one process per group of parallel paths')
+    parser.add_argument('--dataset', required=True)
+    parser.add_argument('--root', required=True)
+    parser.add_argument('--fold', required=True,
+                        help='the held-out target domain')
+    parser.add_argument('--out', required=True)
+    parser.add_argument('--config', help='JSON file with "model", "mgtp" '
+                        'and optionally "model_class"')
+    args = parser.parse_args(argv)
+    config: Dict = {}
+    if args.config:
+        with open(args.config) as f:
+            config = json.load(f)
+    mgtp_config = MGTPConfig(**config.get('mgtp', {}))
+    device = init_distributed()
+    try:
+        cls = registry.dataset_class(args.dataset)
+        train_set, val_set, _ = cls.leave_one_domain_out(args.fold,
+                                                         args.root)
+        seed_everything(mgtp_config.seed)
+        lengths = dict(obs_len=train_set.obs_len,
+                       pred_len=train_set.pred_len)
+        model_class = config.get('model_class', 'MetaTra')
+        if model_class == 'MetaTra':
+            model = MetaTra(*train_set.schema.metadata(), **lengths,
+                            **config.get('model', {}))
+        elif model_class == 'LSTMCVAE':
+            model = LSTMCVAE(train_set.schema.node_types, **lengths,
+                             **config.get('model', {}))
+        else:
+            raise ValueError(f'unknown model_class {model_class!r}; '
+                             f'expected "MetaTra" or "LSTMCVAE"')
+        model.to(device)
+        broadcast_parameters(model)
+        train_mgtp(model, train_set, val_set, mgtp_config, args.out,
+                   extra={'dataset': args.dataset, 'fold': args.fold,
+                          'source_domains': train_set.domains},
+                   paths=DistributedPaths(mgtp_config.paths))
+    finally:
+        dist.destroy_process_group()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,135 @@
+r"""MetaMix: meta-test latents diversified with meta-train statistics.
+
+Sec. 3.3 of the paper ("Domain Feature Augmentation"). In the meta-test
+phase of a serial step,
+
+1. the posterior latents :math:`Z^T` :obj:`[1, N_T, d]` of the meta-test
+   batch are drawn as usual,
+2. the meta-train posterior statistics are pooled over the meta-train
+   batch's agents into one Gaussian :math:`\mathcal{N}(\mu^S,
+   \sigma^{S\,2})` (:func:`pooled_posterior`),
+3. one coefficient :math:`\rho \sim Beta(1, 1)` is drawn per batch and one
+   :math:`Z^{add} \sim \mathcal{N}(\mu^S, \sigma^{S\,2})` per meta-test
+   agent, and mixed (:func:`mix_latents`) as the paper writes it,
+   :math:`Z^{mix} = Z^T + (1 - \rho) Z^{add}` (mode :obj:`"additive"`), or
+   as the convex mixup :math:`\rho Z^T + (1 - \rho) Z^{add}` (mode
+   :obj:`"convex"`),
+4. both :math:`Z^T` and :math:`Z^{mix}` are decoded (:obj:`2 N_T`
+   trajectories) and the test loss compares them with the replicated true
+   past and future (:func:`metamix_loss`).
+
+The pooled statistics are treated as data (detached): MetaMix augments the
+meta-test features, it does not train the meta-train posterior. The
+meta-test loss is the model's CVAE objective (:obj:`reconstruction_loss`);
+extra terms of a model's :obj:`loss` (e.g. MetaTra's optional
+:obj:`variety_k` term) enter through the meta-train loss only.
+"""
+from typing import Optional, Tuple
+
+import torch
+from torch import Tensor
+from torch_geometric.data import HeteroData
+
+from metatra_pyg.nn.cvae import LatentStats, reparameterize
+
+#: The mixing rules of :func:`mix_latents` (:obj:`"off"`: no MetaMix).
+MIX_MODES = ('additive', 'convex', 'off')
+
+
+def pooled_posterior(stats: LatentStats) -> Tuple[Tensor, Tensor]:
+    r"""One Gaussian for the posteriors of all agents of a batch.
+
+    The moment-matched Gaussian of the equal-weight mixture of the agents'
+    posteriors :math:`\mathcal{N}(\mu_i, \sigma_i^2)`:
+    :math:`\mu^S = \frac{1}{N}\sum_i \mu_i` and :math:`\sigma^{S\,2} =
+    \frac{1}{N}\sum_i (\sigma_i^2 + \mu_i^2) - (\mu^S)^2`, so it covers the
+    spread of the agents' means as well as their own uncertainty.
+
+    Args:
+        stats (LatentStats): Statistics with a posterior, over :obj:`N >= 1`
+            agents.
+
+    Returns:
+        Tuple[Tensor, Tensor]: :math:`\mu^S` and :math:`\log\sigma^{S\,2}`,
+        each of shape :obj:`[d]`, detached.
+    """
+    if not stats.has_posterior:
+        raise ValueError('MetaMix needs the posterior statistics of the '
+                         'meta-train batch (pass the future features to the '
+                         'CVAE)')
+    if stats.num_agents == 0:
+        raise ValueError('cannot pool the posterior of zero agents')
+    mu = stats.posterior_mu.detach()
+    var = stats.posterior_logvar.detach().exp()
+    mean = mu.mean(0)
+    second_moment = (var + mu**2).mean(0)
+    pooled_var = (second_moment - mean**2).clamp_min(
+        torch.finfo(mu.dtype).tiny)
+    return mean, pooled_var.log()
+
+
+def mix_latents(z_test: Tensor, source_mu: Tensor, source_logvar: Tensor,
+                mode: str = 'additive',
+                generator: Optional[torch.Generator] = None) -> Tensor:
+    r"""Mixes meta-test latents with draws from the meta-train statistics.
+
+    Args:
+        z_test (Tensor): :math:`Z^T`, shape :obj:`[K, N, d]`.
+        source_mu (Tensor): :math:`\mu^S`, shape :obj:`[d]`.
+        source_logvar (Tensor): :math:`\log\sigma^{S\,2}`, shape :obj:`[d]`.
+        mode (str, optional): :obj:`"additive"` (:math:`Z^T + (1 - \rho)
+            Z^{add}`, the paper's formula) or :obj:`"convex"`
+            (:math:`\rho Z^T + (1 - \rho) Z^{add}`).
+            (default: :obj:`"additive"`)
+        generator (torch.Generator, optional): Source of :math:`\rho` and
+            :math:`Z^{add}` (the global RNG if :obj:`None`).
+            (default: :obj:`None`)
+
+    Returns:
+        Tensor: :math:`Z^{mix}`, shape :obj:`[K, N, d]`.
+    """
+    if mode not in ('additive', 'convex'):
+        raise ValueError(f'unknown MetaMix mode {mode!r}; expected '
+                         f'"additive" or "convex"')
+    if z_test.dim() != 3 or source_mu.shape != z_test.shape[-1:]:
+        raise ValueError(f'z_test must have shape [K, N, d] and source_mu '
+                         f'[d] (got {list(z_test.shape)} and '
+                         f'{list(source_mu.shape)})')
+    # Beta(1, 1) is the uniform distribution on [0, 1].
+    rho = torch.rand((), generator=generator, dtype=z_test.dtype,
+                     device=z_test.device)
+    num_samples, num_agents, _ = z_test.shape
+    z_add = reparameterize(source_mu.expand(num_agents, -1),
+                           source_logvar.expand(num_agents, -1), num_samples,
+                           generator)
+    if mode == 'additive':
+        return z_test + (1 - rho) * z_add
+    return rho * z_test + (1 - rho) * z_add
+
+
+def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
+                 source_logvar: Tensor, mode: str = 'additive') -> Tensor:
+    r"""The meta-test loss of :obj:`batch` with MetaMix.
+
+    Decodes :obj:`torch.cat([Z^T, Z^mix])` in one call; the model's
+    :obj:`reconstruction_loss` averages over that leading sample dimension,
+    which compares both halves with the same (replicated) true past and
+    future.
+
+    Args:
+        model: A model with the latent hooks of
+            :class:`~metatra_pyg.meta.mgtp.LatentModel`.
+        batch (HeteroData): The meta-test scenes.
+        source_mu (Tensor): :math:`\mu^S`, shape :obj:`[d]`.
+        source_logvar (Tensor): :math:`\log\sigma^{S\,2}`, shape :obj:`[d]`.
+        mode (str, optional): See :func:`mix_latents`.
+            (default: :obj:`"additive"`)
+
+    Returns:
+        Tensor: A scalar.
+    """
+    h, past, stats = model.posterior(batch)
+    z_mix = mix_latents(stats.z, source_mu, source_logvar, mode)
+    decoded = model.decode(h, torch.cat([stats.z, z_mix]), past)
+    return model.reconstruction_loss(decoded, past, model.targets(batch),
+                                     stats.kl())

@@ -1,0 +1,538 @@
+r"""MGTP: meta-learning for generalized trajectory prediction.
+
+Sec. 3.3 and Algorithm 1 of the paper, for any model of the
+:class:`MetaLearnable` protocol.
+
+**Serial update** (:func:`meta_gradient`, :func:`serial_update`). With a
+meta-train task :math:`\tau_S` and a meta-test task :math:`\tau_T`
+(:mod:`metatra_pyg.meta.tasks`),
+
+.. math::
+    \theta' = \theta - \lambda \nabla_\theta L_S(\theta), \qquad
+    \theta \leftarrow \theta - \lambda \nabla_\theta \big(L_S(\theta) +
+    L_T(\theta')\big).
+
+By default the gradient of :math:`L_T(\theta')` flows through
+:math:`\theta'` into :math:`\nabla_\theta L_S` (second order, MLDG-style:
+the losses are evaluated under explicit parameters with
+:func:`torch.func.functional_call` and :math:`\nabla_\theta L_S` is taken
+with :obj:`create_graph=True`). :obj:`first_order=True` treats
+:math:`\nabla_\theta L_S` in :math:`\theta'` as a constant, so the meta-test
+term contributes :math:`\nabla L_T` evaluated at :math:`\theta'`.
+With MetaMix on, :math:`L_T` is :func:`~metatra_pyg.meta.metamix.metamix_loss`
+with the pooled posterior of the meta-train batch at :math:`\theta` (one
+extra gradient-free posterior pass).
+
+**Serial and parallel training** (:func:`run_path`, :func:`spt_step`).
+:obj:`C` paths each start from :math:`\theta` and run :obj:`J` serial
+updates; the outer step moves :math:`\theta` towards the mean end point,
+
+.. math::
+    \theta \leftarrow \theta + \kappa \Big(\frac{1}{C}\sum_{c=1}^{C}
+    \tilde\theta_J^c - \theta\Big),
+
+implemented as an optimizer step on the pseudo-gradient
+:math:`\theta - \frac{1}{C}\sum_c \tilde\theta_J^c`: plain SGD with learning
+rate :math:`\kappa` is the paper's rule (:obj:`outer_optimizer="plain"`),
+Adam with learning rate :math:`\kappa` the alternative (:obj:`"adam"`).
+
+The paper's defaults are :obj:`C = J = 4`, :math:`\lambda = 0.0015`,
+:math:`\kappa = 0.001`. With the plain rule they barely move
+:math:`\theta`: one outer step moves it by :math:`\kappa` times the
+displacement of :obj:`J` SGD steps of size :math:`\lambda`, i.e. like SGD
+with a learning rate of about :math:`\kappa\lambda J = 6 \cdot 10^{-6}`
+(thousands of outer steps change a freshly initialised model very little).
+With Adam each parameter moves by up to about :math:`\kappa = 10^{-3}` per
+outer step, the step size of the ERM baseline's Adam. **Benchmarks should
+use** :obj:`outer_optimizer="adam"`; :obj:`"plain"` is the literal rule of
+the paper, kept as the default for faithfulness.
+
+**Randomness.** Every path of every outer step runs under its own seed
+(:func:`~metatra_pyg.meta.tasks.task_seed` of the run seed, the outer step
+and the path index): task sampling, dataset transforms, dropout, latent
+noise and MetaMix draws inside a path depend on nothing else. Paths can thus
+run in any order or in separate processes
+(:mod:`metatra_pyg.meta.distributed`) with identical results, and a killed
+:func:`train_mgtp` run resumes exactly.
+"""
+import json
+import os
+import os.path as osp
+import time
+from dataclasses import asdict, dataclass
+from typing import (Any, Callable, Dict, Optional, Protocol, Tuple,
+                    runtime_checkable)
+
+import torch
+from torch import Tensor
+from torch.func import functional_call
+from torch_geometric.data import HeteroData
+from tqdm import tqdm
+
+from metatra_pyg.checkpoint import (load_checkpoint, model_entry,
+                                    save_checkpoint)
+from metatra_pyg.evaluation import evaluate
+from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
+from metatra_pyg.meta.tasks import DomainTaskSampler, MetaTask, task_seed
+from metatra_pyg.nn.cvae import LatentStats
+from metatra_pyg.train import seed_everything
+
+OUTER_OPTIMIZERS = ('plain', 'adam')
+
+
+class MetaLearnable(Protocol):
+    r"""What MGTP needs of a model (the predictor protocol of
+    :mod:`metatra_pyg.evaluation` plus a loss).
+
+    * :obj:`loss(batch)`: the scalar training loss of a scene batch. It must
+      depend on the weights only through the module's registered parameters
+      (MGTP evaluates it under substituted parameters with
+      :func:`torch.func.functional_call`) and be twice differentiable for
+      second-order MGTP (e.g. unrolled :class:`torch.nn.GRUCell` instead of
+      cuDNN's fused RNN kernels, which have no double backward).
+    * :obj:`sample(batch, k, generator)`: :obj:`{node_type: [K, N, T_pred,
+      2]}` futures, for validation.
+    * :obj:`config`: constructor arguments, for checkpoints.
+    """
+    config: Dict[str, Any]
+
+    def loss(self, batch: HeteroData) -> Tensor:
+        ...
+
+    def sample(self, batch: HeteroData, k: int,
+               generator: Optional[torch.Generator] = None
+               ) -> Dict[str, Tensor]:
+        ...
+
+
+@runtime_checkable
+class LatentModel(Protocol):
+    r"""The optional latent hooks MetaMix uses (all are evaluated under
+    substituted parameters, like :obj:`loss`).
+
+    * :obj:`posterior(batch) -> (h, past, stats)`: past features, observed
+      positions (any model-specific types) and the
+      :class:`~metatra_pyg.nn.cvae.LatentStats` of the posterior, one sample
+      per agent (:obj:`stats.z` of shape :obj:`[1, N, d]`).
+    * :obj:`decode(h, z, past)`: decodes latents :obj:`z [K, N, d]`.
+    * :obj:`reconstruction_loss(decoded, past, target, kl)`: the CVAE
+      objective, averaged over the :obj:`K` decoded samples (so decoding
+      :obj:`[Z^T, Z^mix]` compares both with the same targets).
+    * :obj:`targets(batch)`: true futures :obj:`[N, T_pred, 2]` in the
+      decoder's frame.
+    """
+    def posterior(self, batch: HeteroData) -> Tuple[Any, Any, LatentStats]:
+        ...
+
+    def decode(self, h: Any, z: Tensor, past: Any) -> Any:
+        ...
+
+    def reconstruction_loss(self, decoded: Any, past: Any, target: Tensor,
+                            kl: Tensor) -> Tensor:
+        ...
+
+    def targets(self, batch: HeteroData) -> Tensor:
+        ...
+
+
+@dataclass
+class MGTPConfig:
+    r"""Options of MGTP (paper defaults where the paper gives them).
+
+    Args:
+        outer_steps (int): Outer (parallel) iterations.
+        paths (int): Parallel paths :obj:`C`.
+        serial_steps (int): Serial updates :obj:`J` per path.
+        batch_size (int): Scenes :obj:`B` per meta-train and per meta-test
+            task.
+        inner_lr (float): Serial learning rate :math:`\lambda`.
+        outer_lr (float): Outer learning rate :math:`\kappa`.
+        outer_optimizer (str): :obj:`"plain"` (the paper's
+            :math:`\theta + \kappa(\bar\theta_J - \theta)`) or :obj:`"adam"`
+            (Adam on the pseudo-gradient; use it for benchmarks, see the
+            module docstring).
+        first_order (bool): Drop the second-order term of the meta-test
+            gradient.
+        metamix (str): :obj:`"additive"` (the paper's formula),
+            :obj:`"convex"` or :obj:`"off"`; see
+            :mod:`metatra_pyg.meta.metamix`.
+        grad_clip (float): Max norm of each serial update's gradient
+            (0: none).
+        val_every (int): Outer steps between validations.
+        val_k (int): Samples per agent in validation.
+        seed (int): Seed of initialisation, tasks and sampling.
+        threads (int): torch CPU threads.
+        progress (bool): Show a tqdm bar.
+    """
+    outer_steps: int = 1000
+    paths: int = 4
+    serial_steps: int = 4
+    batch_size: int = 32
+    inner_lr: float = 0.0015
+    outer_lr: float = 0.001
+    outer_optimizer: str = 'plain'
+    first_order: bool = False
+    metamix: str = 'additive'
+    grad_clip: float = 0.0
+    val_every: int = 50
+    val_k: int = 20
+    seed: int = 0
+    threads: int = 2
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ('outer_steps', 'paths', 'serial_steps', 'batch_size',
+                     'val_every', 'val_k', 'threads'):
+            if getattr(self, name) < 1:
+                raise ValueError(f'MGTPConfig.{name} must be >= 1 (got '
+                                 f'{getattr(self, name)})')
+        if self.outer_optimizer not in OUTER_OPTIMIZERS:
+            raise ValueError(f'unknown outer_optimizer '
+                             f'{self.outer_optimizer!r}; expected one of '
+                             f'{OUTER_OPTIMIZERS}')
+        if self.metamix not in MIX_MODES:
+            raise ValueError(f'unknown metamix mode {self.metamix!r}; '
+                             f'expected one of {MIX_MODES}')
+
+
+class _MethodCall(torch.nn.Module):
+    # Holds a model so that functional_call can run any function of it
+    # (MetaTra and friends have no forward()).
+    def __init__(self, model: torch.nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, fn: Callable, *args: Any) -> Any:
+        return fn(self.model, *args)
+
+
+def functional_loss(model: torch.nn.Module, params: Dict[str, Tensor],
+                    fn: Callable, *args: Any) -> Any:
+    r"""Evaluates :obj:`fn(model, *args)` with :obj:`model`'s parameters
+    replaced by :obj:`params` (keyed like :meth:`named_parameters`), through
+    :func:`torch.func.functional_call`; buffers stay the module's."""
+    wrapped = {f'model.{name}': p for name, p in params.items()}
+    return functional_call(_MethodCall(model), wrapped, (fn, ) + args)
+
+
+def _loss(model, batch: HeteroData) -> Tensor:
+    return model.loss(batch)
+
+
+def _pooled_source(model, batch: HeteroData) -> Tuple[Tensor, Tensor]:
+    return pooled_posterior(model.posterior(batch)[2])
+
+
+def _check_finite(loss: Tensor, what: str, task: MetaTask) -> None:
+    if not torch.isfinite(loss):
+        raise FloatingPointError(
+            f'non-finite {what} loss (unseen domain '
+            f'{task.unseen_domain!r}); lower inner_lr or check the data')
+
+
+def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
+                  task: MetaTask, inner_lr: float, first_order: bool = False,
+                  metamix: str = 'off'
+                  ) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
+    r""":math:`\nabla_\theta (L_S(\theta) + L_T(\theta'))` of one serial
+    step.
+
+    Args:
+        model (torch.nn.Module): A :class:`MetaLearnable` model (with the
+            :class:`LatentModel` hooks unless :obj:`metamix="off"`).
+        params (Dict[str, Tensor]): :math:`\theta`, keyed like
+            :meth:`named_parameters`, each requiring grad.
+        task (MetaTask): The meta-train and meta-test batches.
+        inner_lr (float): :math:`\lambda` of :math:`\theta'`.
+        first_order (bool, optional): Treat :math:`\nabla L_S` in
+            :math:`\theta'` as a constant. (default: :obj:`False`)
+        metamix (str, optional): MetaMix mode of the meta-test loss.
+            (default: :obj:`"off"`)
+
+    Returns:
+        Tuple[Dict[str, Tensor], Tensor, Tensor]: The gradient (detached,
+        shaped like :obj:`params`), :math:`L_S(\theta)` and
+        :math:`L_T(\theta')` (detached scalars).
+    """
+    names, values = list(params), list(params.values())
+    train_loss = functional_loss(model, params, _loss, task.meta_train)
+    _check_finite(train_loss, 'meta-train', task)
+    train_grads = torch.autograd.grad(train_loss, values,
+                                      create_graph=not first_order,
+                                      materialize_grads=True)
+    adapted = {n: p - inner_lr * g
+               for n, p, g in zip(names, values, train_grads)}
+    if metamix == 'off':
+        test_loss = functional_loss(model, adapted, _loss, task.meta_test)
+    else:
+        with torch.no_grad():
+            source = functional_loss(model, params, _pooled_source,
+                                     task.meta_train)
+        test_loss = functional_loss(model, adapted, metamix_loss,
+                                    task.meta_test, *source, metamix)
+    _check_finite(test_loss, 'meta-test', task)
+    test_grads = torch.autograd.grad(test_loss, values,
+                                     materialize_grads=True)
+    grads = {n: gs.detach() + gt
+             for n, gs, gt in zip(names, train_grads, test_grads)}
+    return grads, train_loss.detach(), test_loss.detach()
+
+
+def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
+                  task: MetaTask, config: MGTPConfig
+                  ) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
+    r"""One serial update :math:`\theta \leftarrow \theta - \lambda
+    \nabla_\theta(L_S(\theta) + L_T(\theta'))` (see :func:`meta_gradient`).
+
+    Returns:
+        Tuple[Dict[str, Tensor], Tensor, Tensor]: The new parameters (fresh
+        leaves requiring grad), :math:`L_S` and :math:`L_T`.
+    """
+    grads, train_loss, test_loss = meta_gradient(
+        model, params, task, config.inner_lr, config.first_order,
+        config.metamix)
+    step = config.inner_lr
+    if config.grad_clip > 0:
+        norm = torch.nn.utils.get_total_norm(list(grads.values()))
+        step = step * float(torch.clamp(config.grad_clip / (norm + 1e-6),
+                                        max=1.0))
+    new = {n: (p.detach() - step * grads[n]).requires_grad_()
+           for n, p in params.items()}
+    return new, train_loss, test_loss
+
+
+def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
+             sampler: DomainTaskSampler, config: MGTPConfig, outer_step: int,
+             path: int) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
+    r"""Runs :obj:`J` serial updates of path :obj:`path` from
+    :math:`\theta`, under the path's own seed (see the module docstring).
+
+    The global serial step index :obj:`(outer_step * C + path) * J + i`
+    chooses the unseen domain of the :obj:`i`-th update, so the role
+    rotates over the source domains across updates, paths and outer steps.
+
+    Returns:
+        Tuple[Dict[str, Tensor], Tensor, Tensor]: :math:`\tilde\theta_J`
+        (detached) and the mean :math:`L_S` and :math:`L_T` over the path.
+    """
+    seed = task_seed(config.seed, outer_step, path)
+    generator = torch.Generator().manual_seed(seed)
+    device = next(iter(theta.values())).device
+    params = {n: p.detach().clone().requires_grad_()
+              for n, p in theta.items()}
+    train_total = test_total = 0.0
+    rng_devices = [device] if device.type == 'cuda' else []
+    with torch.random.fork_rng(devices=rng_devices):
+        torch.manual_seed(seed)
+        for i in range(config.serial_steps):
+            serial = (outer_step * config.paths + path) * \
+                config.serial_steps + i
+            task = sampler.sample(serial, generator)
+            task = MetaTask(task.meta_train.to(device),
+                            task.meta_test.to(device), task.unseen_domain)
+            params, train_loss, test_loss = serial_update(
+                model, params, task, config)
+            train_total = train_total + train_loss
+            test_total = test_total + test_loss
+    end = {n: p.detach() for n, p in params.items()}
+    return (end, train_total / config.serial_steps,
+            test_total / config.serial_steps)
+
+
+class PathGroup:
+    r"""The parallel paths one process runs, and how their end points are
+    averaged. In a single process: all :obj:`C` paths, averaged locally
+    (:class:`~metatra_pyg.meta.distributed.DistributedPaths` spreads them
+    over processes).
+
+    Args:
+        num_paths (int): :obj:`C`.
+    """
+    def __init__(self, num_paths: int) -> None:
+        if num_paths < 1:
+            raise ValueError(f'num_paths must be >= 1 (got {num_paths})')
+        self.num_paths = num_paths
+
+    @property
+    def paths(self) -> range:
+        r"""The path indices this process runs."""
+        return range(self.num_paths)
+
+    @property
+    def is_main(self) -> bool:
+        r"""Whether this process validates and writes checkpoints."""
+        return True
+
+    def average(self, totals: Dict[str, Tensor]) -> Dict[str, Tensor]:
+        r"""Sums over this process's paths, divided by :obj:`C`."""
+        return {n: t / self.num_paths for n, t in totals.items()}
+
+    def __repr__(self) -> str:
+        return f'{self.__class__.__name__}({self.num_paths})'
+
+
+def outer_optimizer(model: torch.nn.Module,
+                    config: MGTPConfig) -> torch.optim.Optimizer:
+    r"""The optimizer of the outer step: SGD (:obj:`"plain"`) or Adam with
+    learning rate :math:`\kappa`."""
+    if config.outer_optimizer == 'adam':
+        return torch.optim.Adam(model.parameters(), lr=config.outer_lr)
+    return torch.optim.SGD(model.parameters(), lr=config.outer_lr)
+
+
+def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
+             config: MGTPConfig, outer_step: int,
+             optimizer: torch.optim.Optimizer,
+             paths: Optional[PathGroup] = None) -> Dict[str, float]:
+    r"""One outer iteration of serial and parallel training, in place.
+
+    Args:
+        model (torch.nn.Module): The model holding :math:`\theta`.
+        sampler (DomainTaskSampler): Source of the tasks.
+        config (MGTPConfig): Options.
+        outer_step (int): Index of this outer step (0-based).
+        optimizer (torch.optim.Optimizer): From :func:`outer_optimizer`.
+        paths (PathGroup, optional): The paths of this process (all
+            :obj:`config.paths` if :obj:`None`).
+
+    Returns:
+        Dict[str, float]: Mean meta-train and meta-test losses over all
+        paths.
+    """
+    paths = paths or PathGroup(config.paths)
+    theta = dict(model.named_parameters())
+    totals: Dict[str, Tensor] = {}
+    for path in paths.paths:
+        end, train_loss, test_loss = run_path(model, theta, sampler, config,
+                                              outer_step, path)
+        for name, value in (*end.items(), ('meta_train_loss', train_loss),
+                            ('meta_test_loss', test_loss)):
+            totals[name] = totals[name] + value if name in totals else value
+    mean = paths.average(totals)
+    optimizer.zero_grad()
+    with torch.no_grad():
+        for name, p in theta.items():
+            p.grad = p - mean[name]  # the pseudo-gradient
+    optimizer.step()
+    return {'meta_train_loss': float(mean['meta_train_loss']),
+            'meta_test_loss': float(mean['meta_test_loss'])}
+
+
+def _validation_copy(model: torch.nn.Module) -> torch.nn.Module:
+    # metatra_pyg.evaluation runs on the CPU.
+    device = next(model.parameters()).device
+    if device.type == 'cpu':
+        return model
+    copy = type(model)(**model.config)
+    copy.load_state_dict({k: v.cpu() for k, v in model.state_dict().items()})
+    return copy
+
+
+def train_mgtp(model: torch.nn.Module, train_set, val_set,
+               config: MGTPConfig, out_dir: str,
+               extra: Optional[Dict] = None,
+               paths: Optional[PathGroup] = None) -> Dict:
+    r"""Trains :obj:`model` (in place) with MGTP, resuming from
+    :obj:`out_dir`; the counterpart of :func:`metatra_pyg.train.train`.
+
+    Every outer step is checkpointed to :obj:`last.pt` (weights, outer
+    optimizer, RNG state, history); every :obj:`val_every` outer steps (and
+    after the last) the model is scored on :obj:`val_set` (minADE of
+    :obj:`val_k` samples) and the best is kept in :obj:`best.pt`. Only the
+    source domains are read: tasks come from :obj:`train_set`, model
+    selection uses :obj:`val_set`.
+
+    Args:
+        model (torch.nn.Module): A freshly built :class:`MetaLearnable`
+            model (its weights are replaced by the checkpoint's when
+            resuming).
+        train_set: Source-domain training scenes (at least two domains).
+        val_set: Source-domain validation scenes.
+        config (MGTPConfig): Options.
+        out_dir (str): Where :obj:`last.pt`, :obj:`best.pt` and
+            :obj:`history.json` go.
+        extra (Dict, optional): JSON-able facts stored in the checkpoints.
+        paths (PathGroup, optional): The paths of this process; pass a
+            :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
+            multi-process run. (default: all paths in this process)
+
+    Returns:
+        Dict: The history: per outer step the mean losses, seconds and
+        (when validated) the validation figures, plus the best step.
+    """
+    if config.metamix != 'off' and not isinstance(model, LatentModel):
+        raise TypeError(f'{type(model).__name__} lacks the latent hooks of '
+                        f'LatentModel that MetaMix needs; set '
+                        f'metamix="off"')
+    paths = paths or PathGroup(config.paths)
+    if paths.num_paths != config.paths:
+        raise ValueError(f'{paths!r} does not run the {config.paths} paths '
+                         f'of the config')
+    torch.set_num_threads(config.threads)
+    sampler = DomainTaskSampler(train_set, config.batch_size)
+    optimizer = outer_optimizer(model, config)
+    last_path = osp.join(out_dir, 'last.pt')
+    best_path = osp.join(out_dir, 'best.pt')
+    history: Dict[str, Any] = {'steps': [], 'best_step': None,
+                               'best_val_minADE': None}
+    start_step = 0
+    if osp.isfile(last_path):
+        ckpt = load_checkpoint(last_path)
+        if ckpt.get('mgtp_config') != asdict(config):
+            raise ValueError(f'{last_path} was written with another MGTP '
+                             f'config; use a new out_dir')
+        model.load_state_dict(ckpt['state_dict'])
+        optimizer.load_state_dict(ckpt['optimizer'])
+        torch.set_rng_state(ckpt['rng_state'])
+        history = json.loads(ckpt['history'])
+        start_step = ckpt['outer_step'] + 1
+    else:
+        seed_everything(config.seed)
+    if paths.is_main:
+        os.makedirs(out_dir, exist_ok=True)
+
+    def checkpoint(step: int) -> Dict:
+        return {'model': model_entry(model),
+                'state_dict': {k: v.cpu()
+                               for k, v in model.state_dict().items()},
+                'mgtp_config': asdict(config), 'outer_step': step,
+                'extra': dict(extra or {}), 'history': json.dumps(history)}
+
+    bar = tqdm(range(start_step, config.outer_steps), initial=start_step,
+               total=config.outer_steps, desc='MGTP outer steps',
+               disable=not (config.progress and paths.is_main))
+    for step in bar:
+        start = time.perf_counter()
+        model.train()
+        record: Dict[str, Any] = {'step': step + 1}
+        record.update(spt_step(model, sampler, config, step, optimizer,
+                               paths))
+        bar.set_postfix(meta_test=f'{record["meta_test_loss"]:.4f}')
+        validate = ((step + 1) % config.val_every == 0
+                    or step + 1 == config.outer_steps)
+        if validate and paths.is_main:
+            rng = torch.get_rng_state()
+            val = evaluate(_validation_copy(model), val_set, k=config.val_k,
+                           batch_size=max(config.batch_size, 128),
+                           seed=config.seed, progress=False)
+            torch.set_rng_state(rng)
+            record['val_minADE'], record['val_minFDE'] = (val['minADE'],
+                                                          val['minFDE'])
+            best = history['best_val_minADE']
+            if best is None or val['minADE'] < best:
+                history['best_step'] = step + 1
+                history['best_val_minADE'] = val['minADE']
+                save_checkpoint(checkpoint(step), best_path)
+        record['seconds'] = time.perf_counter() - start
+        history['steps'].append(record)
+        if validate and config.progress and paths.is_main:
+            tqdm.write(json.dumps(record))
+        if paths.is_main:
+            ckpt = checkpoint(step)
+            ckpt.update(optimizer=optimizer.state_dict(),
+                        rng_state=torch.get_rng_state())
+            save_checkpoint(ckpt, last_path)
+    if paths.is_main:
+        with open(osp.join(out_dir, 'history.json'), 'w') as f:
+            json.dump(history, f, indent=1)
+    return history

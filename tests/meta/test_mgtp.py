@@ -1,0 +1,231 @@
+import pytest
+import torch
+
+from metatra_pyg.checkpoint import load_checkpoint
+from metatra_pyg.meta.mgtp import (LatentModel, MGTPConfig, PathGroup,
+                                   functional_loss, meta_gradient,
+                                   outer_optimizer, run_path, spt_step,
+                                   train_mgtp)
+from metatra_pyg.meta.tasks import DomainTaskSampler
+from metatra_pyg.models.lstm_cvae import LSTMCVAE
+from metatra_pyg.models.metatra import MetaTra
+
+SMALL = dict(paths=2, serial_steps=2, batch_size=4, threads=1,
+             progress=False, val_k=2)
+
+
+class SmoothNet(torch.nn.Module):
+    # A float64 MLP with a squared loss: smooth, no latents, no noise.
+    def __init__(self):
+        super().__init__()
+        self.config = {}
+        self.net = torch.nn.Sequential(torch.nn.Linear(16, 5),
+                                       torch.nn.Tanh(),
+                                       torch.nn.Linear(5, 6)).double()
+
+    def forward(self, x):
+        return self.net(x.double().flatten(1)).view(-1, 3, 2)
+
+    def loss(self, batch):
+        s = batch['pedestrian']
+        return ((self(s.x) - s.y.double())**2).mean()
+
+    def sample(self, batch, k, generator=None):
+        pred = self(batch['pedestrian'].x).float()
+        return {'pedestrian': pred.expand(k, -1, -1, -1)}
+
+
+def tiny_lstm(cls=LSTMCVAE):
+    return cls(['pedestrian'], obs_len=4, pred_len=3, hidden_channels=8,
+               latent_dim=3)
+
+
+def a_task(crowds, seed=0):
+    sampler = DomainTaskSampler(crowds[0], batch_size=3)
+    return sampler.sample(1, torch.Generator().manual_seed(seed))
+
+
+def test_second_order_gradient_matches_finite_differences(crowds):
+    torch.manual_seed(0)
+    model, task, lam = SmoothNet(), a_task(crowds), 0.5
+    params = {n: p.detach().clone().requires_grad_()
+              for n, p in model.named_parameters()}
+    names = list(params)
+    sizes = [params[n].numel() for n in names]
+    shapes = [params[n].shape for n in names]
+
+    def objective(flat):
+        theta = {n: t.view(s).requires_grad_() for n, t, s in
+                 zip(names, flat.split(sizes), shapes)}
+        loss_s = functional_loss(model, theta, SmoothNet.loss,
+                                 task.meta_train)
+        grads = torch.autograd.grad(loss_s, list(theta.values()))
+        adapted = {n: theta[n] - lam * g for n, g in zip(names, grads)}
+        loss_t = functional_loss(model, adapted, SmoothNet.loss,
+                                 task.meta_test)
+        return float((loss_s + loss_t).detach())
+
+    flat = torch.cat([p.detach().reshape(-1) for p in params.values()])
+    eps, numeric = 1e-6, torch.zeros_like(flat)
+    for i in range(flat.numel()):
+        step = torch.zeros_like(flat)
+        step[i] = eps
+        numeric[i] = (objective(flat + step) - objective(flat - step)) / (
+            2 * eps)
+
+    def flat_grad(first_order):
+        grads, _, _ = meta_gradient(model, params, task, lam, first_order)
+        return torch.cat([grads[n].reshape(-1) for n in names])
+
+    second = flat_grad(first_order=False)
+    assert torch.allclose(second, numeric, rtol=1e-5, atol=1e-8)
+    # The first-order variant misses a clearly measurable term.
+    assert (flat_grad(first_order=True) - numeric).abs().max() > 1e-3
+
+
+def test_plain_outer_step_is_the_papers_rule(crowds):
+    torch.manual_seed(0)
+    model = tiny_lstm()
+    config = MGTPConfig(outer_lr=0.3, **SMALL)
+    sampler = DomainTaskSampler(crowds[0], config.batch_size)
+    theta = {n: p.detach().clone() for n, p in model.named_parameters()}
+    ends = [run_path(model, theta, sampler, config, 5, c)[0]
+            for c in range(config.paths)]
+    losses = spt_step(model, sampler, config, 5,
+                      outer_optimizer(model, config))
+    for name, p in model.named_parameters():
+        mean = sum(end[name] for end in ends) / config.paths
+        expected = theta[name] + 0.3 * (mean - theta[name])
+        assert torch.allclose(p.detach(), expected, atol=1e-7)
+    assert set(losses) == {'meta_train_loss', 'meta_test_loss'}
+
+
+def test_adam_outer_step_moves_more_than_the_plain_rule(crowds):
+    sampler = DomainTaskSampler(crowds[0], 4)
+    moved = {}
+    for mode in ('plain', 'adam'):
+        torch.manual_seed(0)
+        model = tiny_lstm()
+        start = [p.detach().clone() for p in model.parameters()]
+        config = MGTPConfig(outer_optimizer=mode, **SMALL)
+        spt_step(model, sampler, config, 0, outer_optimizer(model, config))
+        moved[mode] = max(float((p.detach() - s).abs().max())
+                          for p, s in zip(model.parameters(), start))
+    assert moved['plain'] < 1e-4 < moved['adam'] <= 1.01e-3
+
+
+def test_metatra_plugs_in_with_metamix(crowds):
+    torch.manual_seed(0)
+    model = MetaTra(*crowds[0].schema.metadata(), obs_len=4, pred_len=3,
+                    hidden_channels=8, latent_dim=3, heads=2, num_layers=1)
+    assert isinstance(model, LatentModel)
+    params = dict(model.named_parameters())
+    grads, _, _ = meta_gradient(model, params, a_task(crowds), 0.0015,
+                                metamix='additive')
+    assert all(g.abs().sum() > 0 for g in grads.values())  # reaches all
+    start = [p.detach().clone() for p in model.parameters()]
+    config = MGTPConfig(outer_optimizer='adam', **SMALL)
+    losses = spt_step(model, DomainTaskSampler(crowds[0], 4), config, 0,
+                      outer_optimizer(model, config))
+    assert all(torch.isfinite(torch.tensor(v)) for v in losses.values())
+    assert any(not torch.equal(p, s)
+               for p, s in zip(model.parameters(), start))
+
+
+def test_metamix_needs_the_latent_hooks(crowds, tmp_path):
+    assert not isinstance(SmoothNet(), LatentModel)
+    with pytest.raises(TypeError, match='latent hooks'):
+        train_mgtp(SmoothNet(), crowds[0], crowds[1],
+                   MGTPConfig(outer_steps=1, **SMALL), str(tmp_path))
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match='outer_optimizer'):
+        MGTPConfig(outer_optimizer='sgd')
+    with pytest.raises(ValueError, match='metamix'):
+        MGTPConfig(metamix='mixup')
+    with pytest.raises(ValueError, match='paths'):
+        MGTPConfig(paths=0)
+
+
+class DomainGuard(LSTMCVAE):
+    # Fails as soon as a window of `forbidden` is trained on or scored.
+    forbidden = None
+    seen = {'loss': 0, 'sample': 0}
+
+    def check(self, batch, stage):
+        assert self.forbidden not in set(batch.domain), \
+            f'a {self.forbidden!r} window reached {stage}'
+        self.seen[stage] += 1
+
+    def posterior(self, batch):
+        self.check(batch, 'loss')
+        return super().posterior(batch)
+
+    def sample(self, batch, k=20, generator=None):
+        self.check(batch, 'sample')
+        return super().sample(batch, k, generator)
+
+
+def test_the_target_domain_never_reaches_training_or_selection(crowds,
+                                                               tmp_path):
+    train_set, val_set, test_set = crowds
+    DomainGuard.forbidden = test_set.domains[0]
+    DomainGuard.seen = {'loss': 0, 'sample': 0}
+    config = MGTPConfig(outer_steps=2, val_every=1, **SMALL)
+    train_mgtp(tiny_lstm(DomainGuard), train_set, val_set, config,
+               str(tmp_path / 'clean'))
+    assert DomainGuard.seen['loss'] > 0 and DomainGuard.seen['sample'] > 0
+    # The guard does fire when the target is used for selection.
+    with pytest.raises(AssertionError, match='reached sample'):
+        train_mgtp(tiny_lstm(DomainGuard), train_set, test_set, config,
+                   str(tmp_path / 'leaky'))
+
+
+class Killable(LSTMCVAE):
+    calls, fail_at = 0, None
+
+    def loss(self, batch):
+        self.calls += 1
+        if self.calls == self.fail_at:
+            raise KeyboardInterrupt  # a killed job
+        return super().loss(batch)
+
+
+def test_train_mgtp_selects_on_val_and_resumes_exactly(crowds, tmp_path):
+    train_set, val_set, _ = crowds
+    config = MGTPConfig(outer_steps=4, val_every=2, outer_optimizer='adam',
+                        metamix='off', **SMALL)
+    torch.manual_seed(3)
+    full = tiny_lstm(Killable)
+    history = train_mgtp(full, train_set, val_set, config,
+                         str(tmp_path / 'full'))
+    assert [r['step'] for r in history['steps']] == [1, 2, 3, 4]
+    assert ['val_minADE' in r for r in history['steps']] == [
+        False, True, False, True]
+    best = load_checkpoint(str(tmp_path / 'full' / 'best.pt'))
+    assert best['outer_step'] + 1 == history['best_step']
+
+    torch.manual_seed(3)  # the same initial weights as `full`
+    killed = tiny_lstm(Killable)
+    calls_per_step = 2 * config.paths * config.serial_steps
+    killed.fail_at = 2 * calls_per_step + 3  # inside outer step 3
+    with pytest.raises(KeyboardInterrupt):
+        train_mgtp(killed, train_set, val_set, config,
+                   str(tmp_path / 'resumed'))
+    resumed = tiny_lstm(Killable)  # a new process starts from new weights
+    history2 = train_mgtp(resumed, train_set, val_set, config,
+                          str(tmp_path / 'resumed'))
+    for a, b in zip(full.state_dict().values(),
+                    resumed.state_dict().values()):
+        assert torch.equal(a, b)
+    assert history2['best_step'] == history['best_step']
+    assert len(history2['steps']) == 4
+
+    with pytest.raises(ValueError, match='another MGTP config'):
+        train_mgtp(tiny_lstm(), train_set, val_set,
+                   MGTPConfig(outer_steps=5, **SMALL),
+                   str(tmp_path / 'resumed'))
+    with pytest.raises(ValueError, match='does not run'):
+        train_mgtp(tiny_lstm(), train_set, val_set, config,
+                   str(tmp_path / 'other'), paths=PathGroup(3))

@@ -14,7 +14,6 @@ any epoch and resumed ends with the same weights as an uninterrupted run.
 """
 import json
 import os
-import os.path as osp
 import random
 import time
 from dataclasses import asdict, dataclass
@@ -25,8 +24,7 @@ import torch
 from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
-from metatra_pyg.checkpoint import (load_checkpoint, model_entry,
-                                    save_checkpoint)
+from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.evaluation import evaluate
 
 
@@ -69,6 +67,19 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def validate(model: torch.nn.Module, val_set, k: int, batch_size: int,
+             seed: int) -> Dict:
+    r"""Source-validation figures of :obj:`model` (:func:`evaluate` with a
+    seeded generator), leaving the global RNG state as it was so that
+    validating does not change the rest of training."""
+    rng = torch.get_rng_state()
+    try:
+        return evaluate(model, val_set, k=k, batch_size=batch_size,
+                        seed=seed, progress=False)
+    finally:
+        torch.set_rng_state(rng)
+
+
 def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
           out_dir: str, extra: Optional[Dict] = None) -> Dict:
     r"""Trains :obj:`model` (in place), resuming from :obj:`out_dir`.
@@ -90,36 +101,16 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
     """
     torch.set_num_threads(config.threads)
     os.makedirs(out_dir, exist_ok=True)
-    last_path, best_path = osp.join(out_dir, 'last.pt'), osp.join(
-        out_dir, 'best.pt')
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     scheduler = (torch.optim.lr_scheduler.StepLR(
         optimizer, config.lr_step, config.lr_gamma)
                  if config.lr_step > 0 else None)
-    history = {'epochs': [], 'best_epoch': None, 'best_val_minADE': None}
-    start_epoch = 0
-    if osp.isfile(last_path):
-        ckpt = load_checkpoint(last_path)
-        if ckpt['train_config'] != asdict(config):
-            raise ValueError(f'{last_path} was written with another '
-                             f'training config; use a new --out folder')
-        model.load_state_dict(ckpt['state_dict'])
-        optimizer.load_state_dict(ckpt['optimizer'])
-        if scheduler is not None:
-            scheduler.load_state_dict(ckpt['scheduler'])
-        torch.set_rng_state(ckpt['rng_state'])
-        history = json.loads(ckpt['history'])
-        start_epoch = ckpt['epoch'] + 1
-    else:
+    run = ResumableRun(out_dir, model, optimizer, 'train_config',
+                       asdict(config), 'epoch', 'epoch', extra, scheduler)
+    start_epoch = run.resume()
+    if start_epoch == 0:
         seed_everything(config.seed)
-
-    def checkpoint(epoch: int) -> Dict:
-        return {'model': model_entry(model),
-                'state_dict': model.state_dict(),
-                'train_config': asdict(config), 'epoch': epoch,
-                'extra': dict(extra or {}),
-                'history': json.dumps(history)}
 
     for epoch in range(start_epoch, config.epochs):
         start = time.perf_counter()
@@ -148,29 +139,12 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
         if scheduler is not None:
             scheduler.step()
         record = {'epoch': epoch + 1, 'train_loss': total / max(count, 1)}
+        val = None
         if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
-            rng = torch.get_rng_state()
-            val = evaluate(model, val_set, k=config.val_k,
-                           batch_size=max(config.batch_size, 128),
-                           seed=config.seed, progress=False)
-            torch.set_rng_state(rng)
-            record['val_minADE'], record['val_minFDE'] = (val['minADE'],
-                                                          val['minFDE'])
-            best = history['best_val_minADE']
-            if best is None or val['minADE'] < best:
-                history['best_epoch'] = epoch + 1
-                history['best_val_minADE'] = val['minADE']
-                save_checkpoint(checkpoint(epoch), best_path)
+            val = validate(model, val_set, config.val_k,
+                           max(config.batch_size, 128), config.seed)
         record['seconds'] = time.perf_counter() - start
-        history['epochs'].append(record)
+        run.record(epoch, record, val)
         if config.progress:
             tqdm.write(json.dumps(record))
-        ckpt = checkpoint(epoch)
-        ckpt.update(optimizer=optimizer.state_dict(),
-                    rng_state=torch.get_rng_state())
-        if scheduler is not None:
-            ckpt['scheduler'] = scheduler.state_dict()
-        save_checkpoint(ckpt, last_path)
-    with open(osp.join(out_dir, 'history.json'), 'w') as f:
-        json.dump(history, f, indent=1)
-    return history
+    return run.finish()

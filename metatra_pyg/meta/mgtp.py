@@ -57,7 +57,6 @@ run in any order or in separate processes
 """
 import json
 import os
-import os.path as osp
 import time
 from dataclasses import asdict, dataclass
 from typing import (Any, Callable, Dict, Optional, Protocol, Tuple,
@@ -69,13 +68,11 @@ from torch.func import functional_call
 from torch_geometric.data import HeteroData
 from tqdm import tqdm
 
-from metatra_pyg.checkpoint import (load_checkpoint, model_entry,
-                                    save_checkpoint)
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
 from metatra_pyg.meta.tasks import DomainTaskSampler, MetaTask, task_seed
 from metatra_pyg.nn.cvae import LatentStats
-from metatra_pyg.train import seed_everything
+from metatra_pyg.train import seed_everything, validate
 
 OUTER_OPTIMIZERS = ('plain', 'adam')
 
@@ -471,32 +468,14 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
     torch.set_num_threads(config.threads)
     sampler = DomainTaskSampler(train_set, config.batch_size)
     optimizer = outer_optimizer(model, config)
-    last_path = osp.join(out_dir, 'last.pt')
-    best_path = osp.join(out_dir, 'best.pt')
-    history: Dict[str, Any] = {'steps': [], 'best_step': None,
-                               'best_val_minADE': None}
-    start_step = 0
-    if osp.isfile(last_path):
-        ckpt = load_checkpoint(last_path)
-        if ckpt.get('mgtp_config') != asdict(config):
-            raise ValueError(f'{last_path} was written with another MGTP '
-                             f'config; use a new out_dir')
-        model.load_state_dict(ckpt['state_dict'])
-        optimizer.load_state_dict(ckpt['optimizer'])
-        torch.set_rng_state(ckpt['rng_state'])
-        history = json.loads(ckpt['history'])
-        start_step = ckpt['outer_step'] + 1
-    else:
-        seed_everything(config.seed)
     if paths.is_main:
         os.makedirs(out_dir, exist_ok=True)
-
-    def checkpoint(step: int) -> Dict:
-        return {'model': model_entry(model),
-                'state_dict': {k: v.cpu()
-                               for k, v in model.state_dict().items()},
-                'mgtp_config': asdict(config), 'outer_step': step,
-                'extra': dict(extra or {}), 'history': json.dumps(history)}
+    run = ResumableRun(out_dir, model, optimizer, 'mgtp_config',
+                       asdict(config), 'outer_step', 'step', extra,
+                       is_main=paths.is_main)
+    start_step = run.resume()
+    if start_step == 0:
+        seed_everything(config.seed)
 
     bar = tqdm(range(start_step, config.outer_steps), initial=start_step,
                total=config.outer_steps, desc='MGTP outer steps',
@@ -508,31 +487,13 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         record.update(spt_step(model, sampler, config, step, optimizer,
                                paths))
         bar.set_postfix(meta_test=f'{record["meta_test_loss"]:.4f}')
-        validate = ((step + 1) % config.val_every == 0
-                    or step + 1 == config.outer_steps)
-        if validate and paths.is_main:
-            rng = torch.get_rng_state()
-            val = evaluate(_validation_copy(model), val_set, k=config.val_k,
-                           batch_size=max(config.batch_size, 128),
-                           seed=config.seed, progress=False)
-            torch.set_rng_state(rng)
-            record['val_minADE'], record['val_minFDE'] = (val['minADE'],
-                                                          val['minFDE'])
-            best = history['best_val_minADE']
-            if best is None or val['minADE'] < best:
-                history['best_step'] = step + 1
-                history['best_val_minADE'] = val['minADE']
-                save_checkpoint(checkpoint(step), best_path)
+        val = None
+        if paths.is_main and ((step + 1) % config.val_every == 0
+                              or step + 1 == config.outer_steps):
+            val = validate(_validation_copy(model), val_set, config.val_k,
+                           max(config.batch_size, 128), config.seed)
         record['seconds'] = time.perf_counter() - start
-        history['steps'].append(record)
-        if validate and config.progress and paths.is_main:
+        run.record(step, record, val)
+        if val is not None and config.progress:
             tqdm.write(json.dumps(record))
-        if paths.is_main:
-            ckpt = checkpoint(step)
-            ckpt.update(optimizer=optimizer.state_dict(),
-                        rng_state=torch.get_rng_state())
-            save_checkpoint(ckpt, last_path)
-    if paths.is_main:
-        with open(osp.join(out_dir, 'history.json'), 'w') as f:
-            json.dump(history, f, indent=1)
-    return history
+    return run.finish()

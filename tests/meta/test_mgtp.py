@@ -222,7 +222,7 @@ def test_train_mgtp_selects_on_val_and_resumes_exactly(crowds, tmp_path):
     assert history2['best_step'] == history['best_step']
     assert len(history2['steps']) == 4
 
-    with pytest.raises(ValueError, match='another MGTP config'):
+    with pytest.raises(ValueError, match='another training config'):
         train_mgtp(tiny_lstm(), train_set, val_set,
                    MGTPConfig(outer_steps=5, **SMALL),
                    str(tmp_path / 'resumed'))

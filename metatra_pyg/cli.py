@@ -126,13 +126,19 @@ def cmd_train(args) -> None:
     config = load_config(args.config)
     if args.epochs is not None:
         config['train']['epochs'] = args.epochs
-    (fold, ) = _folds(args) if args.fold != 'all' else (None, )
-    if fold is None:
+    mgtp = {'first_order': args.first_order, 'paths': args.C,
+            'serial_steps': args.J, 'outer_steps': args.outer_steps,
+            'metamix': args.metamix}
+    config['mgtp'].update({k: v for k, v in mgtp.items() if v is not None})
+    if args.fold == 'all':
         raise SystemExit('error: train needs one --fold')
+    (fold, ) = _folds(args)
     history = train_fold(args.dataset, _root(args), fold, args.out, config,
-                         seed=args.seed, threads=args.threads,
+                         method=args.method, seed=args.seed,
+                         threads=args.threads,
                          options=_dataset_options(args))
-    print(f'best epoch {history["best_epoch"]}: source-val minADE '
+    step = 'epoch' if args.method == 'erm' else 'step'
+    print(f'best {step} {history["best_" + step]}: source-val minADE '
           f'{history["best_val_minADE"]:.3f}; checkpoint '
           f'{osp.join(args.out, "best.pt")}', file=sys.stderr)
 
@@ -142,6 +148,54 @@ def cmd_demo(args) -> None:
     torch.set_num_threads(args.threads)
     run_demo(args.out, target=args.target, epochs=args.epochs,
              seed=args.seed, data_root=args.data_root)
+
+
+def cmd_predict(args) -> None:
+    from metatra_pyg.predict import predict_tracks, write_prediction_csv
+    torch.set_num_threads(args.threads)
+    result = predict_tracks(args.checkpoint, args.input, k=args.k,
+                            all_windows=args.all_windows, seed=args.seed)
+    write_prediction_csv(result, args.output)
+    print(f'wrote {args.output}: {len(result.scenes)} window(s), '
+          f'{result.prediction.num_agents} agent prediction(s), K={args.k}',
+          file=sys.stderr)
+
+
+def cmd_plot(args) -> None:
+    from metatra_pyg.predict import plot_predictions
+    torch.set_num_threads(args.threads)
+    if (args.baseline is None) == (args.checkpoint is None):
+        raise SystemExit('error: give exactly one of --baseline, '
+                         '--checkpoint')
+    options = _dataset_options(args)
+    if args.checkpoint:
+        from metatra_pyg.checkpoint import load_checkpoint, load_model
+        model = load_model(args.checkpoint)
+        extra = load_checkpoint(args.checkpoint).get('extra', {})
+        if extra.get('dataset') == args.dataset:
+            options = {**extra.get('options', {}), **options}
+    else:
+        pred_len = args.pred_len or registry.default_option(args.dataset,
+                                                            'pred_len')
+        model = _baseline(args.baseline, pred_len, args.sigma)
+    (fold, ) = _folds(args) if args.fold != 'all' else (None, )
+    if fold is None:
+        raise SystemExit('error: plot needs one --fold')
+    test = registry.dataset_class(args.dataset).leave_one_domain_out(
+        fold, _root(args), **options)[2]
+    if args.index is not None:
+        if not 0 <= args.index < len(test):
+            raise SystemExit(f'error: --index {args.index} is outside the '
+                             f'{len(test)} test scenes of {fold}')
+        indices = [args.index]
+    else:
+        indices = torch.linspace(0, len(test) - 1, min(args.num, len(test))
+                                 ).round().long().unique().tolist()
+    paths = plot_predictions(model, [test[i] for i in indices],
+                             [f'{fold}_{i:05d}' for i in indices], args.out,
+                             k=args.k, seed=args.seed)
+    for path in paths:
+        print(f'wrote {path}', file=sys.stderr)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,7 +241,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='run folder')
     p.add_argument('--config', help='JSON run config (see '
                    'metatra_pyg.experiment.DEFAULT_CONFIG)')
-    p.add_argument('--epochs', type=int, help='override train.epochs')
+    p.add_argument('--method', default='erm', choices=['erm', 'mgtp'],
+                   help='plain training on the union of the source domains, '
+                   'or MGTP meta-learning')
+    p.add_argument('--epochs', type=int, help='override train.epochs (erm)')
+    p.add_argument('--outer-steps', type=int,
+                   help='override mgtp.outer_steps (mgtp)')
+    p.add_argument('--first-order', action='store_true', default=None,
+                   help='drop the second-order term (mgtp)')
+    p.add_argument('--C', type=int, help='parallel paths (mgtp)')
+    p.add_argument('--J', type=int, help='serial updates per path (mgtp)')
+    p.add_argument('--metamix', choices=['paper', 'convex', 'off'],
+                   help='latent mixup of the meta-test batch (mgtp)')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=torch.get_num_threads())
     p.set_defaults(func=cmd_train)
@@ -197,12 +262,45 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', default='reports/demo')
     p.add_argument('--target', default='erratic',
                    help='the synthetic domain held out as unseen')
-    p.add_argument('--epochs', type=int, default=3)
+    p.add_argument('--epochs', type=int, default=6)
     p.add_argument('--data-root', default='datasets/synthetic',
                    help='cache of the generated scenes')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=torch.get_num_threads())
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser('predict', help='K futures of the agents of a tracks '
+                       'CSV (frame,agent,x,y[,class]) with a trained model')
+    p.add_argument('--checkpoint', required=True,
+                   help='a trained model (best.pt)')
+    p.add_argument('--input', required=True, help='tracks CSV with header')
+    p.add_argument('--output', required=True,
+                   help='CSV of window_start,agent,sample,step,frame,x,y')
+    p.add_argument('--k', type=int, default=20, help='samples per agent')
+    p.add_argument('--all-windows', action='store_true',
+                   help='predict from every window, not only the last '
+                   'obs_len frames')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    p.set_defaults(func=cmd_predict)
+
+    p = sub.add_parser('plot', help='PNGs of test scenes of a fold: past, K '
+                       'predictions and ground truth')
+    _add_dataset_args(p)
+    p.add_argument('--fold', required=True, help='the held-out domain')
+    p.add_argument('--checkpoint', help='a trained model (best.pt)')
+    p.add_argument('--baseline', choices=['cv', 'cvm-s'])
+    p.add_argument('--sigma', type=float, default=25.0,
+                   help='CVM-S heading noise in degrees')
+    which = p.add_mutually_exclusive_group()
+    which.add_argument('--index', type=int, help='plot this test scene')
+    which.add_argument('--num', type=int, default=4,
+                       help='plot this many evenly spaced test scenes')
+    p.add_argument('--k', type=int, default=20, help='samples per agent')
+    p.add_argument('--out', required=True, help='folder of the PNGs')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    p.set_defaults(func=cmd_plot)
     return parser
 
 

@@ -1,41 +1,63 @@
 r"""One training run on a leave-one-domain-out fold: the glue shared by the
-``metatra-pyg train`` command and the benchmarks.
+``metatra-pyg train`` command, the multi-process MGTP entry point and the
+benchmarks.
 
-A run config is a JSON-able dict with ``model`` (keyword arguments of
-:class:`~metatra_pyg.models.MetaTra` other than the types and lengths, which
-come from the data), ``train`` (fields of
-:class:`~metatra_pyg.train.TrainConfig`) and ``augment`` (random rotation
-of training scenes, on by default).
+A run config is a JSON-able dict with the sections
+
+* ``backbone``: :obj:`"MetaTra"` (Dual-TT + CVAE) or :obj:`"LSTMCVAE"`;
+* ``model``: keyword arguments of the backbone other than the types and
+  lengths, which come from the data;
+* ``train``: fields of :class:`~metatra_pyg.train.TrainConfig` (ERM);
+* ``mgtp``: fields of :class:`~metatra_pyg.meta.MGTPConfig` (meta-learning);
+* ``augment``: ``rotate`` (random rotation of training scenes, on by
+  default).
+
+The method (``erm`` or ``mgtp``) picks which of ``train`` / ``mgtp`` is used.
 """
 import copy
 import json
 from typing import Dict, Optional
 
+import torch
+
 from metatra_pyg.data.transforms import RandomRotation
 from metatra_pyg.datasets import registry
+from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
+from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.models.metatra import MetaTra
 from metatra_pyg.train import TrainConfig, seed_everything, train
 
+METHODS = ('erm', 'mgtp')
+
 DEFAULT_CONFIG: Dict = {
+    'backbone': 'MetaTra',
     'model': {'hidden_channels': 64, 'latent_dim': 16, 'heads': 4,
               'num_layers': 1, 'dropout': 0.0, 'zeta': 1.0, 'eta': 1.0,
               'variety_k': 0, 'scale': 1.0},
     'train': {'epochs': 30, 'batch_size': 32, 'lr': 1e-3, 'lr_step': 10,
               'lr_gamma': 0.5},
+    'mgtp': {'outer_optimizer': 'adam'},
     'augment': {'rotate': True},
 }
 
 
 def merge_config(override: Optional[Dict] = None) -> Dict:
     r""":obj:`DEFAULT_CONFIG` updated section by section with
-    :obj:`override` (unknown sections or keys raise :obj:`KeyError`)."""
+    :obj:`override`. A different ``backbone`` replaces the ``model``
+    section instead of updating it; unknown sections or keys raise."""
     config = copy.deepcopy(DEFAULT_CONFIG)
-    for section, values in (override or {}).items():
+    override = copy.deepcopy(override or {})
+    backbone = override.pop('backbone', config['backbone'])
+    if backbone != config['backbone']:
+        config['model'] = {}
+    config['backbone'] = backbone
+    for section, values in override.items():
         if section not in config:
             raise KeyError(f'unknown config section {section!r}; expected '
                            f'{sorted(config)}')
         config[section].update(values)
     TrainConfig(**config['train'])  # validates the keys
+    MGTPConfig(**config['mgtp'])
     return config
 
 
@@ -48,24 +70,66 @@ def load_config(path: Optional[str]) -> Dict:
         return merge_config(json.load(f))
 
 
+def build_model(config: Dict, dataset) -> torch.nn.Module:
+    r"""The backbone of :obj:`config` for the scenes of :obj:`dataset`."""
+    lengths = dict(obs_len=dataset.obs_len, pred_len=dataset.pred_len)
+    if config['backbone'] == 'MetaTra':
+        return MetaTra(*dataset.schema.metadata(), **lengths,
+                       **config['model'])
+    if config['backbone'] == 'LSTMCVAE':
+        return LSTMCVAE(dataset.schema.node_types, **lengths,
+                        **config['model'])
+    raise ValueError(f'unknown backbone {config["backbone"]!r}; expected '
+                     f'"MetaTra" or "LSTMCVAE"')
+
+
 def train_fold(dataset: str, root: str, fold: str, out_dir: str,
-               config: Dict, seed: int = 0, threads: int = 2,
-               options: Optional[Dict] = None, progress: bool = True
-               ) -> Dict:
-    r"""Trains MetaTra on the source domains of :obj:`fold` (selecting on
-    their validation split) and returns the training history. Resumes when
-    :obj:`out_dir` holds a checkpoint of the same run."""
+               config: Dict, method: str = 'erm', seed: int = 0,
+               threads: int = 2, options: Optional[Dict] = None,
+               progress: bool = True, device: str = 'cpu',
+               paths=None) -> Dict:
+    r"""Trains the configured backbone on the source domains of
+    :obj:`fold` with ERM or MGTP (selecting on the source validation split)
+    and returns the training history. Resumes when :obj:`out_dir` holds a
+    checkpoint of the same run.
+
+    Args:
+        dataset (str): A name of :mod:`metatra_pyg.datasets.registry`.
+        root (str): The dataset root.
+        fold (str): The held-out target domain (never read here).
+        out_dir (str): The run folder.
+        config (Dict): A run config (:func:`merge_config`).
+        method (str): :obj:`"erm"` or :obj:`"mgtp"`.
+        seed (int): Seed of initialisation, shuffling/tasks and sampling.
+        threads (int): torch CPU threads.
+        options (Dict, optional): Dataset constructor options.
+        progress (bool): Show progress bars.
+        device (str): Where MGTP runs (ERM runs on the CPU).
+        paths (optional): The MGTP paths of this process (a
+            :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
+            multi-process run).
+    """
+    if method not in METHODS:
+        raise ValueError(f'method must be one of {METHODS} (got {method!r})')
     options = dict(options or {})
     cls = registry.dataset_class(dataset)
-    transform = RandomRotation() if config['augment'].get('rotate') else None
     train_set, val_set, _ = cls.leave_one_domain_out(fold, root, **options)
-    if transform is not None:
-        train_set.transform = transform
+    if config['augment'].get('rotate'):
+        train_set.transform = RandomRotation()
     seed_everything(seed)
-    model = MetaTra(*train_set.schema.metadata(), obs_len=train_set.obs_len,
-                    pred_len=train_set.pred_len, **config['model'])
-    train_config = TrainConfig(**{**config['train'], 'seed': seed,
-                                  'threads': threads, 'progress': progress})
-    return train(model, train_set, val_set, train_config, out_dir, extra={
-        'dataset': dataset, 'fold': fold, 'options': options,
-        'config': json.dumps(config), 'source_domains': train_set.domains})
+    model = build_model(config, train_set).to(device)
+    extra = {'dataset': dataset, 'fold': fold, 'options': options,
+             'method': method, 'config': json.dumps(config),
+             'source_domains': train_set.domains}
+    if method == 'erm':
+        train_config = TrainConfig(**{**config['train'], 'seed': seed,
+                                      'threads': threads,
+                                      'progress': progress})
+        return train(model, train_set, val_set, train_config, out_dir, extra)
+    mgtp_config = MGTPConfig(**{**config['mgtp'], 'seed': seed,
+                                'threads': threads, 'progress': progress})
+    if paths is not None:
+        from metatra_pyg.meta.distributed import broadcast_parameters
+        broadcast_parameters(model)
+    return train_mgtp(model, train_set, val_set, mgtp_config, out_dir,
+                      extra, paths)

@@ -17,15 +17,14 @@ Backends: gloo on CPU, NCCL on GPUs (one GPU per process,
         --dataset eth_ucy --root /data/eth_ucy --fold eth --out runs/mgtp-eth \
         --config mgtp.json
 
-where :obj:`mgtp.json` may hold :obj:`{"model": {...MetaTra arguments...},
-"mgtp": {...MGTPConfig fields...}}`, and :obj:`"model_class": "LSTMCVAE"`
-for the LSTM-CVAE backbone. :obj:`--nproc_per_node` must not exceed
-:obj:`C`; with fewer processes each runs several paths. On CPU the same
-command runs :obj:`W` gloo processes (set :obj:`"threads"` so that
-:obj:`W * threads` fits the cores).
+where :obj:`mgtp.json` is a run config of :mod:`metatra_pyg.experiment`
+(e.g. :obj:`{"model": {...}, "mgtp": {...MGTPConfig fields...}}`, and
+:obj:`"backbone": "LSTMCVAE"` for the LSTM-CVAE backbone).
+:obj:`--nproc_per_node` must not exceed :obj:`C`; with fewer processes each
+runs several paths. On CPU the same command runs :obj:`W` gloo processes
+(set :obj:`OMP_NUM_THREADS` so that :obj:`W` times it fits the cores).
 """
 import argparse
-import json
 import os
 from typing import Dict, List, Optional
 
@@ -33,11 +32,8 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-from metatra_pyg.datasets import registry
-from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup, train_mgtp
-from metatra_pyg.models.lstm_cvae import LSTMCVAE
-from metatra_pyg.models.metatra import MetaTra
-from metatra_pyg.train import seed_everything
+from metatra_pyg.experiment import load_config, train_fold
+from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup
 
 
 class DistributedPaths(PathGroup):
@@ -117,38 +113,18 @@ def main(argv: Optional[List[str]] = None) -> None:
     parser.add_argument('--fold', required=True,
                         help='the held-out target domain')
     parser.add_argument('--out', required=True)
-    parser.add_argument('--config', help='JSON file with "model", "mgtp" '
-                        'and optionally "model_class"')
+    parser.add_argument('--config', help='JSON run config (see '
+                        'metatra_pyg.experiment)')
+    parser.add_argument('--seed', type=int, default=0)
     args = parser.parse_args(argv)
-    config: Dict = {}
-    if args.config:
-        with open(args.config) as f:
-            config = json.load(f)
-    mgtp_config = MGTPConfig(**config.get('mgtp', {}))
+    config = load_config(args.config)
     device = init_distributed()
     try:
-        cls = registry.dataset_class(args.dataset)
-        train_set, val_set, _ = cls.leave_one_domain_out(args.fold,
-                                                         args.root)
-        seed_everything(mgtp_config.seed)
-        lengths = dict(obs_len=train_set.obs_len,
-                       pred_len=train_set.pred_len)
-        model_class = config.get('model_class', 'MetaTra')
-        if model_class == 'MetaTra':
-            model = MetaTra(*train_set.schema.metadata(), **lengths,
-                            **config.get('model', {}))
-        elif model_class == 'LSTMCVAE':
-            model = LSTMCVAE(train_set.schema.node_types, **lengths,
-                             **config.get('model', {}))
-        else:
-            raise ValueError(f'unknown model_class {model_class!r}; '
-                             f'expected "MetaTra" or "LSTMCVAE"')
-        model.to(device)
-        broadcast_parameters(model)
-        train_mgtp(model, train_set, val_set, mgtp_config, args.out,
-                   extra={'dataset': args.dataset, 'fold': args.fold,
-                          'source_domains': train_set.domains},
-                   paths=DistributedPaths(mgtp_config.paths))
+        train_fold(args.dataset, args.root, args.fold, args.out, config,
+                   method='mgtp', seed=args.seed,
+                   threads=torch.get_num_threads(), device=str(device),
+                   paths=DistributedPaths(config['mgtp'].get(
+                       'paths', MGTPConfig.paths)))
     finally:
         dist.destroy_process_group()
 

@@ -11,7 +11,7 @@ phase of a serial step,
 3. one coefficient :math:`\rho \sim Beta(1, 1)` is drawn per batch and one
    :math:`Z^{add} \sim \mathcal{N}(\mu^S, \sigma^{S\,2})` per meta-test
    agent, and mixed (:func:`mix_latents`) as the paper writes it,
-   :math:`Z^{mix} = Z^T + (1 - \rho) Z^{add}` (mode :obj:`"additive"`), or
+   :math:`Z^{mix} = Z^T + (1 - \rho) Z^{add}` (mode :obj:`"paper"`), or
    as the convex mixup :math:`\rho Z^T + (1 - \rho) Z^{add}` (mode
    :obj:`"convex"`),
 4. both :math:`Z^T` and :math:`Z^{mix}` are decoded (:obj:`2 N_T`
@@ -33,7 +33,7 @@ from torch_geometric.data import HeteroData
 from metatra_pyg.nn.cvae import LatentStats, reparameterize
 
 #: The mixing rules of :func:`mix_latents` (:obj:`"off"`: no MetaMix).
-MIX_MODES = ('additive', 'convex', 'off')
+MIX_MODES = ('paper', 'convex', 'off')
 
 
 def pooled_posterior(stats: LatentStats) -> Tuple[Tensor, Tensor]:
@@ -69,7 +69,7 @@ def pooled_posterior(stats: LatentStats) -> Tuple[Tensor, Tensor]:
 
 
 def mix_latents(z_test: Tensor, source_mu: Tensor, source_logvar: Tensor,
-                mode: str = 'additive',
+                mode: str = 'paper',
                 generator: Optional[torch.Generator] = None) -> Tensor:
     r"""Mixes meta-test latents with draws from the meta-train statistics.
 
@@ -77,10 +77,10 @@ def mix_latents(z_test: Tensor, source_mu: Tensor, source_logvar: Tensor,
         z_test (Tensor): :math:`Z^T`, shape :obj:`[K, N, d]`.
         source_mu (Tensor): :math:`\mu^S`, shape :obj:`[d]`.
         source_logvar (Tensor): :math:`\log\sigma^{S\,2}`, shape :obj:`[d]`.
-        mode (str, optional): :obj:`"additive"` (:math:`Z^T + (1 - \rho)
+        mode (str, optional): :obj:`"paper"` (:math:`Z^T + (1 - \rho)
             Z^{add}`, the paper's formula) or :obj:`"convex"`
             (:math:`\rho Z^T + (1 - \rho) Z^{add}`).
-            (default: :obj:`"additive"`)
+            (default: :obj:`"paper"`)
         generator (torch.Generator, optional): Source of :math:`\rho` and
             :math:`Z^{add}` (the global RNG if :obj:`None`).
             (default: :obj:`None`)
@@ -88,9 +88,9 @@ def mix_latents(z_test: Tensor, source_mu: Tensor, source_logvar: Tensor,
     Returns:
         Tensor: :math:`Z^{mix}`, shape :obj:`[K, N, d]`.
     """
-    if mode not in ('additive', 'convex'):
+    if mode not in ('paper', 'convex'):
         raise ValueError(f'unknown MetaMix mode {mode!r}; expected '
-                         f'"additive" or "convex"')
+                         f'"paper" or "convex"')
     if z_test.dim() != 3 or source_mu.shape != z_test.shape[-1:]:
         raise ValueError(f'z_test must have shape [K, N, d] and source_mu '
                          f'[d] (got {list(z_test.shape)} and '
@@ -102,13 +102,13 @@ def mix_latents(z_test: Tensor, source_mu: Tensor, source_logvar: Tensor,
     z_add = reparameterize(source_mu.expand(num_agents, -1),
                            source_logvar.expand(num_agents, -1), num_samples,
                            generator)
-    if mode == 'additive':
+    if mode == 'paper':
         return z_test + (1 - rho) * z_add
     return rho * z_test + (1 - rho) * z_add
 
 
 def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
-                 source_logvar: Tensor, mode: str = 'additive') -> Tensor:
+                 source_logvar: Tensor, mode: str = 'paper') -> Tensor:
     r"""The meta-test loss of :obj:`batch` with MetaMix.
 
     Decodes :obj:`torch.cat([Z^T, Z^mix])` in one call; the model's
@@ -123,7 +123,7 @@ def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
         source_mu (Tensor): :math:`\mu^S`, shape :obj:`[d]`.
         source_logvar (Tensor): :math:`\log\sigma^{S\,2}`, shape :obj:`[d]`.
         mode (str, optional): See :func:`mix_latents`.
-            (default: :obj:`"additive"`)
+            (default: :obj:`"paper"`)
 
     Returns:
         Tensor: A scalar.

@@ -150,7 +150,7 @@ class MGTPConfig:
             module docstring).
         first_order (bool): Drop the second-order term of the meta-test
             gradient.
-        metamix (str): :obj:`"additive"` (the paper's formula),
+        metamix (str): :obj:`"paper"` (the paper's formula),
             :obj:`"convex"` or :obj:`"off"`; see
             :mod:`metatra_pyg.meta.metamix`.
         grad_clip (float): Max norm of each serial update's gradient
@@ -169,7 +169,7 @@ class MGTPConfig:
     outer_lr: float = 0.001
     outer_optimizer: str = 'plain'
     first_order: bool = False
-    metamix: str = 'additive'
+    metamix: str = 'paper'
     grad_clip: float = 0.0
     val_every: int = 50
     val_k: int = 20

@@ -34,12 +34,12 @@ def test_pooled_posterior_needs_a_posterior():
         pooled_posterior(prior_only)
 
 
-def test_additive_mix_has_the_moments_of_the_paper_formula():
+def test_paper_mix_has_the_moments_of_the_paper_formula():
     # Z^T = 0: Z^mix = (1 - rho) Z^add with rho ~ U(0, 1) per call and
     # Z^add ~ N(mu, sigma^2): E = mu / 2, E[Z^2] = (sigma^2 + mu^2) / 3.
     generator = torch.Generator().manual_seed(0)
     z_test = torch.zeros(200, 3, 2)
-    draws = torch.cat([mix_latents(z_test, MU, LOGVAR, 'additive',
+    draws = torch.cat([mix_latents(z_test, MU, LOGVAR, 'paper',
                                    generator).view(-1, 2)
                        for _ in range(1500)])
     assert draws.shape == (1500 * 600, 2)
@@ -50,12 +50,12 @@ def test_additive_mix_has_the_moments_of_the_paper_formula():
 
 def test_z_add_follows_the_source_statistics():
     # Both modes make the same draws under the same seed; with Z^T = 1,
-    # additive - convex = 1 - rho, which recovers Z^add of every draw.
+    # paper - convex = 1 - rho, which recovers Z^add of every draw.
     draws = []
     for seed in range(100):
         a, c = (mix_latents(torch.ones(100, 10, 2), MU, LOGVAR, mode,
                             torch.Generator().manual_seed(seed))
-                for mode in ('additive', 'convex'))
+                for mode in ('paper', 'convex'))
         draws.append(((a - 1) / (a - c)).view(-1, 2))
     z_add = torch.cat(draws)
     assert torch.allclose(z_add.mean(0), MU, atol=0.01)

@@ -121,7 +121,7 @@ def test_metatra_plugs_in_with_metamix(crowds):
     assert isinstance(model, LatentModel)
     params = dict(model.named_parameters())
     grads, _, _ = meta_gradient(model, params, a_task(crowds), 0.0015,
-                                metamix='additive')
+                                metamix='paper')
     assert all(g.abs().sum() > 0 for g in grads.values())  # reaches all
     start = [p.detach().clone() for p in model.parameters()]
     config = MGTPConfig(outer_optimizer='adam', **SMALL)

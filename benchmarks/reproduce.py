@@ -1,0 +1,71 @@
+r"""Re-evaluates the committed checkpoints and checks the committed numbers.
+
+For every ``benchmarks/results/eth_ucy_<name>.json`` (or those named on the
+command line) it loads ``benchmarks/checkpoints/eth_ucy_<name>/<fold>_s<seed>.pt``,
+scores it on the held-out scene with the protocol stored in the JSON, prints
+each figure next to the committed one, and exits with status 1 if any
+differs by more than ``--tolerance`` (meters).
+
+    METATRA_DATA=../shared/data python benchmarks/reproduce.py
+"""
+import argparse
+import glob
+import json
+import os
+import os.path as osp
+import sys
+
+import torch
+
+from metatra_pyg.checkpoint import load_model
+from metatra_pyg.datasets.eth_ucy import ETHUCY
+from metatra_pyg.evaluation import evaluate
+
+HERE = osp.dirname(osp.abspath(__file__))
+
+
+def reproduce(path: str, root: str, tolerance: float) -> bool:
+    with open(path) as f:
+        summary = json.load(f)
+    name = osp.splitext(osp.basename(path))[0]
+    ok = True
+    print(f'{name}: {summary["method"]}, protocol {summary["protocol"]}')
+    for fold, entry in summary['folds'].items():
+        test = ETHUCY.leave_one_domain_out(fold, root)[2]
+        for run in entry['runs']:
+            ckpt = osp.join(HERE, 'checkpoints', name,
+                            f'{fold}_s{run["seed"]}.pt')
+            res = evaluate(load_model(ckpt), test, progress=False,
+                           **summary['evaluation'])
+            for m in ('minADE', 'minFDE'):
+                diff = abs(res[m] - run[m])
+                ok &= diff <= tolerance
+                print(f'  {fold:<6} seed {run["seed"]} {m} {res[m]:.4f} '
+                      f'(committed {run[m]:.4f}) '
+                      f'{"ok" if diff <= tolerance else "MISMATCH"}')
+    return ok
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('results', nargs='*', help='result JSON files (default: '
+                   'every benchmarks/results/eth_ucy_*.json)')
+    p.add_argument('--root', default=osp.join(
+        os.environ.get('METATRA_DATA', 'datasets'), 'eth_ucy'))
+    p.add_argument('--tolerance', type=float, default=1e-4)
+    p.add_argument('--threads', type=int, default=1)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    paths = args.results or sorted(
+        p for p in glob.glob(osp.join(HERE, 'results', 'eth_ucy_*.json'))
+        if osp.isdir(osp.join(HERE, 'checkpoints',
+                              osp.splitext(osp.basename(p))[0])))
+    if not paths:
+        sys.exit('no committed results with checkpoints found')
+    ok = all([reproduce(p, args.root, args.tolerance) for p in paths])
+    print('all figures reproduced' if ok else 'some figures differ')
+    sys.exit(0 if ok else 1)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,58 @@
+import json
+
+import pytest
+import torch
+
+from metatra_pyg.checkpoint import load_checkpoint, load_model
+from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
+                                    merge_config, train_fold)
+from metatra_pyg.models import LSTMCVAE, MetaTra
+
+
+def test_merge_config_sections_and_backbones():
+    config = merge_config({'train': {'epochs': 2}})
+    assert config['train']['epochs'] == 2
+    assert config['model'] == DEFAULT_CONFIG['model']
+    lstm = merge_config({'backbone': 'LSTMCVAE', 'model': {'latent_dim': 4}})
+    assert lstm['model'] == {'latent_dim': 4}  # MetaTra's keys are dropped
+    with pytest.raises(KeyError, match='unknown config section'):
+        merge_config({'optimizer': {}})
+    with pytest.raises(TypeError):
+        merge_config({'train': {'epoch': 2}})
+    with pytest.raises(TypeError):
+        merge_config({'mgtp': {'paths_': 2}})
+
+
+def test_build_model(crowds):
+    train = crowds[0]
+    small = {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2}
+    model = build_model(merge_config({'model': small}), train)
+    assert isinstance(model, MetaTra) and model.obs_len == train.obs_len
+    lstm = build_model(merge_config({'backbone': 'LSTMCVAE', 'model': {
+        'hidden_channels': 8, 'latent_dim': 4}}), train)
+    assert isinstance(lstm, LSTMCVAE)
+    with pytest.raises(ValueError, match='unknown backbone'):
+        build_model({**merge_config(), 'backbone': 'GRU'}, train)
+
+
+@pytest.mark.parametrize('method', ['erm', 'mgtp'])
+def test_train_fold_both_methods(method, crowds_root, crowds_kwargs,
+                                 tmp_path):
+    config = merge_config({
+        'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2},
+        'train': {'epochs': 1, 'batch_size': 16, 'val_k': 2},
+        'mgtp': {'outer_steps': 1, 'paths': 2, 'serial_steps': 1,
+                 'batch_size': 4, 'val_k': 2},
+    })
+    out = str(tmp_path / method)
+    history = train_fold('synthetic', crowds_root, 'plaza', out, config,
+                         method=method, threads=1, options=crowds_kwargs,
+                         progress=False)
+    assert history['best_val_minADE'] > 0
+    ckpt = load_checkpoint(out + '/best.pt')
+    assert ckpt['extra']['method'] == method
+    assert 'plaza' not in ckpt['extra']['source_domains']
+    assert json.loads(ckpt['extra']['config']) == config
+    assert isinstance(load_model(out + '/best.pt'), MetaTra)
+    with pytest.raises(ValueError, match='method'):
+        train_fold('synthetic', crowds_root, 'plaza', out, config, 'sgd')

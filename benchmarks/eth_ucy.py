@@ -24,6 +24,7 @@ import shutil
 import statistics
 import subprocess
 import time
+from typing import Optional
 
 import torch
 
@@ -41,14 +42,43 @@ def default_root() -> str:
     return osp.join(os.environ.get('METATRA_DATA', 'datasets'), 'eth_ucy')
 
 
-def run_one(job) -> dict:
+def committed(args, fold: str, seed: int):
+    r"""Where a finished run's result JSON and checkpoint are committed."""
+    name = f'{fold}_s{seed}'
+    return (osp.join(HERE, 'results', f'eth_ucy_{args.name}_runs',
+                     name + '.json'),
+            osp.join(HERE, 'checkpoints', f'eth_ucy_{args.name}',
+                     name + '.pt'))
+
+
+def collect(args, fold: str, seed: int, result: dict) -> dict:
+    r"""Commits a finished run: its result JSON and selected checkpoint."""
+    json_path, ckpt_path = committed(args, fold, seed)
+    os.makedirs(osp.dirname(json_path), exist_ok=True)
+    os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
+    shutil.copy(osp.join(args.runs, f'{fold}_s{seed}', 'best.pt'),
+                ckpt_path)
+    with open(json_path, 'w') as f:
+        json.dump(result, f, indent=1)
+    return result
+
+
+def run_one(job) -> Optional[dict]:
+    r"""Trains and scores one (fold, seed), unless it is already committed
+    or (with --no-train) not finished."""
     fold, seed, args = job
-    torch.set_num_threads(args.threads)
+    json_path, _ = committed(args, fold, seed)
+    if osp.isfile(json_path):
+        with open(json_path) as f:
+            return json.load(f)
     run_dir = osp.join(args.runs, f'{fold}_s{seed}')
     done = osp.join(run_dir, 'result.json')
     if osp.isfile(done):
         with open(done) as f:
-            return json.load(f)
+            return collect(args, fold, seed, json.load(f))
+    if args.no_train:
+        return None
+    torch.set_num_threads(args.threads)
     config = load_config(args.config)
     start = time.perf_counter()
     history = train_fold('eth_ucy', args.root, fold, run_dir, config,
@@ -70,14 +100,18 @@ def run_one(job) -> dict:
     print(f'{fold} seed {seed}: minADE20 {res["minADE"]:.3f} minFDE20 '
           f'{res["minFDE"]:.3f} (best epoch {history["best_epoch"]}, '
           f'{train_seconds / 60:.1f} min)', flush=True)
-    return result
+    return collect(args, fold, seed, result)
 
 
 def summarize(results, config, args) -> dict:
+    r"""Mean and std over seeds per fold, and of the per-seed averages
+    over folds (only seeds with every fold finished count there)."""
     folds = {}
     for fold in args.folds:
         runs = sorted((r for r in results if r['fold'] == fold),
                       key=lambda r: r['seed'])
+        if not runs:
+            continue
         entry = {'runs': runs}
         for m in ('minADE', 'minFDE'):
             vals = [r[m] for r in runs]
@@ -86,10 +120,13 @@ def summarize(results, config, args) -> dict:
                 else 0.0
         folds[fold] = entry
     per_seed = {s: [r for r in results if r['seed'] == s] for s in args.seeds}
-    avg = {}
+    complete = [s for s, rs in per_seed.items() if len(rs) == len(args.folds)]
+    avg = {'seeds': complete}
     for m in ('minADE', 'minFDE'):
-        seed_avgs = [statistics.mean(r[m] for r in rs)
-                     for rs in per_seed.values() if len(rs) == len(args.folds)]
+        seed_avgs = [statistics.mean(r[m] for r in per_seed[s])
+                     for s in complete]
+        if not seed_avgs:
+            continue
         avg[m] = statistics.mean(seed_avgs)
         avg[f'{m}_std'] = statistics.stdev(seed_avgs) if len(seed_avgs) > 1 \
             else 0.0
@@ -119,6 +156,8 @@ def markdown(summary: dict) -> str:
                     f'| {e["minFDE"]:.3f} ± {e["minFDE_std"]:.3f} | '
                     f'{r["num_windows"]} | {r["num_agents"]} |')
     a = summary['average']
+    if 'minADE' not in a:
+        return '\n'.join(rows) + '\n'
     rows.append(f'| **average** | **{a["minADE"]:.3f} ± {a["minADE_std"]:.3f}**'
                 f' | **{a["minFDE"]:.3f} ± {a["minFDE_std"]:.3f}** | | |')
     return '\n'.join(rows) + '\n'
@@ -138,27 +177,28 @@ def main() -> None:
                    help='torch threads per run')
     p.add_argument('--runs', help='run folder (default runs/eth_ucy_<name>)')
     p.add_argument('--progress', action='store_true')
+    p.add_argument('--no-train', action='store_true',
+                   help='only collect finished runs and write the summary')
     args = p.parse_args()
     args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
     jobs = [(f, s, args) for s in args.seeds for f in args.folds]
-    for fold in args.folds:  # process the caches once, before any worker
-        ETHUCY.leave_one_domain_out(fold, args.root)
+    if not args.no_train:  # process the caches once, before any worker
+        for fold in args.folds:
+            ETHUCY.leave_one_domain_out(fold, args.root)
     if args.jobs > 1:
         with mp.get_context('spawn').Pool(args.jobs) as pool:
             results = pool.map(run_one, jobs, chunksize=1)
     else:
         results = [run_one(j) for j in jobs]
+    results = [r for r in results if r is not None]
+    if not results:
+        raise SystemExit('no finished run yet')
     summary = summarize(results, load_config(args.config), args)
     out = osp.join(HERE, 'results', f'eth_ucy_{args.name}')
     with open(out + '.json', 'w') as f:
         json.dump(summary, f, indent=1)
     with open(out + '.md', 'w') as f:
         f.write(markdown(summary))
-    ckpt_dir = osp.join(HERE, 'checkpoints', f'eth_ucy_{args.name}')
-    os.makedirs(ckpt_dir, exist_ok=True)
-    for fold, seed, _ in jobs:
-        shutil.copy(osp.join(args.runs, f'{fold}_s{seed}', 'best.pt'),
-                    osp.join(ckpt_dir, f'{fold}_s{seed}.pt'))
     print(markdown(summary))
 
 

@@ -22,7 +22,7 @@ def horizon_steps(seconds: Sequence[float], dt: float,
     return [s for s in steps if 1 <= s <= pred_len]
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
              reduction: str = 'agent', horizons_s: Sequence[float] = (),
              node_types: Optional[Sequence[str]] = None, seed: int = 0,

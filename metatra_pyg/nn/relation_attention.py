@@ -37,16 +37,19 @@ Choices where the paper is silent:
   them. This keeps the order of the semantic weights fixed.
 
 Only COO scatter operations are used (:func:`torch_geometric.utils.softmax`
-with an index, scatter sum and mean), so the layer is twice differentiable
-and works under :func:`torch.func.functional_call`. Relations are looped
-over in Python; graphs of a mini-batch are not.
+with an index, index-add and scatter mean), so the layer is twice
+differentiable and works under :func:`torch.func.functional_call`. Relations
+are looped over in Python; graphs of a mini-batch are not. The weighted
+messages :obj:`beta_ij^r h_j` are gathered and summed
+:obj:`EDGE_CHUNK` edges at a time: materialising all :obj:`[E, C]` messages
+of a time-expanded scene batch (millions of edges) costs several times more
+on CPU than the arithmetic, in fresh memory and cache misses.
 """
 from typing import Dict, List, Optional, Tuple, Union
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
-from torch_geometric.nn import MessagePassing
 from torch_geometric.nn.dense import Linear
 from torch_geometric.nn.inits import glorot
 from torch_geometric.typing import EdgeType, Metadata, NodeType
@@ -55,8 +58,12 @@ from torch_geometric.utils import scatter
 
 SEMANTIC_POOLINGS = ('graph', 'batch')
 
+#: Edges whose messages are gathered and summed at once (a few MB of
+#: messages, which stay in cache).
+EDGE_CHUNK = 8192
 
-class RelationAttention(MessagePassing):
+
+class RelationAttention(nn.Module):
     r"""Node-level attention per relation, then semantic attention across
     relations (see the module docstring for the equations).
 
@@ -78,15 +85,12 @@ class RelationAttention(MessagePassing):
             (default: :obj:`"graph"`)
         add_self_loops (bool): Add self-loops to relations between nodes of
             one type. (default: :obj:`True`)
-        **kwargs (optional): Additional arguments of
-            :class:`torch_geometric.nn.conv.MessagePassing`.
     """
     def __init__(self, in_channels: Union[int, Dict[NodeType, int]],
                  out_channels: int, metadata: Metadata, heads: int = 4,
                  dropout: float = 0.0, negative_slope: float = 0.2,
-                 semantic_pooling: str = 'graph', add_self_loops: bool = True,
-                 **kwargs):
-        super().__init__(aggr='add', node_dim=0, **kwargs)
+                 semantic_pooling: str = 'graph', add_self_loops: bool = True):
+        super().__init__()
         if out_channels % heads != 0:
             raise ValueError(f'out_channels ({out_channels}) must be '
                              f'divisible by heads ({heads})')
@@ -117,11 +121,9 @@ class RelationAttention(MessagePassing):
             self.lin_dst[key] = nn.Parameter(torch.empty(1, heads, dim))
         self.k_lin = nn.Linear(out_channels, out_channels)
         self.q = nn.Parameter(torch.empty(1, out_channels))
-        self._alpha: Optional[Tensor] = None
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        super().reset_parameters()
         for lin in self.proj.values():
             lin.reset_parameters()
         glorot(self.lin_src)
@@ -187,12 +189,10 @@ class RelationAttention(MessagePassing):
                                                num_nodes=h_dst.size(0))
             alpha_src = (h_src * self.lin_src[key]).sum(dim=-1)
             alpha_dst = (h_dst * self.lin_dst[key]).sum(dim=-1)
-            out = self.propagate(edge_index, x=(h_src, h_dst),
-                                 alpha=(alpha_src, alpha_dst),
-                                 size=(h_src.size(0), h_dst.size(0)))
+            out, beta = self._attend(h_src, h_dst.size(0), edge_index,
+                                     alpha_src, alpha_dst)
             rel_dict[et] = F.relu(out)
-            alpha_dict[et] = (edge_index, self._alpha)
-            self._alpha = None
+            alpha_dict[et] = (edge_index, beta)
 
         num_graphs = self._num_graphs(x_dict, batch_dict)
         out_dict, gamma_dict = {}, {}
@@ -242,14 +242,23 @@ class RelationAttention(MessagePassing):
                              f'{list(batch.shape)}, expected [{x.size(0)}]')
         return batch
 
-    def message(self, x_j: Tensor, alpha_i: Tensor, alpha_j: Tensor,
-                index: Tensor, ptr: Optional[Tensor],
-                size_i: Optional[int]) -> Tensor:
-        alpha = F.leaky_relu(alpha_i + alpha_j, self.negative_slope)
-        alpha = softmax(alpha, index, ptr, size_i)
-        self._alpha = alpha
-        alpha = F.dropout(alpha, p=self.dropout, training=self.training)
-        return (x_j * alpha.unsqueeze(-1)).view(-1, self.out_channels)
+    def _attend(self, h_src: Tensor, num_dst: int, edge_index: Tensor,
+                alpha_src: Tensor, alpha_dst: Tensor) -> Tuple[Tensor, Tensor]:
+        # Node-level attention of one relation (Eqs. 1-2 before the ReLU):
+        # h_src [N_src, K, D], alpha_* [N_*, K], edge_index [2, E]; returns
+        # sum_j beta_ij h_j [N_dst, K * D] and beta [E, K].
+        src, dst = edge_index
+        beta = F.leaky_relu(alpha_src.index_select(0, src) +
+                            alpha_dst.index_select(0, dst),
+                            self.negative_slope)
+        beta = softmax(beta, dst, num_nodes=num_dst)
+        weight = F.dropout(beta, p=self.dropout, training=self.training)
+        out = h_src.new_zeros((num_dst, ) + h_src.shape[1:])
+        for lo in range(0, src.numel(), EDGE_CHUNK):
+            part = slice(lo, lo + EDGE_CHUNK)
+            out.index_add_(0, dst[part], h_src.index_select(0, src[part]) *
+                           weight[part].unsqueeze(-1))
+        return out.view(num_dst, self.out_channels), beta
 
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.out_channels}, '

@@ -24,6 +24,11 @@ of the input :obj:`past` (e.g. relative to the scene origin, so
 The encoder is a :class:`torch.nn.GRUCell` unrolled over the observed steps
 rather than :class:`torch.nn.GRU`: cuDNN's fused RNN kernel has no double
 backward, and the second-order meta-learner differentiates through gradients.
+
+Agents are decoded independently, :obj:`DECODE_ROWS // K` agents (all their
+:obj:`K` samples) at a time: the GRU and MLP activations of all :obj:`K * N`
+rows of a batch would not fit in cache, and on CPU decoding then runs
+several times slower.
 """
 from typing import NamedTuple
 
@@ -31,6 +36,9 @@ import torch
 from torch import Tensor
 from torch_geometric.nn import MLP, Linear
 from torch_geometric.nn.resolver import activation_resolver
+
+#: Sample rows (samples times agents) decoded at once.
+DECODE_ROWS = 4096
 
 
 class DecodedTrajectory(NamedTuple):
@@ -177,6 +185,18 @@ class ResidualDecoder(torch.nn.Module):
         if single:
             z = z.unsqueeze(0)
 
+        chunk = max(1, DECODE_ROWS // z.size(0))
+        parts = [self._decode(*args) for args in zip(
+            h.split(chunk), z.split(chunk, dim=1), past.split(chunk))]
+        decoded = DecodedTrajectory(torch.cat([p.future for p in parts], 1),
+                                    torch.cat([p.past for p in parts], 1))
+        if single:
+            return DecodedTrajectory(decoded.future[0], decoded.past[0])
+        return decoded
+
+    def _decode(self, h: Tensor, z: Tensor,
+                past: Tensor) -> DecodedTrajectory:
+        # The stages on some agents: h [n, H], z [K, n, d], past [n, T, 2].
         last = past[:, -1:]
         local = past - last
         residual, steps, recon = local, 0., 0.
@@ -184,12 +204,8 @@ class ResidualDecoder(torch.nn.Module):
             out = stage(h, z, residual)
             steps, recon = steps + out.future, recon + out.past
             residual = local - recon
-
-        future = last + torch.cumsum(steps, dim=-2)
-        decoded = DecodedTrajectory(future, last + recon)
-        if single:
-            return DecodedTrajectory(decoded.future[0], decoded.past[0])
-        return decoded
+        return DecodedTrajectory(last + torch.cumsum(steps, dim=-2),
+                                 last + recon)
 
     def _check_shapes(self, h: Tensor, z: Tensor, past: Tensor) -> None:
         n = h.size(0)

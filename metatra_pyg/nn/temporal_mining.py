@@ -25,6 +25,11 @@ Choices where the paper is silent:
 * **Pooling.** :obj:`pool='last'` (default) takes each agent's last valid
   step: the step that sees the current frame, which the decoder extrapolates
   from. :obj:`pool='mean'` averages the valid steps.
+
+Agents are independent, so the encoder layers run on :obj:`AGENT_CHUNK`
+agents at a time: the intermediate tensors of a whole batch (e.g.
+:obj:`[N, T, 4H]` in the feed-forward network) would not fit in cache, and
+on CPU the layers then run several times slower.
 """
 import math
 from typing import Optional, Tuple
@@ -35,6 +40,9 @@ from torch import Tensor, nn
 from torch_geometric.nn.dense import Linear
 
 POOLS = ('last', 'mean')
+
+#: Agents whose sequences go through the encoder layers at once.
+AGENT_CHUNK = 512
 
 
 def sinusoidal_encoding(max_len: int, channels: int) -> Tensor:
@@ -188,9 +196,11 @@ class TemporalMining(nn.Module):
                                  f'step in mask')
             x = x.masked_fill(~mask.unsqueeze(-1), 0.0)
 
-        h = self.lin(x) + self.pos_encoding[:t].to(x.dtype)
-        for layer in self.layers:
-            h = layer(h, mask)
+        x_parts = x.split(AGENT_CHUNK)
+        mask_parts = ([None] * len(x_parts) if mask is None else
+                      mask.split(AGENT_CHUNK))
+        h = torch.cat([self._encode(x_part, mask_part)
+                       for x_part, mask_part in zip(x_parts, mask_parts)])
         if mask is None:
             pooled = h[:, -1] if self.pool == 'last' else h.mean(dim=1)
             return h, pooled
@@ -203,6 +213,13 @@ class TemporalMining(nn.Module):
         else:
             pooled = h.sum(dim=1) / mask.sum(dim=1, keepdim=True).to(h.dtype)
         return h, pooled
+
+    def _encode(self, x: Tensor, mask: Optional[Tensor]) -> Tensor:
+        # Projection, positions and encoder layers: [n, T, F] -> [n, T, H].
+        h = self.lin(x) + self.pos_encoding[:x.size(1)].to(x.dtype)
+        for layer in self.layers:
+            h = layer(h, mask)
+        return h
 
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.in_channels}, '

@@ -178,3 +178,19 @@ def test_repr_and_reset_parameters():
     for name in ['proj.ped.weight', 'lin_src.ped__near__ped',
                  'lin_dst.bike__near__ped', 'k_lin.weight', 'q']:
         assert params[name].abs().sum() > 0, name
+
+
+def test_edge_chunks_do_not_change_the_output(monkeypatch):
+    # Messages summed a few edges at a time equal HANConv's one-shot sum.
+    from metatra_pyg.nn import relation_attention
+    torch.manual_seed(0)
+    data = random_graph(9, 5, 20, seed=9)
+    han = HANConv(6, 8, METADATA, heads=2)
+    conv = RelationAttention(6, 8, METADATA, heads=2,
+                             semantic_pooling='batch', add_self_loops=False)
+    conv.load_state_dict(han.state_dict())
+    expected = han(data.x_dict, data.edge_index_dict)
+    monkeypatch.setattr(relation_attention, 'EDGE_CHUNK', 3)
+    out = conv(data.x_dict, data.edge_index_dict)
+    for nt in NODE_TYPES:
+        assert torch.allclose(out[nt], expected[nt], atol=1e-6)

@@ -160,3 +160,15 @@ def test_twice_differentiable_under_functional_call():
         return (out.future**2).mean() + (out.past**2).mean()
 
     assert gradgradcheck(objective, params, fast_mode=True)
+
+
+def test_agent_chunks_do_not_change_the_output(monkeypatch):
+    from metatra_pyg.nn import residual_decoder
+    torch.manual_seed(0)
+    decoder = ResidualDecoder(6, 3, 10, obs_len=4, pred_len=5)
+    h, z, past = torch.randn(7, 6), torch.randn(4, 7, 3), torch.randn(7, 4, 2)
+    expected = decoder(h, z, past)
+    monkeypatch.setattr(residual_decoder, 'DECODE_ROWS', 8)  # 2 agents
+    out = decoder(h, z, past)
+    assert torch.allclose(out.future, expected.future, atol=1e-6)
+    assert torch.allclose(out.past, expected.past, atol=1e-6)

@@ -133,3 +133,18 @@ def test_repr_and_reset_parameters():
         assert layer.qkv.weight.abs().sum() > 0
         assert layer.ffn2.weight.abs().sum() > 0
         assert torch.equal(layer.norm1.weight, torch.ones(8))
+
+
+@pytest.mark.parametrize('masked', [False, True])
+def test_agent_chunks_do_not_change_the_output(monkeypatch, masked):
+    from metatra_pyg.nn import temporal_mining
+    torch.manual_seed(0)
+    model = TemporalMining(3, 8, heads=2, num_layers=2).eval()
+    x = torch.randn(7, 5, 3)
+    mask = torch.rand(7, 5) > 0.3 if masked else None
+    if masked:
+        mask[:, 0] = True
+    expected = model(x, mask)
+    monkeypatch.setattr(temporal_mining, 'AGENT_CHUNK', 2)
+    for out, ref in zip(model(x, mask), expected):
+        assert torch.allclose(out, ref, atol=1e-6)

@@ -7,7 +7,7 @@ these into one PyG edge type :obj:`(type(src), rule.name, type(dst))` per pair
 of node types.
 """
 import math
-from typing import List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import networkx as nx
 import torch
@@ -29,6 +29,15 @@ class RelationRule:
     def __init__(self, name: str, pairs: Optional[Sequence[Pair]] = None):
         self.name = name
         self.pairs = None if pairs is None else tuple(map(tuple, pairs))
+
+    def params(self) -> Dict[str, Any]:
+        r"""The constructor arguments (JSON-able) that rebuild this rule."""
+        return {'name': self.name, 'pairs': None if self.pairs is None
+                else [list(p) for p in self.pairs]}
+
+    def to_dict(self) -> Dict[str, Any]:
+        r"""The rule as a JSON-able dict (see :func:`relation_from_dict`)."""
+        return {'class': type(self).__name__, **self.params()}
 
     def edge_types(self, node_types: Sequence[str]
                    ) -> List[Tuple[str, str, str]]:
@@ -83,6 +92,9 @@ class NeighborRelation(RelationRule):
         super().__init__(name, pairs)
         self.radius = radius
 
+    def params(self) -> Dict[str, Any]:
+        return {**super().params(), 'radius': self.radius}
+
     def __call__(self, obs_pos, node_type, team, dt):
         n, t = obs_pos.shape[:2]
         if math.isinf(self.radius):
@@ -123,6 +135,10 @@ class GroupRelation(RelationRule):
         super().__init__(name, pairs)
         self.radius = radius
         self.velocity_tolerance = velocity_tolerance
+
+    def params(self) -> Dict[str, Any]:
+        return {**super().params(), 'radius': self.radius,
+                'velocity_tolerance': self.velocity_tolerance}
 
     def groups(self, obs_pos: Tensor, dt: float) -> List[List[int]]:
         r"""The groups (of size at least 2) as lists of agent indices."""
@@ -169,6 +185,10 @@ class TeamRelation(RelationRule):
         self.same = same
         self.near = NeighborRelation(radius, name)
 
+    def params(self) -> Dict[str, Any]:
+        return {**super().params(), 'same': self.same,
+                'radius': self.near.radius}
+
     def __call__(self, obs_pos, node_type, team, dt):
         out = []
         for edge_index in self.near(obs_pos, node_type, team, dt):
@@ -176,3 +196,18 @@ class TeamRelation(RelationRule):
             keep = (src >= 0) & (dst >= 0) & ((src == dst) == self.same)
             out.append(self._keep_pairs(edge_index[:, keep], node_type))
         return out
+
+
+#: The rule classes :func:`relation_from_dict` can rebuild.
+RULES = {cls.__name__: cls for cls in (NeighborRelation, GroupRelation,
+                                       TeamRelation)}
+
+
+def relation_from_dict(entry: Dict[str, Any]) -> RelationRule:
+    r"""Rebuilds a rule from :meth:`RelationRule.to_dict`."""
+    entry = dict(entry)
+    name = entry.pop('class')
+    if name not in RULES:
+        raise ValueError(f'unknown relation rule {name!r}; known: '
+                         f'{sorted(RULES)}')
+    return RULES[name](**entry)

@@ -22,21 +22,21 @@ Layout of a scene built by :class:`SceneBuilder` (``T = obs_len``,
     (the interacted-temporal path; see :func:`time_expanded_edge_index`);
 
 * graph level: ``origin`` ``[1, 2]`` (the mean of all agents' last observed
-  positions, in the source unit), ``start_frame`` ``[1]``, and the strings
-  ``domain``, ``source`` and ``unit`` and the float ``dt``.
+  positions, in the source unit), ``start_frame`` ``[1]`` and ``dt`` ``[1]``
+  (seconds per step; float64, so 0.4 stays 0.4), and the strings ``domain``,
+  ``source`` and ``unit``.
 
 Both index attributes contain ``index`` and are therefore offset per graph
 when PyG batches scenes; ``frame_edge_time`` is not.
 """
 from dataclasses import dataclass
-from typing import List, Sequence, Tuple
+from typing import Any, Dict, List, Tuple
 
-import numpy as np
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
 
-from metatra_pyg.data.relations import RelationRule
+from metatra_pyg.data.relations import RelationRule, relation_from_dict
 from metatra_pyg.data.tracks import Tracks
 from metatra_pyg.data.windowing import Window, sliding_windows
 
@@ -74,6 +74,18 @@ class SceneSchema:
     def metadata(self) -> Tuple[List[str], List[EdgeType]]:
         r"""The :obj:`(node_types, edge_types)` pair PyG layers take."""
         return list(self.node_types), self.edge_types
+
+    def to_dict(self) -> Dict[str, Any]:
+        r"""The schema as a JSON-able dict, e.g. for a checkpoint, so that
+        new tracks can be turned into the scenes a model was trained on."""
+        return {'node_types': list(self.node_types),
+                'relations': [r.to_dict() for r in self.relations]}
+
+    @classmethod
+    def from_dict(cls, entry: Dict[str, Any]) -> 'SceneSchema':
+        r"""Rebuilds a schema from :meth:`to_dict`."""
+        return cls(entry['node_types'],
+                   [relation_from_dict(r) for r in entry['relations']])
 
 
 def empty_scene(schema: SceneSchema, obs_len: int,
@@ -185,7 +197,7 @@ class SceneBuilder:
         data.domain = domain
         data.source = tracks.source
         data.unit = tracks.unit
-        data.dt = float(tracks.dt)
+        data.dt = torch.tensor([tracks.dt], dtype=torch.float64)
         return data
 
 

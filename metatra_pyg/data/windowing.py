@@ -6,6 +6,11 @@ of those frames; a window is kept when at least :obj:`min_agents` agents
 belong to it. Agents are ordered by id, as Social-GAN's ``np.unique`` does.
 This is exactly the windowing of Social-GAN's ``TrajectoryDataset`` with
 ``skip=1`` and ``min_ped=1`` (it keeps windows with *more than* one agent).
+
+Because the rule pairs consecutive *distinct* frames, a window spans a time
+gap when nobody is present during it (ETH-UCY has such gaps, and Social-GAN
+keeps those windows). :obj:`even_spacing=True` drops every window whose
+frames are not evenly spaced (see :func:`evenly_spaced_starts`).
 """
 from dataclasses import dataclass
 from typing import Dict, List, Tuple
@@ -50,8 +55,33 @@ def _agent_runs(tracks: Tracks, frame_pos: np.ndarray
     return out
 
 
+def evenly_spaced_starts(frames: np.ndarray, seq_len: int) -> np.ndarray:
+    r"""Which windows of :obj:`seq_len` consecutive distinct frames have
+    evenly spaced frames.
+
+    Args:
+        frames (np.ndarray): The sorted distinct frames, shape :obj:`[F]`.
+        seq_len (int): Frames per window.
+
+    Returns:
+        np.ndarray: Per window start :obj:`s` in :obj:`0 .. F - seq_len`,
+        whether all :obj:`seq_len - 1` steps of :obj:`frames[s:s + seq_len]`
+        are equal (to a relative :obj:`1e-6`), shape
+        :obj:`[max(F - seq_len + 1, 0)]` (bool).
+    """
+    num = max(len(frames) - seq_len + 1, 0)
+    steps = np.diff(frames)
+    # changed[i]: step i + 1 differs from step i; a window of seq_len - 1
+    # steps is even when none of its seq_len - 2 inner changes is set.
+    changed = ~np.isclose(steps[1:], steps[:-1], rtol=1e-6, atol=0.0)
+    count = np.r_[0, np.cumsum(changed)]
+    starts = np.arange(num)
+    return count[starts + seq_len - 2] - count[starts] == 0
+
+
 def sliding_windows(tracks: Tracks, seq_len: int, min_agents: int = 2,
-                    stride: int = 1) -> List[Window]:
+                    stride: int = 1,
+                    even_spacing: bool = False) -> List[Window]:
     r"""Cuts :obj:`tracks` into windows of :obj:`seq_len` frames.
 
     Args:
@@ -59,6 +89,9 @@ def sliding_windows(tracks: Tracks, seq_len: int, min_agents: int = 2,
         seq_len (int): Frames per window (observed + predicted).
         min_agents (int): Fewest agents a kept window has.
         stride (int): Distance, in distinct frames, between window starts.
+        even_spacing (bool): Drop windows whose frames are not evenly spaced,
+            i.e. that span a time gap with nobody present. :obj:`False` (the
+            default) is the Social-GAN rule.
 
     Returns:
         List[Window]: The kept windows, by start frame.
@@ -67,6 +100,8 @@ def sliding_windows(tracks: Tracks, seq_len: int, min_agents: int = 2,
         raise ValueError(f'seq_len must be at least 2 (got {seq_len})')
     frames = np.unique(tracks.frame)
     frame_pos = np.searchsorted(frames, tracks.frame)
+    even = (evenly_spaced_starts(frames, seq_len) if even_spacing else
+            np.ones(max(len(frames) - seq_len + 1, 0), dtype=bool))
     members: Dict[int, List[Tuple[int, np.ndarray]]] = {}
     for agent, (pos, rows) in _agent_runs(tracks, frame_pos).items():
         # Split into runs of consecutive frame positions.
@@ -75,7 +110,7 @@ def sliding_windows(tracks: Tracks, seq_len: int, min_agents: int = 2,
                                      np.split(rows, breaks)):
             for k in range(len(run_pos) - seq_len + 1):
                 start = int(run_pos[k])
-                if start % stride == 0:
+                if start % stride == 0 and even[start]:
                     members.setdefault(start, []).append(
                         (agent, run_rows[k:k + seq_len]))
     windows = []

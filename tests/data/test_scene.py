@@ -112,3 +112,23 @@ def test_empty_scene_and_features():
     assert len(scene.edge_types) == 8
     feats = step_features(torch.tensor([[[0., 0.], [1., 0.], [3., 0.]]]))
     assert feats[0, :, 2].tolist() == [1., 1., 2.]
+
+
+def test_schema_round_trips_through_a_dict():
+    schema = SceneSchema(('player', 'ball'), (
+        TeamRelation('teammate', True, pairs=[('player', 'player')]),
+        NeighborRelation(math.inf, 'ball', [('player', 'ball'),
+                                            ('ball', 'player')]),
+        GroupRelation(1.5, 0.2)))
+    again = SceneSchema.from_dict(schema.to_dict())
+    assert again.to_dict() == schema.to_dict()
+    assert again.edge_types == schema.edge_types
+    tracks = toy_tracks(['player', 'player', 'ball', 'player'],
+                        team={0: 0, 1: 0, 3: 1})
+    a, = scenes_from_tracks(tracks, SceneBuilder(schema, 8, 12), 'd')
+    b, = scenes_from_tracks(tracks, SceneBuilder(again, 8, 12), 'd')
+    for et in schema.edge_types:
+        assert torch.equal(a[et].frame_edge_index, b[et].frame_edge_index)
+    with pytest.raises(ValueError, match='unknown relation rule'):
+        SceneSchema.from_dict({'node_types': ['a'], 'relations': [
+            {'class': 'Magic', 'name': 'x'}]})

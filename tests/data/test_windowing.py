@@ -4,6 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from metatra_pyg.data import Tracks, sliding_windows
+from metatra_pyg.data.windowing import evenly_spaced_starts
 
 
 def social_gan_reference(tracks, seq_len, min_agents):
@@ -54,3 +55,24 @@ def test_stride_and_errors():
     assert [w.start for w in sliding_windows(tracks, 4, stride=3)] == [0, 3, 6]
     with pytest.raises(ValueError):
         sliding_windows(tracks, 1)
+
+
+def test_even_spacing_drops_windows_across_a_gap():
+    # Frames 0..4 and 10..14 (nobody present in between), two agents.
+    frames = [0, 1, 2, 3, 4, 10, 11, 12, 13, 14]
+    r = np.array([(f, a, f, a) for f in frames for a in range(2)], float)
+    tracks = Tracks(r[:, 0], r[:, 1], r[:, 2:], 0.4, 'm', 'gap.txt')
+    social_gan = sliding_windows(tracks, 4)
+    assert [w.start for w in social_gan] == list(range(7))
+    even = sliding_windows(tracks, 4, even_spacing=True)
+    assert [w.frames.tolist() for w in even] == [[0, 1, 2, 3], [1, 2, 3, 4],
+                                                [10, 11, 12, 13],
+                                                [11, 12, 13, 14]]
+
+
+def test_evenly_spaced_starts():
+    frames = np.array([0., 10, 20, 30, 50, 60, 70])
+    assert evenly_spaced_starts(frames, 3).tolist() == [True, True, False,
+                                                        False, True]
+    assert evenly_spaced_starts(frames, 2).all()
+    assert evenly_spaced_starts(frames, 8).size == 0

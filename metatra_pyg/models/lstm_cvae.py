@@ -22,7 +22,7 @@ which second-order MGTP needs. Like MetaTra, all node types share the
 weights (they are concatenated into one agent axis), inputs are divided by
 :obj:`scale` and outputs multiplied back.
 """
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Sequence, Tuple
 
 import torch
 from torch import Tensor
@@ -30,7 +30,7 @@ from torch_geometric.data import HeteroData
 from torch_geometric.nn import Linear
 
 from metatra_pyg.data.scene import NUM_FEATURES, step_features
-from metatra_pyg.models.prediction import Prediction
+from metatra_pyg.models.latent import LatentTrajectoryModel
 from metatra_pyg.nn.cvae import CVAE, LatentStats, trajectory_error
 
 
@@ -43,7 +43,7 @@ def _unrolled_lstm(cell: torch.nn.LSTMCell, seq: Tensor) -> Tensor:
     return h
 
 
-class LSTMCVAE(torch.nn.Module):
+class LSTMCVAE(LatentTrajectoryModel):
     r"""Per-agent LSTM encoder + CVAE + GRU decoder.
 
     Args:
@@ -83,24 +83,13 @@ class LSTMCVAE(torch.nn.Module):
                        self.decoder_init, self.decoder, self.readout):
             module.reset_parameters()
 
-    def _agents(self, batch: HeteroData, key: str) -> Tensor:
-        missing = set(self.node_types) - set(batch.node_types)
-        if missing:
-            raise ValueError(f'the batch lacks node types {sorted(missing)} '
-                             f'of the model')
-        return torch.cat([batch[nt][key] for nt in self.node_types])
-
     # -- the latent hooks of metatra_pyg.meta.mgtp.LatentModel ---------------
     def encode(self, batch: HeteroData) -> Tuple[Tensor, Tensor]:
         r"""Past features :obj:`[N, H]` and observed positions
         :obj:`[N, T_obs, 2]` (scaled), node types concatenated in
         :obj:`node_types` order."""
-        x = self._agents(batch, 'x') / self.scale
+        x = self.agents(batch, 'x') / self.scale
         return _unrolled_lstm(self.past_encoder, x), x[..., :2]
-
-    def targets(self, batch: HeteroData) -> Tensor:
-        r"""True futures :obj:`[N, T_pred, 2]` (scaled)."""
-        return self._agents(batch, 'y') / self.scale
 
     def posterior(self, batch: HeteroData) -> Tuple[Tensor, Tensor,
                                                     LatentStats]:
@@ -147,23 +136,8 @@ class LSTMCVAE(torch.nn.Module):
         return self.reconstruction_loss(self.decode(h, stats.z, past), past,
                                         self.targets(batch), stats.kl())
 
-    def sample(self, batch: HeteroData, k: int = 20,
-               generator: Optional[torch.Generator] = None
-               ) -> Dict[str, Tensor]:
-        r"""K futures per agent from the prior, :obj:`{nt: [K, N, T_pred,
-        2]}` relative to the scene origin."""
-        h, past = self.encode(batch)
-        stats = self.cvae(h, num_samples=k, generator=generator)
-        future = self.decode(h, stats.z, past) * self.scale
-        sizes = [batch[nt].x.size(0) for nt in self.node_types]
-        return dict(zip(self.node_types, future.split(sizes, dim=1)))
-
-    @torch.no_grad()
-    def predict(self, batch: HeteroData, k: int = 20,
-                generator: Optional[torch.Generator] = None) -> Prediction:
-        r"""K futures per agent in absolute coordinates."""
-        return Prediction.from_relative(self.sample(batch, k, generator),
-                                        batch)
+    def decoded_future(self, h: Tensor, z: Tensor, past: Tensor) -> Tensor:
+        return self.decode(h, z, past)
 
     def __repr__(self) -> str:
         c = self.config

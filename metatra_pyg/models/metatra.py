@@ -27,21 +27,21 @@ one agent axis); node-type specific weights live in the Dual-TT relation
 attention. Inputs are divided by :obj:`scale` (e.g. 1 for meters, 50 for
 pixels) and outputs multiplied back.
 """
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Sequence, Tuple
 
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
 
 from metatra_pyg.data.scene import NUM_FEATURES, step_features
-from metatra_pyg.models.prediction import Prediction
+from metatra_pyg.models.latent import LatentTrajectoryModel
 from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
 from metatra_pyg.nn.dual_tt import DualTT
 from metatra_pyg.nn.residual_decoder import DecodedTrajectory, ResidualDecoder
 from metatra_pyg.nn.temporal_mining import TemporalMining
 
 
-class MetaTra(torch.nn.Module):
+class MetaTra(LatentTrajectoryModel):
     r"""Dual-TT + CVAE trajectory predictor over scene graphs.
 
     Args:
@@ -102,15 +102,9 @@ class MetaTra(torch.nn.Module):
             module.reset_parameters()
 
     # -- pieces the meta-learner reuses ------------------------------------
-    def _present(self, batch: HeteroData) -> List[str]:
-        missing = set(self.node_types) - set(batch.node_types)
-        if missing:
-            raise ValueError(f'the batch lacks node types {sorted(missing)} '
-                             f'of the model')
-        return self.node_types
-
     def _scaled(self, batch: HeteroData) -> Tuple:
-        x_dict = {nt: batch[nt].x / self.scale for nt in self._present(batch)}
+        self.check_node_types(batch)
+        x_dict = {nt: batch[nt].x / self.scale for nt in self.node_types}
         return (x_dict, batch.edge_index_dict,
                 batch.collect('frame_edge_index'),
                 batch.collect('frame_edge_time'),
@@ -128,15 +122,10 @@ class MetaTra(torch.nn.Module):
 
     def future_features(self, batch: HeteroData) -> Tensor:
         r"""Encoded true futures :obj:`[N, H]` (scaled inputs)."""
-        y = torch.cat([batch[nt].y for nt in self._present(batch)])
-        last = torch.cat([batch[nt].x[:, -1:, :2] for nt in self.node_types])
+        y = self.agents(batch, 'y')
+        last = self.agents(batch, 'x')[:, -1:, :2]
         feats = step_features(torch.cat([last, y], dim=1))[:, 1:]
         return self.future_encoder(feats / self.scale)[1]
-
-    def targets(self, batch: HeteroData) -> Tensor:
-        r"""True futures :obj:`[N, T_pred, 2]` (scaled)."""
-        return torch.cat([batch[nt].y for nt in self._present(batch)]
-                         ) / self.scale
 
     def posterior(self, batch: HeteroData) -> Tuple[Tensor, Tensor,
                                                     LatentStats]:
@@ -169,23 +158,8 @@ class MetaTra(torch.nn.Module):
             loss = loss + err.min(0).values.mean()
         return loss
 
-    def sample(self, batch: HeteroData, k: int = 20,
-               generator: Optional[torch.Generator] = None
-               ) -> Dict[str, Tensor]:
-        r"""K futures per agent from the prior, :obj:`{nt: [K, N, T_pred,
-        2]}` relative to the scene origin."""
-        h, past = self.encode(batch)
-        stats = self.cvae(h, num_samples=k, generator=generator)
-        future = self.decode(h, stats.z, past).future * self.scale
-        sizes = [batch[nt].x.size(0) for nt in self.node_types]
-        return dict(zip(self.node_types, future.split(sizes, dim=1)))
-
-    @torch.no_grad()
-    def predict(self, batch: HeteroData, k: int = 20,
-                generator: Optional[torch.Generator] = None) -> Prediction:
-        r"""K futures per agent in absolute coordinates."""
-        return Prediction.from_relative(self.sample(batch, k, generator),
-                                        batch)
+    def decoded_future(self, h: Tensor, z: Tensor, past: Tensor) -> Tensor:
+        return self.decode(h, z, past).future
 
     def __repr__(self) -> str:
         c = self.config

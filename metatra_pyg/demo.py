@@ -22,6 +22,7 @@ from metatra_pyg.datasets.synthetic import (DOMAINS, FRAMES_PER_SPLIT,
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 from metatra_pyg.models.metatra import MetaTra
+from metatra_pyg.predict import TrainingProtocol
 from metatra_pyg.stats import (domain_statistics, format_table,
                                plot_statistics)
 from metatra_pyg.train import TrainConfig, seed_everything, train
@@ -67,7 +68,9 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
                          seed=seed,
                          threads=torch.get_num_threads(), progress=progress)
     history = train(model, train_set, val_set, config, osp.join(out, 'run'),
-                    extra={'dataset': 'synthetic', 'target': target})
+                    extra={'dataset': 'synthetic', 'fold': target,
+                           'protocol': TrainingProtocol.of(
+                               train_set).to_dict()})
     best = load_checkpoint(osp.join(out, 'run', 'best.pt'))
     model.load_state_dict(best['state_dict'])
 

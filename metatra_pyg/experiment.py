@@ -25,6 +25,7 @@ from metatra_pyg.datasets import registry
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.models.metatra import MetaTra
+from metatra_pyg.predict import TrainingProtocol
 from metatra_pyg.train import TrainConfig, seed_everything, train
 
 METHODS = ('erm', 'mgtp')
@@ -120,7 +121,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
     model = build_model(config, train_set).to(device)
     extra = {'dataset': dataset, 'fold': fold, 'options': options,
              'method': method, 'config': json.dumps(config),
-             'source_domains': train_set.domains}
+             'source_domains': train_set.domains,
+             'protocol': TrainingProtocol.of(train_set).to_dict()}
     if method == 'erm':
         train_config = TrainConfig(**{**config['train'], 'seed': seed,
                                       'threads': threads,

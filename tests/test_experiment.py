@@ -1,12 +1,12 @@
 import json
 
 import pytest
-import torch
 
 from metatra_pyg.checkpoint import load_checkpoint, load_model
 from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
                                     merge_config, train_fold)
 from metatra_pyg.models import LSTMCVAE, MetaTra
+from metatra_pyg.predict import checkpoint_protocol
 
 
 def test_merge_config_sections_and_backbones():
@@ -36,8 +36,8 @@ def test_build_model(crowds):
 
 
 @pytest.mark.parametrize('method', ['erm', 'mgtp'])
-def test_train_fold_both_methods(method, crowds_root, crowds_kwargs,
-                                 tmp_path):
+def test_train_fold_both_methods(method, crowds, crowds_root,
+                                 crowds_kwargs, tmp_path):
     config = merge_config({
         'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2},
         'train': {'epochs': 1, 'batch_size': 16, 'val_k': 2},
@@ -54,5 +54,8 @@ def test_train_fold_both_methods(method, crowds_root, crowds_kwargs,
     assert 'plaza' not in ckpt['extra']['source_domains']
     assert json.loads(ckpt['extra']['config']) == config
     assert isinstance(load_model(out + '/best.pt'), MetaTra)
+    protocol = checkpoint_protocol(out + '/best.pt')
+    assert protocol.dt == 0.4 and protocol.unit == 'm'
+    assert protocol.schema.to_dict() == crowds[0].schema.to_dict()
     with pytest.raises(ValueError, match='method'):
         train_fold('synthetic', crowds_root, 'plaza', out, config, 'sgd')

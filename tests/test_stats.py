@@ -51,3 +51,20 @@ def test_mixed_units_rejected():
     b = Tracks(a.frame, a.agent, a.xy, 0.5, 'px', 'b')
     with pytest.raises(ValueError, match='mixes units'):
         domain_statistics([('d', a), ('d', b)])
+
+
+def test_every_registered_dataset_has_domain_tables():
+    from metatra_pyg.datasets import TrajectoryDataset, registry
+    for name in registry.DATASETS:
+        cls = registry.dataset_class(name)
+        assert cls.domain_tables.__func__ is not (
+            TrajectoryDataset.domain_tables.__func__), name
+
+
+def test_statistics_of_synthetic_domain_tables():
+    from metatra_pyg.datasets import DOMAINS, SyntheticCrowds
+    stats = domain_statistics(SyntheticCrowds.domain_tables('unused',
+                                                            num_frames=60))
+    assert list(stats) == sorted(DOMAINS)
+    assert {s['unit'] for s in stats.values()} == {'m'}
+    assert stats['plaza']['density'] != stats['sparse_fast']['density']

@@ -12,7 +12,7 @@ from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
 
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
-                              Tracks, scenes_from_tracks)
+                              Tracks, sliding_windows)
 
 #: Bump when the processed scene layout changes, so old caches are rebuilt.
 PROCESSED_VERSION = 1
@@ -73,7 +73,7 @@ class TrajectoryDataset(InMemoryDataset):
     Subclasses define :obj:`raw_file_names`, :obj:`download`,
     :obj:`checksums` (sha256 per raw file, verified before processing),
     :obj:`schema`, :obj:`config` (everything that changes the processed
-    scenes) and :meth:`read_tracks`.
+    scenes), :meth:`read_tracks` and the classmethod :meth:`domain_tables`.
 
     Args:
         root (str): Dataset folder holding :obj:`raw/` (and, if writable,
@@ -87,6 +87,9 @@ class TrajectoryDataset(InMemoryDataset):
             :func:`default_cache_dir` when :obj:`root` is not writable.
         transform, pre_transform, pre_filter, force_reload: As in
             :class:`torch_geometric.data.InMemoryDataset`.
+        even_spacing (bool): Drop windows whose frames are not evenly spaced
+            (see :func:`~metatra_pyg.data.sliding_windows`); :obj:`False`
+            keeps the Social-GAN rule.
     """
     splits = ('train', 'val', 'test')
 
@@ -95,7 +98,8 @@ class TrajectoryDataset(InMemoryDataset):
                  transform: Optional[Callable] = None,
                  pre_transform: Optional[Callable] = None,
                  pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False) -> None:
+                 force_reload: bool = False,
+                 even_spacing: bool = False) -> None:
         if split not in self.splits:
             raise ValueError(f'split must be one of {self.splits} '
                              f'(got {split!r})')
@@ -103,6 +107,7 @@ class TrajectoryDataset(InMemoryDataset):
         self.obs_len = obs_len
         self.pred_len = pred_len
         self.min_agents = min_agents
+        self.even_spacing = even_spacing
         root = osp.expanduser(root)
         if processed_dir is None and not is_writable(root):
             key = hashlib.sha256(osp.abspath(root).encode()).hexdigest()[:12]
@@ -126,11 +131,32 @@ class TrajectoryDataset(InMemoryDataset):
     def config(self) -> str:
         r"""A string naming every option that changes the processed
         scenes; subclasses extend it."""
+        # Even spacing is named only when on, so Social-GAN caches keep
+        # their keys.
         return (f'v{PROCESSED_VERSION}-{self.split}-{self.obs_len}-'
-                f'{self.pred_len}-{self.min_agents}-{self.schema.relations}')
+                f'{self.pred_len}-{self.min_agents}-{self.schema.relations}'
+                + ('-even' if self.even_spacing else ''))
 
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
         r"""The :obj:`(domain, tracks)` tables of this split."""
+        raise NotImplementedError
+
+    @classmethod
+    def domain_tables(cls, root: str, **options) -> List[Tuple[str, Tracks]]:
+        r"""Every raw table of the dataset at :obj:`root`, tagged by domain
+        and not split (for per-domain statistics, see
+        :func:`metatra_pyg.stats.domain_statistics`); nothing is processed
+        or cached.
+
+        Args:
+            root (str): The dataset root, as for the constructor.
+            **options: Reading options of the subclass (e.g. :obj:`unit`,
+                :obj:`dt`).
+
+        Returns:
+            List[Tuple[str, Tracks]]: :obj:`(domain, tracks)` pairs; several
+            tables may share a domain.
+        """
         raise NotImplementedError
 
     # -- shared behaviour --------------------------------------------------
@@ -158,10 +184,12 @@ class TrajectoryDataset(InMemoryDataset):
     def process(self) -> None:
         verify_checksums(self.raw_dir, self.checksums)
         builder = self.builder
+        seq_len = self.obs_len + self.pred_len
         data_list = []
         for domain, tracks in self.read_tracks():
-            data_list += scenes_from_tracks(tracks, builder, domain,
-                                            min_agents=self.min_agents)
+            data_list += [builder(w, domain) for w in sliding_windows(
+                tracks.validate(), seq_len, self.min_agents,
+                even_spacing=self.even_spacing)]
         if self.pre_filter is not None:
             data_list = [d for d in data_list if self.pre_filter(d)]
         if self.pre_transform is not None:

@@ -26,9 +26,9 @@ from torch_geometric.data import download_url
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneSchema,
                               TrackFormatError, Tracks)
-from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.track_files import (integer_ids, parse_table,
-                                              read_lines)
+from metatra_pyg.datasets.base import TrajectoryDataset, verify_checksums
+from metatra_pyg.datasets.tables import (DomainTables, integer_ids,
+                                         parse_table, read_lines)
 
 #: The domain of each scene (see the module docstring).
 SCENE_DOMAIN: Dict[str, str] = {
@@ -175,6 +175,15 @@ def fold_files(fold: str, split: str) -> List[str]:
             if s not in held_out]
 
 
+def read_scene_files(raw_dir: str, names: List[str]) -> DomainTables:
+    r"""The :obj:`(domain, tracks)` table of each raw file :obj:`names`
+    (relative to :obj:`raw_dir`); a table's :obj:`source` is the file's
+    base name."""
+    return [(SCENE_DOMAIN[scene_of(name)],
+             replace(read_social_gan_txt(osp.join(raw_dir, name)),
+                     source=osp.basename(name))) for name in names]
+
+
 class ETHUCY(TrajectoryDataset):
     r"""The ETH-UCY pedestrian datasets (Social-GAN version) as scene
     graphs, one leave-one-scene-out fold and split at a time.
@@ -211,6 +220,9 @@ class ETHUCY(TrajectoryDataset):
             mean velocities.
         processed_dir, transform, pre_transform, pre_filter, force_reload:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
+        even_spacing (bool): Drop the windows that span a time gap (frames
+            more than 10 apart where nobody is present); :obj:`False` (the
+            default) keeps them, exactly as Social-GAN does.
     """
     FOLDS = FOLDS
 
@@ -222,7 +234,8 @@ class ETHUCY(TrajectoryDataset):
                  transform: Optional[Callable] = None,
                  pre_transform: Optional[Callable] = None,
                  pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False) -> None:
+                 force_reload: bool = False,
+                 even_spacing: bool = False) -> None:
         _check_choice('fold', fold, FOLDS)
         self.fold = fold
         self._schema = SceneSchema(
@@ -232,7 +245,16 @@ class ETHUCY(TrajectoryDataset):
                                      name='group')))
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
-                         force_reload)
+                         force_reload, even_spacing)
+
+    @classmethod
+    def domain_tables(cls, root: str) -> DomainTables:
+        r"""The 8 whole recordings (:obj:`raw/all_data/*.txt`, checksums
+        verified) with their domains: :obj:`"univ"` has two tables."""
+        raw_dir = osp.join(osp.expanduser(root), 'raw')
+        names = [f'all_data/{scene}.txt' for scene in SCENE_DOMAIN]
+        verify_checksums(raw_dir, {name: SHA256[name] for name in names})
+        return read_scene_files(raw_dir, names)
 
     @classmethod
     def leave_one_domain_out(cls, target: str, root: str, **kwargs: Any
@@ -265,9 +287,4 @@ class ETHUCY(TrajectoryDataset):
                          osp.join(self.raw_dir, osp.dirname(name)))
 
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
-        out = []
-        for name, path in zip(self.raw_file_names, self.raw_paths):
-            tracks = read_social_gan_txt(path)
-            out.append((SCENE_DOMAIN[scene_of(name)],
-                        replace(tracks, source=osp.basename(name))))
-        return out
+        return read_scene_files(self.raw_dir, self.raw_file_names)

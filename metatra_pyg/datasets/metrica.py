@@ -21,7 +21,7 @@ means the player is not on the pitch (or the ball is not tracked): that agent
 has **no row** at that frame, so a window keeps only agents present at all of
 its frames. Tracks are split by period (and at frame gaps), resampled from
 25 fps to :obj:`dt` (see
-:func:`~metatra_pyg.datasets.sports.resample_segments`), and windowed inside
+:func:`~metatra_pyg.datasets.tables.resample_tracks`), and windowed inside
 each segment. The domain of a scene is its game; each game is split by time:
 the first 70% / next 10% / last 20% of its frame range are train / val /
 test.
@@ -38,10 +38,10 @@ import numpy as np
 from torch_geometric.data import download_url
 
 from metatra_pyg.data import TrackFormatError, Tracks
-from metatra_pyg.datasets.sports import (BALL_ID, SportsDataset,
-                                         resample_segments)
-from metatra_pyg.datasets.track_files import (integer_ids, parse_table,
-                                              read_lines)
+from metatra_pyg.datasets.sports import BALL_ID, SportsDataset
+from metatra_pyg.datasets.tables import (DomainTables, integer_ids,
+                                         parse_table, read_lines,
+                                         resample_tracks)
 
 #: Pitch size in meters (length x, width y), as Metrica states.
 PITCH_SIZE = (105.0, 68.0)
@@ -454,7 +454,7 @@ class Metrica(SportsDataset):
         min_agents, processed_dir, transform, pre_transform, pre_filter,
         force_reload: As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
-    all_domains = tuple(GAMES)
+    FOLDS = tuple(GAMES)
 
     def __init__(self, root: str, split: str = 'train',
                  games: Union[str, Sequence[str], None] = None,
@@ -484,18 +484,30 @@ class Metrica(SportsDataset):
             download_url(f'{SAMPLE_DATA_URL}/{name}',
                          osp.join(self.raw_dir, osp.dirname(name)))
 
-    def read_game(self, game: str) -> List[Tracks]:
-        r"""The per-period tables of :obj:`game` (see
+    @staticmethod
+    def read_game(root: str, game: str) -> List[Tracks]:
+        r"""The per-period tables of :obj:`game` under :obj:`root` (see
         :func:`read_metrica_csv` and :func:`read_metrica_epts`)."""
-        first, second = (osp.join(self.raw_dir, f) for f in GAMES[game])
+        first, second = (osp.join(osp.expanduser(root), f)
+                         for f in GAMES[game])
         if first.endswith('.csv'):
             return read_metrica_csv(first, second)
         return read_metrica_epts(first, second)
 
+    @classmethod
+    def domain_tables(cls, root: str, dt: float = 0.4) -> DomainTables:
+        r"""Every period of every game of :data:`GAMES` under :obj:`root`,
+        resampled to :obj:`dt` (one table per gap-free segment), tagged by
+        game."""
+        return [(game, t) for game in GAMES
+                for period in cls.read_game(root, game)
+                for t in resample_tracks(period, dt)]
+
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
         out = []
         for game in self.selected_domains:
-            periods = [t for t in self.read_game(game) if len(t)]
+            periods = [t for t in self.read_game(self.raw_dir, game)
+                       if len(t)]
             if not periods:
                 continue
             lo = min(t.frame[0] for t in periods)
@@ -507,6 +519,6 @@ class Metrica(SportsDataset):
             for tracks in periods:
                 rows = np.flatnonzero((tracks.frame >= a) &
                                       (tracks.frame < b))
-                out += [(game, t) for t in resample_segments(
+                out += [(game, t) for t in resample_tracks(
                     tracks.subset(rows), self.dt)]
         return out

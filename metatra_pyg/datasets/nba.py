@@ -19,7 +19,7 @@ staged files by ``tests/datasets/test_nba.py``):
 
 Each clip is resampled to :obj:`dt` by linear interpolation on the regular grid
 ``k * dt`` from its first frame (see
-:func:`~metatra_pyg.datasets.sports.resample_segments`), and cut into windows
+:func:`~metatra_pyg.datasets.tables.resample_tracks`), and cut into windows
 of :obj:`obs_len + pred_len` steps inside the clip. The domain of a scene is
 the home team. SocialVAE's own train/test folders split clips, not games, and
 are ignored: the games of each home team are ranked by the sha256 of their
@@ -49,8 +49,9 @@ from torch_geometric.data import download_url
 
 from metatra_pyg.data import SceneSchema, TrackFormatError, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.sports import (BALL_ID, SPORTS_SCHEMA,
-                                         SportsDataset, resample_segments)
+from metatra_pyg.datasets.sports import BALL_ID, SPORTS_SCHEMA, SportsDataset
+from metatra_pyg.datasets.tables import (DomainTables, read_lines,
+                                         resample_tracks)
 
 FEET_TO_METERS = 0.3048
 #: The five home teams whose clips are staged (the domains of :class:`NBA`).
@@ -164,35 +165,34 @@ def read_socialvae_clips(path: str) -> List[NBAClip]:
         List[NBAClip]: Its clips, in file order.
 
     Raises:
-        TrackFormatError: Naming the file and line, on a wrong header or field
-            count, a bad number or clip name, a clip whose rows are split, a
-            frame without exactly 11 rows (ball, 5 home, 5 away), a frame out
-            of the 0, 12, 24, ... sequence, or players that change order.
+        TrackFormatError: Naming the file and line, on a truncated or
+            corrupt gzip stream, a wrong header or field count, a bad number
+            or clip name, a clip whose rows are split, a frame without
+            exactly 11 rows (ball, 5 home, 5 away), a frame out of the 0, 12,
+            24, ... sequence, or players that change order.
     """
-    with gzip.open(path, 'rt', newline='') as f:
-        text = f.read().replace('\r\n', '\n')
-    header, _, body = text.partition('\n')
+    lines = read_lines(path)
+    header = lines[0][1] if lines else ''
     if header != CLIP_HEADER:
         raise TrackFormatError(f'header must be {CLIP_HEADER!r} (got '
-                               f'{header!r})', path, 1)
-    rows = body.split('\n')
-    if rows[-1] == '':
-        rows.pop()
+                               f'{header!r})', path,
+                               lines[0][0] if lines else 1)
+    rows = [text for _, text in lines[1:]]
+    line = np.array([number for number, _ in lines[1:]], dtype=np.int64)
     commas = np.fromiter((r.count(',') for r in rows), np.int64, len(rows))
     bad = np.flatnonzero(commas != 5)
     if bad.size:
         raise TrackFormatError(f'expected 6 comma-separated fields '
                                f'({CLIP_HEADER}), got {commas[bad[0]] + 1}',
-                               path, int(bad[0]) + 2)
+                               path, int(line[bad[0]]))
     if not rows:
         return []
     cells = ','.join(rows).split(',')
-    lines = np.arange(2, len(rows) + 2)
     clip, group = np.array(cells[0::6]), np.array(cells[5::6])
-    frame = _numbers(cells[1::6], int, 'frame', path, lines)
-    agent = _numbers(cells[2::6], int, 'agent_id', path, lines)
-    xy = np.stack([_numbers(cells[3::6], float, 'x', path, lines),
-                   _numbers(cells[4::6], float, 'y', path, lines)],
+    frame = _numbers(cells[1::6], int, 'frame', path, line)
+    agent = _numbers(cells[2::6], int, 'agent_id', path, line)
+    xy = np.stack([_numbers(cells[3::6], float, 'x', path, line),
+                   _numbers(cells[4::6], float, 'y', path, line)],
                   axis=1)
 
     starts = np.flatnonzero(np.r_[True, clip[1:] != clip[:-1]])
@@ -204,18 +204,18 @@ def read_socialvae_clips(path: str) -> List[NBAClip]:
         if name in seen:
             raise TrackFormatError(f'rows of clip {name} are not contiguous '
                                    f'(it also starts on line {seen[name]})',
-                                   path, int(s) + 2)
-        seen[name] = int(s) + 2
+                                   path, int(line[s]))
+        seen[name] = int(line[s])
         clips.append(_clip(name, frame[s:e], agent[s:e], xy[s:e],
-                           group[s:e], path, int(s) + 2))
+                           group[s:e], path, line[s:e]))
     return clips
 
 
 def _clip(name: str, frame: np.ndarray, agent: np.ndarray, xy: np.ndarray,
-          group: np.ndarray, path: str, first_line: int) -> NBAClip:
+          group: np.ndarray, path: str, lines: np.ndarray) -> NBAClip:
+    first_line = int(lines[0])
     away, home, game_id, period, start, end = parse_clip_name(
         name, path, first_line)
-    lines = first_line + np.arange(len(frame))
     run_starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
     run_sizes = np.diff(np.r_[run_starts, len(frame)])
     for k, (s, size) in enumerate(zip(run_starts, run_sizes)):
@@ -264,6 +264,14 @@ def _clip(name: str, frame: np.ndarray, agent: np.ndarray, xy: np.ndarray,
                     path, agent_type={BALL_ID: 'ball'}, team=team,
                     line=lines, default_type='player')
     return NBAClip(name, away, home, game_id, period, start, end, tracks)
+
+
+def clip_tables(clip: NBAClip, dt: float) -> List[Tracks]:
+    r"""The clip resampled to :obj:`dt` (see
+    :func:`~metatra_pyg.datasets.tables.resample_tracks`), one table per
+    gap-free segment, each with :obj:`source` the clip name."""
+    return [replace(t, source=clip.name) for t in resample_tracks(
+        clip.tracks, dt, SOCIALVAE_FRAME_STEP)]
 
 
 def check_sides(clips: Sequence[NBAClip]) -> None:
@@ -388,7 +396,7 @@ class NBA(SportsDataset):
         min_agents, processed_dir, transform, pre_transform, pre_filter,
         force_reload: As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
-    all_domains = HOME_TEAMS
+    FOLDS = HOME_TEAMS
 
     def __init__(self, root: str, split: str = 'train',
                  home_team: Union[str, Sequence[str], None] = None,
@@ -417,16 +425,24 @@ class NBA(SportsDataset):
         write_clip_tables(archive, self.raw_dir)
         os.remove(archive)
 
-    def read_clips(self) -> List[NBAClip]:
-        r"""Every clip of the four tables (all teams, all splits), after
-        :func:`check_sides`."""
-        clips = [c for path in self.raw_paths
-                 for c in read_socialvae_clips(path)]
+    @staticmethod
+    def read_clips(root: str) -> List[NBAClip]:
+        r"""Every clip of the four tables under :obj:`root` (all teams, all
+        splits), after :func:`check_sides`."""
+        clips = [c for name in CLIP_TABLE_SHA256 for c in
+                 read_socialvae_clips(osp.join(osp.expanduser(root), name))]
         check_sides(clips)
         return clips
 
+    @classmethod
+    def domain_tables(cls, root: str, dt: float = 0.4) -> DomainTables:
+        r"""Every clip of the four tables, resampled to :obj:`dt` (one table
+        per gap-free segment), tagged by home team."""
+        return [(clip.home, tracks) for clip in cls.read_clips(root)
+                for tracks in clip_tables(clip, dt)]
+
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
-        clips = self.read_clips()
+        clips = self.read_clips(self.raw_dir)
         split_of = split_games({c.game_id: c.home for c in clips}, self.cuts)
         out = []
         for clip in clips:
@@ -434,9 +450,7 @@ class NBA(SportsDataset):
                     self.whole_domains or split_of[clip.game_id]
                     == self.split):
                 continue
-            for tracks in resample_segments(clip.tracks, self.dt,
-                                            SOCIALVAE_FRAME_STEP):
-                out.append((clip.home, replace(tracks, source=clip.name)))
+            out += [(clip.home, t) for t in clip_tables(clip, self.dt)]
         return out
 
 
@@ -586,6 +600,18 @@ class NBAArrays(TrajectoryDataset):
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
         return [(self.domain, t)
                 for t in read_nba_arrays(self.raw_paths, self.fmt)]
+
+    @classmethod
+    def domain_tables(cls, root: str, split: str = 'test',
+                      fmt: str = 'groupnet') -> DomainTables:
+        r"""Every scene of the :obj:`split` arrays under :obj:`root`, all in
+        the domain :obj:`"nba"`."""
+        if fmt not in ARRAY_FORMATS:
+            raise ValueError(f'fmt must be one of {sorted(ARRAY_FORMATS)} '
+                             f'(got {fmt!r})')
+        paths = [osp.join(osp.expanduser(root), f.format(split=split))
+                 for f in ARRAY_FORMATS[fmt].files]
+        return [(cls.domain, t) for t in read_nba_arrays(paths, fmt)]
 
     @classmethod
     def leave_one_domain_out(cls, target: str, root: str, **kwargs):

@@ -19,10 +19,10 @@ from torch_geometric.data import download_url
 from metatra_pyg.data import (RelationRule, SceneSchema, TrackFormatError,
                               Tracks)
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.track_files import (DomainTables, LeaveOneDomainOut,
-                                              default_relations, integer_ids,
-                                              parse_table, read_lines,
-                                              split_by_time)
+from metatra_pyg.datasets.tables import (DomainTables, LeaveOneDomainOut,
+                                         integer_ids, parse_table, read_lines,
+                                         split_by_time)
+from metatra_pyg.datasets.track_files import default_relations
 
 #: SocialVAE commit holding the TrajNet split in meters and ``H_SDD.txt``.
 SOCIALVAE_URL = ('https://raw.githubusercontent.com/xupei0610/SocialVAE/'
@@ -510,7 +510,7 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
     Subclasses define :obj:`parts` (the standard split: part name to the
     scene ids or videos in it), :obj:`part_of_split` (the part each split is
     read from, and whether the split is that part's
-    :func:`~metatra_pyg.datasets.track_files.hold_out_by_time` share) and
+    :func:`~metatra_pyg.datasets.tables.hold_out_by_time` share) and
     :meth:`read_scenes`.
     """
     units = ('px', 'm')
@@ -589,13 +589,34 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
                          ) -> DomainTables:
         r"""The :obj:`(location, tracks)` tables of :obj:`(part, scene)`
         pairs, leaving out scenes outside :obj:`subset`."""
-        names = [(part, name) for part, name in names
-                 if self.subset is None or name in self.subset]
-        return [(location_of(name), tracks) for (_, name), tracks in
-                zip(names, self.read_scenes(names))]
+        return self.located_tables(self.raw_dir, self.unit, [
+            (part, name) for part, name in names
+            if self.subset is None or name in self.subset])
 
-    def read_scenes(self, names: Sequence[Tuple[str, str]]) -> List[Tracks]:
-        r"""The tables of :obj:`(part, scene)` pairs."""
+    @classmethod
+    def domain_tables(cls, root: str, unit: str = 'px') -> DomainTables:
+        r"""Every scene or video of every part of :obj:`parts` (TrajNet train
+        and test; the raw videos) in :obj:`unit`, tagged by location."""
+        if unit not in cls.units:
+            raise ValueError(f'unit must be one of {cls.units} (got '
+                             f'{unit!r})')
+        return cls.located_tables(osp.expanduser(root), unit, [
+            (part, name) for part, names in cls.parts.items()
+            for name in names])
+
+    @classmethod
+    def located_tables(cls, root: str, unit: str,
+                       names: Sequence[Tuple[str, str]]) -> DomainTables:
+        r"""The :obj:`(location, tracks)` tables of :obj:`(part, scene)`
+        pairs (see :meth:`read_scenes`)."""
+        return [(location_of(name), tracks) for (_, name), tracks in
+                zip(names, cls.read_scenes(root, unit, names))]
+
+    @classmethod
+    def read_scenes(cls, root: str, unit: str,
+                    names: Sequence[Tuple[str, str]]) -> List[Tracks]:
+        r"""The tables, in :obj:`unit`, of :obj:`(part, scene)` pairs under
+        :obj:`root`."""
         raise NotImplementedError
 
 
@@ -616,7 +637,7 @@ class SDD(_SDDBase):
       split; :obj:`"train"` / :obj:`"val"` are the TrajNet train scenes, each
       cut in time: its first 80% of distinct frames for training, the last
       20% for validation
-      (:func:`~metatra_pyg.datasets.track_files.hold_out_by_time`),
+      (:func:`~metatra_pyg.datasets.tables.hold_out_by_time`),
     * :obj:`target="coupa"` etc. (leave one location out,
       :meth:`leave_one_domain_out`): all 47 scenes pooled; :obj:`"test"` is
       every window of the target location, :obj:`"train"` / :obj:`"val"` the
@@ -688,12 +709,13 @@ class SDD(_SDDBase):
                              osp.join(self.raw_dir, HOMOGRAPHY_FILE),
                              osp.join(self.raw_dir, TRAJNET_PIXELS))
 
-    def read_scenes(self, names: Sequence[Tuple[str, str]]) -> List[Tracks]:
-        if self.unit == 'px':
-            pixels = read_trajnet_pixels(osp.join(self.raw_dir,
-                                                  TRAJNET_PIXELS))
+    @classmethod
+    def read_scenes(cls, root: str, unit: str,
+                    names: Sequence[Tuple[str, str]]) -> List[Tracks]:
+        if unit == 'px':
+            pixels = read_trajnet_pixels(osp.join(root, TRAJNET_PIXELS))
             return [pixels[name] for name in names]
-        return [read_trajnet_meters(osp.join(self.raw_dir, 'trajnet_m', part,
+        return [read_trajnet_meters(osp.join(root, 'trajnet_m', part,
                                              f'{scene}.txt'))
                 for part, scene in names]
 
@@ -775,12 +797,14 @@ class SDDAllAgents(_SDDBase):
                 os.remove(text)
         download_url(f'{OPENTRAJ_URL}/{SCALES_FILE}', folder)
 
-    def read_scenes(self, names: Sequence[Tuple[str, str]]) -> List[Tracks]:
-        scales_path = osp.join(self.raw_dir, RAW_DIR, SCALES_FILE)
-        scales = read_estimated_scales(scales_path) if self.unit == 'm' else {}
+    @classmethod
+    def read_scenes(cls, root: str, unit: str,
+                    names: Sequence[Tuple[str, str]]) -> List[Tracks]:
+        scales_path = osp.join(root, RAW_DIR, SCALES_FILE)
+        scales = read_estimated_scales(scales_path) if unit == 'm' else {}
         for _, video in names:
-            if self.unit == 'm' and video not in scales:
+            if unit == 'm' and video not in scales:
                 raise TrackFormatError(f'no scale for {video}', scales_path)
         return [read_raw_annotations(
-            osp.join(self.raw_dir, RAW_DIR, video, 'annotations.txt.gz'),
+            osp.join(root, RAW_DIR, video, 'annotations.txt.gz'),
             scales.get(video)) for _, video in names]

@@ -4,22 +4,20 @@
   ``teammate`` and ``opponent`` (:class:`~metatra_pyg.data.TeamRelation`
   over every pair of players on the court or pitch) and ``ball`` (every
   player to the ball and the ball to every player, as two edge types).
-* :func:`resample_segments`: linear interpolation of a tracks table onto a
-  regular time grid, one table per gap-free segment, so that the windows of
-  a dataset never span a gap, a clip boundary or a half-time break.
+* tables are resampled with
+  :func:`~metatra_pyg.datasets.tables.resample_tracks` (one table per
+  gap-free segment), so that the windows of a dataset never span a gap, a
+  clip boundary or a half-time break.
 * :class:`SportsDataset`: the dataset base of the sports with domains (a
   home team, a game): domain selection and the leave-one-domain-out
   protocol.
 """
 import math
-from typing import Callable, List, Optional, Sequence, Tuple, Union
+from typing import Callable, Optional, Sequence, Tuple, Union
 
-import numpy as np
-
-from metatra_pyg.data import (NeighborRelation, SceneSchema, TeamRelation,
-                              TrackFormatError, Tracks)
+from metatra_pyg.data import NeighborRelation, SceneSchema, TeamRelation
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.track_files import LeaveOneDomainOut
+from metatra_pyg.datasets.tables import LeaveOneDomainOut
 
 #: Agent id of the ball in every sports tracks table.
 BALL_ID = -1
@@ -33,87 +31,6 @@ SPORTS_SCHEMA = SceneSchema(
         NeighborRelation(math.inf, 'ball',
                          pairs=[('player', 'ball'), ('ball', 'player')]),
     ))
-
-# Grid positions closer than this (in source steps) to a source frame are
-# snapped onto it, so that e.g. 0.4 s / 0.04 s = 10.000000000000002 reads 10.
-_SNAP = 1e-6
-
-
-def resample_segments(tracks: Tracks, dt: float,
-                      frame_step: float = 1.0) -> List[Tracks]:
-    r"""Resamples :obj:`tracks` to one row per agent every :obj:`dt` seconds.
-
-    The table's frames are :obj:`frame_step` frame units (and
-    :obj:`tracks.dt` seconds) apart. It is cut into segments at every larger
-    gap; each segment gets the grid :obj:`f_0 + k * dt / tracks.dt *
-    frame_step` (in the source's frame units, so :obj:`start_frame` of a
-    scene still points into the source) up to its last frame. An agent's
-    position at a grid time is the linear interpolation between the two
-    source frames around it, and the agent is absent at that time unless it
-    has a row at both (a grid time on a source frame needs only that row), so
-    absences are never bridged.
-
-    Args:
-        tracks (Tracks): The table (it is validated first).
-        dt (float): Seconds between two output steps.
-        frame_step (float): Frame units between consecutive source frames.
-
-    Returns:
-        List[Tracks]: One table per segment, each with :obj:`dt` seconds per
-        step; :obj:`line` of a row is the source line of the earlier of its
-        two source rows.
-    """
-    if not dt > 0 or not frame_step > 0:
-        raise ValueError(f'dt and frame_step must be positive (got {dt}, '
-                         f'{frame_step})')
-    tracks.validate()
-    if len(tracks) == 0:
-        return []
-    frames = np.unique(tracks.frame)
-    gaps = np.diff(frames) / frame_step
-    off_grid = np.flatnonzero(np.abs(gaps - np.round(gaps)) > _SNAP)
-    if off_grid.size:
-        row = int(np.searchsorted(tracks.frame, frames[off_grid[0] + 1]))
-        raise TrackFormatError(
-            f'frame {frames[off_grid[0] + 1]:g} is not a multiple of '
-            f'{frame_step:g} frames after frame {frames[off_grid[0]]:g}',
-            tracks.source, int(tracks.line[row]))
-    bounds = np.flatnonzero(np.round(gaps) > 1) + 1
-    out = []
-    for seg in np.split(frames, bounds):
-        rows = np.flatnonzero((tracks.frame >= seg[0]) &
-                              (tracks.frame <= seg[-1]))
-        out.append(_resample_segment(tracks.subset(rows), dt, frame_step))
-    return [t for t in out if len(t)]
-
-
-def _resample_segment(tracks: Tracks, dt: float, frame_step: float) -> Tracks:
-    first = tracks.frame[0]
-    num_src = int(round((tracks.frame[-1] - first) / frame_step)) + 1
-    agents, agent_idx = np.unique(tracks.agent, return_inverse=True)
-    src_idx = np.round((tracks.frame - first) / frame_step).astype(np.int64)
-    pos = np.full((len(agents), num_src, 2), np.nan)
-    line = np.zeros((len(agents), num_src), dtype=np.int64)
-    pos[agent_idx, src_idx] = tracks.xy
-    line[agent_idx, src_idx] = tracks.line
-
-    ratio = dt / tracks.dt
-    num_out = int(math.floor((num_src - 1) / ratio + _SNAP)) + 1
-    at = np.arange(num_out) * ratio
-    lo = np.floor(at + _SNAP).astype(np.int64)
-    w = at - lo
-    w[np.abs(w) < _SNAP] = 0.0
-    hi = np.minimum(lo + 1, num_src - 1)
-    blend = pos[:, lo] * (1 - w)[None, :, None] + pos[:, hi] * w[None, :, None]
-    out = np.where((w > 0)[None, :, None], blend, pos[:, lo])
-
-    a, k = np.nonzero(np.isfinite(out).all(axis=-1))
-    order = np.lexsort((a, k))
-    a, k = a[order], k[order]
-    return Tracks(first + at[k] * frame_step, agents[a], out[a, k], dt,
-                  tracks.unit, tracks.source, tracks.agent_type, tracks.team,
-                  line[a, lo[k]], tracks.default_type)
-
 
 def split_bounds(fractions: Sequence[float]) -> Tuple[float, float]:
     r"""Checks :obj:`(train, val, test)` fractions and returns the two cut
@@ -136,13 +53,14 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
     see :meth:`leave_one_domain_out`), :obj:`"test"` holds *every* scene of
     the target domain and :obj:`"train"` / :obj:`"val"` those parts of the
     other domains. Raw files are read from :obj:`root` itself, in the
-    source's own layout. Subclasses set :obj:`all_domains`.
+    source's own layout. Subclasses set :obj:`FOLDS`, their domains (the
+    targets of :meth:`leave_one_domain_out`).
 
     Args:
         root (str): Folder holding the source files.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
         domains (str or Sequence[str], optional): The domains to keep (all of
-            :obj:`all_domains` if :obj:`None`); not with :obj:`target`.
+            :obj:`FOLDS` if :obj:`None`); not with :obj:`target`.
         target (str, optional): The held-out domain.
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
@@ -152,7 +70,7 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
         processed_dir, transform, pre_transform, pre_filter, force_reload:
             As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
-    all_domains: Tuple[str, ...] = ()
+    FOLDS: Tuple[str, ...] = ()
 
     def __init__(self, root: str, split: str,
                  domains: Union[str, Sequence[str], None] = None,
@@ -164,16 +82,16 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
                  pre_transform: Optional[Callable] = None,
                  pre_filter: Optional[Callable] = None,
                  force_reload: bool = False) -> None:
-        self.check_target(target, self.all_domains)
+        self.check_target(target, self.FOLDS)
         if target is not None and domains is not None:
             raise ValueError('give domains or target, not both')
         if isinstance(domains, str):
             domains = (domains, )
-        domains = self.all_domains if domains is None else tuple(domains)
-        unknown = sorted(set(domains) - set(self.all_domains))
+        domains = self.FOLDS if domains is None else tuple(domains)
+        unknown = sorted(set(domains) - set(self.FOLDS))
         if unknown or not domains:
             raise ValueError(f'domains must be a non-empty subset of '
-                             f'{self.all_domains} (got {domains})')
+                             f'{self.FOLDS} (got {domains})')
         if not dt > 0:
             raise ValueError(f'dt must be positive (got {dt})')
         self.target = target
@@ -183,7 +101,7 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
             self.selected_domains = (target, )
         else:
             self.selected_domains = tuple(
-                sorted(set(self.all_domains) - {target}))
+                sorted(set(self.FOLDS) - {target}))
         self.dt = float(dt)
         self.split_fractions = tuple(float(f) for f in split_fractions)
         self.cuts = split_bounds(self.split_fractions)

@@ -428,9 +428,20 @@ class SyntheticCrowds(TrajectoryDataset):
 
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
         seed = len(self.splits) * self.seed + self.splits.index(self.split)
-        num_frames = self.frames_per_split[self.split]
+        return self.domain_tables(self.root, self.domain_params,
+                                  self.frames_per_split[self.split], seed)
+
+    @classmethod
+    def domain_tables(cls, root: str,
+                      domains: Optional[Sequence[Union[str,
+                                                       CrowdParams]]] = None,
+                      num_frames: int = FRAMES_PER_SPLIT['test'],
+                      seed: int = 0) -> List[Tuple[str, Tracks]]:
+        r"""One simulated table per domain (:func:`generate_domain` with
+        generator seed :obj:`seed`); :obj:`root` is not used, as nothing is
+        read."""
         return [(p.name, generate_domain(p, num_frames, seed))
-                for p in self.domain_params]
+                for p in resolve_domains(domains)]
 
     @classmethod
     def leave_one_domain_out(cls, target: str, root: str, **kwargs

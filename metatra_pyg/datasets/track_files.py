@@ -1,29 +1,17 @@
-r"""Users' own track files as a dataset, and the reading and splitting
-helpers every file-based dataset of the library shares.
+r"""Users' own track files as a dataset.
 
 A track file is a delimited text file (optionally gzip-compressed) with one
 row per agent and annotated frame: frame number, agent id, x, y and
-optionally an agent-class label. :class:`TrackFiles` reads a list of them,
-resamples each to the protocol's time step when the file's frame spacing
-differs (see :func:`resample_tracks`), cuts Social-GAN windows (see
-:mod:`metatra_pyg.data.windowing`) and builds one scene graph per window,
-with one domain per file.
-
-Splits shared by the datasets of this package:
-
-* :func:`hold_out_by_time` keeps the first :obj:`1 - val_fraction` of a
-  table's distinct frames for training and the rest for validation (rows
-  are cut at the boundary, so no training window overlaps a validation
-  window in time),
-* :class:`LeaveOneDomainOut` gives a dataset whose constructor takes
-  :obj:`target` the :meth:`~LeaveOneDomainOut.leave_one_domain_out`
-  protocol: the target domain's windows form the test split and the other
-  domains, held out by time, the training and validation splits.
+optionally an agent-class label. :class:`TrackFileFormat` says how to read
+one (and, with :obj:`source_dt`, resamples it to the protocol's step by
+:func:`~metatra_pyg.datasets.tables.resample_tracks`); :class:`TrackFiles`
+reads a list of them, one domain per file, cuts windows of evenly spaced
+frames (see :func:`~metatra_pyg.data.sliding_windows`) and builds one scene
+graph per window.
 """
-import gzip
-import math
+import os
 import os.path as osp
-import zlib
+from dataclasses import dataclass, field
 from typing import (Callable, Dict, List, Mapping, Optional, Sequence, Tuple,
                     Union)
 
@@ -32,279 +20,146 @@ import numpy as np
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
                               SceneSchema, TrackFormatError, Tracks)
 from metatra_pyg.datasets.base import TrajectoryDataset, sha256_of
+from metatra_pyg.datasets.tables import (DomainTables, LeaveOneDomainOut,
+                                         integer_ids, parse_table, read_lines,
+                                         resample_tracks, split_by_time)
 
-#: Column names :func:`read_table` and :class:`TrackFiles` understand.
+#: Column names :class:`TrackFileFormat` understands.
 TRACK_COLUMNS = ('frame', 'agent', 'x', 'y', 'class')
+#: File name endings :meth:`TrackFiles.domain_tables` takes for track files.
+TRACK_FILE_SUFFIXES = ('.txt', '.csv', '.tsv', '.txt.gz', '.csv.gz',
+                       '.tsv.gz')
 
-DomainTables = List[Tuple[str, Tracks]]
-
-
-def read_lines(path: str) -> List[Tuple[int, str]]:
-    r"""The non-blank lines of a text file, gzip-compressed when its name
-    ends in :obj:`.gz`.
-
-    Args:
-        path (str): The file.
-
-    Returns:
-        List[Tuple[int, str]]: :obj:`(line number, text)` pairs (1-based,
-        without the line break; CRLF and LF both work).
-
-    Raises:
-        TrackFormatError: If the file is missing, the gzip stream is truncated
-            or corrupt, or a line is not UTF-8; the error names the line
-            where reading stopped.
-    """
-    if not osp.isfile(path):
-        raise TrackFormatError('file is missing', path)
-    opener = gzip.open if path.endswith('.gz') else open
-    lines: List[Tuple[int, str]] = []
-    number = 0
-    try:
-        with opener(path, 'rt', encoding='utf-8', newline=None) as f:
-            for number, text in enumerate(f, start=1):
-                text = text.rstrip('\n')
-                if text.strip():
-                    lines.append((number, text))
-    except (EOFError, gzip.BadGzipFile, zlib.error) as e:
-        raise TrackFormatError(f'gzip stream is truncated or corrupt ({e})',
-                               path, number + 1) from e
-    except UnicodeDecodeError as e:
-        raise TrackFormatError(f'not UTF-8 text ({e.reason})', path,
-                               number + 1) from e
-    return lines
+DomainOf = Union[Mapping[str, str], Callable[[str], str], None]
 
 
-def parse_table(lines: Sequence[Tuple[int, str]], path: str,
-                columns: Sequence[Optional[str]],
-                delimiter: Optional[str] = None,
-                text_columns: Sequence[str] = ()
-                ) -> Tuple[Dict[str, np.ndarray], np.ndarray]:
-    r"""Splits lines into named columns.
+@dataclass
+class TrackFileFormat:
+    r"""How to read a track file (see :class:`TrackFiles` for the fields).
 
     Args:
-        lines (Sequence[Tuple[int, str]]): :obj:`(line number, text)` pairs,
-            as :func:`read_lines` returns them.
-        path (str): The file, for error messages.
-        columns (Sequence[str or None]): The name of every field of a row, in
-            order; :obj:`None` skips a field.
+        dt (float): Seconds between the frames of a window.
+        unit (str): Unit of x and y, e.g. :obj:`"m"`.
+        columns (Sequence[str or None]): Name of every field:
+            :obj:`"frame"`, :obj:`"agent"`, :obj:`"x"`, :obj:`"y"` (each
+            once), optionally :obj:`"class"`; :obj:`None` skips a field.
         delimiter (str, optional): Field separator; :obj:`None` splits on
-            any run of whitespace.
-        text_columns (Sequence[str]): Named columns kept as strings (with
-            surrounding spaces and double quotes stripped); all other named
-            columns must be numbers.
-
-    Returns:
-        Tuple[Dict[str, np.ndarray], np.ndarray]: Each named column, shape
-        :obj:`[R]` (float64, or str for :obj:`text_columns`), and the line
-        number of each row, shape :obj:`[R]`.
-
-    Raises:
-        TrackFormatError: On a row with the wrong number of fields or a
-            field that is not a number, naming the line.
+            whitespace.
+        header (bool): Whether each file's first line is a header.
+        classes (Mapping[str, str], optional): Node type of each label of the
+            :obj:`"class"` column (required with that column).
+        source_dt (float, optional): Seconds per unit of the frame column; if
+            given, tables are resampled to :obj:`dt`.
     """
-    texts = [text for _, text in lines]
-    line = np.array([number for number, _ in lines], dtype=np.int64)
-    # Count the fields of every row first, then split all rows at once (one
-    # flat list of strings, not a list per row, keeps this fast).
-    counts = np.array([len(text.split(delimiter)) for text in texts],
-                      dtype=np.int64)
-    if (counts != len(columns)).any():
-        i = int(np.flatnonzero(counts != len(columns))[0])
-        raise TrackFormatError(
-            f'expected {len(columns)} fields ('
-            f'{", ".join(name or "-" for name in columns)}), got '
-            f'{counts[i]}', path, int(line[i]))
-    glue = ' ' if delimiter is None else delimiter
-    tokens = glue.join(texts).split(delimiter)
-    out: Dict[str, np.ndarray] = {}
-    for k, name in enumerate(columns):
-        if name is None:
-            continue
-        column = tokens[k::len(columns)]
-        if name in text_columns:
-            out[name] = np.array([t.strip().strip('"') for t in column],
-                                 dtype=str)
-            continue
-        try:
-            out[name] = np.array(column, dtype=np.float64)
-        except ValueError:
-            for number, token in zip(line, column):
-                try:
-                    float(token)
-                except ValueError:
-                    raise TrackFormatError(
-                        f'{name} {token.strip()!r} is not a number', path,
-                        int(number)) from None
-    return out, line
+    dt: float
+    unit: str
+    columns: Sequence[Optional[str]] = ('frame', 'agent', 'x', 'y')
+    delimiter: Optional[str] = None
+    header: bool = False
+    classes: Optional[Mapping[str, str]] = None
+    source_dt: Optional[float] = None
+    node_types: List[str] = field(init=False)
 
+    def __post_init__(self) -> None:
+        self.columns = tuple(self.columns)
+        for name in self.columns:
+            if name is not None and name not in TRACK_COLUMNS:
+                raise ValueError(f'unknown column {name!r} (known: '
+                                 f'{TRACK_COLUMNS}, or None to skip)')
+        for name in TRACK_COLUMNS[:4]:
+            if self.columns.count(name) != 1:
+                raise ValueError(f'columns must name {name!r} exactly once '
+                                 f'(got {self.columns})')
+        if ('class' in self.columns) != (self.classes is not None):
+            raise ValueError('a "class" column and the classes mapping go '
+                             'together')
+        if not self.dt > 0 or not (self.source_dt is None
+                                   or self.source_dt > 0):
+            raise ValueError(f'dt and source_dt must be positive (got '
+                             f'{self.dt}, {self.source_dt})')
+        self.dt = float(self.dt)
+        if self.classes is not None:
+            self.classes = dict(sorted(self.classes.items()))
+        self.node_types = (sorted(set(self.classes.values()))
+                           if self.classes is not None else ['pedestrian'])
 
-def integer_ids(values: np.ndarray, what: str, path: str,
-                line: np.ndarray) -> np.ndarray:
-    r"""Integer-valued numbers as :obj:`int64`.
+    def read(self, path: str) -> Tracks:
+        r"""The validated table of one file, :obj:`R` rows (:obj:`xy` of
+        shape :obj:`[R, 2]`), frames as in the file.
 
-    Args:
-        values (np.ndarray): Parsed ids, shape :obj:`[R]` (float64).
-        what (str): Column name, for error messages.
-        path (str): The file, for error messages.
-        line (np.ndarray): Line number of each value, shape :obj:`[R]`.
+        Without :obj:`source_dt`, consecutive annotated frames are taken to
+        be :obj:`dt` apart (:obj:`Tracks.dt` is :obj:`dt`); with it, the
+        file's step is its smallest distance between consecutive distinct
+        frames, and :obj:`Tracks.dt` is that step times :obj:`source_dt`.
 
-    Returns:
-        np.ndarray: The ids, shape :obj:`[R]` (int64).
-
-    Raises:
-        TrackFormatError: Naming the first line whose id is not a finite
-            integer.
-    """
-    bad = ~np.isfinite(values) | (values != np.round(values))
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise TrackFormatError(f'{what} {values[i]:g} is not an integer',
-                               path, int(line[i]))
-    return values.astype(np.int64)
-
-
-def hold_out_by_time(tracks: Tracks, val_fraction: float
-                     ) -> Tuple[Tracks, Tracks]:
-    r"""Splits a table at a frame: the first :obj:`1 - val_fraction` of its
-    distinct frames (rounded up) for training, the rest for validation.
-
-    Rows are cut at the boundary, so a window of either part never overlaps
-    the other part in time; windows that would cross the boundary are lost.
-
-    Args:
-        tracks (Tracks): The table.
-        val_fraction (float): Share of the distinct frames held out, in
-            :obj:`(0, 1)`.
-
-    Returns:
-        Tuple[Tracks, Tracks]: The training and the validation rows.
-    """
-    if not 0 < val_fraction < 1:
-        raise ValueError(f'val_fraction must be in (0, 1) (got '
-                         f'{val_fraction})')
-    frames = np.unique(tracks.frame)
-    if len(frames) == 0:
-        return tracks, tracks
-    cut = min(math.ceil((1 - val_fraction) * len(frames)), len(frames) - 1)
-    late = tracks.frame >= frames[cut]
-    return (tracks.subset(np.flatnonzero(~late)),
-            tracks.subset(np.flatnonzero(late)))
-
-
-def split_by_time(tables: DomainTables, split: str,
-                  val_fraction: float) -> DomainTables:
-    r"""The training (:obj:`split="train"`) or validation
-    (:obj:`split="val"`) part of every table, by :func:`hold_out_by_time`;
-    empty parts are dropped."""
-    if split not in ('train', 'val'):
-        raise ValueError(f'split must be "train" or "val" (got {split!r})')
-    part = int(split == 'val')
-    out = []
-    for domain, tracks in tables:
-        held = hold_out_by_time(tracks, val_fraction)[part]
-        if len(held):
-            out.append((domain, held))
-    return out
-
-
-class LeaveOneDomainOut:
-    r"""Mixin for datasets whose constructor takes :obj:`target`: with a
-    target domain, :obj:`split="test"` is every window of that domain and
-    :obj:`"train"`/:obj:`"val"` are the other domains split by
-    :func:`hold_out_by_time` (see :meth:`leave_one_out_tables`)."""
-
-    @classmethod
-    def leave_one_domain_out(cls, target: str, root: str, **kwargs
-                             ) -> Tuple[TrajectoryDataset, TrajectoryDataset,
-                                        TrajectoryDataset]:
-        r"""The leave-one-domain-out protocol.
-
-        Args:
-            target (str): The unseen domain.
-            root (str): The dataset root.
-            **kwargs: Further constructor options.
-
-        Returns:
-            Tuple: :obj:`(source_train, source_val, target_test)`.
+        Raises:
+            TrackFormatError: Naming the file and line: a missing file, a
+                truncated gzip stream, a row with the wrong number of fields,
+                a bad number or agent id, an unknown or changing class, a
+                non-finite value or a duplicate row.
         """
-        return tuple(cls(root, split=split, target=target, **kwargs)
-                     for split in ('train', 'val', 'test'))
+        lines = read_lines(path)
+        if self.header:
+            lines = lines[1:]
+        cols, line = parse_table(lines, path, self.columns, self.delimiter,
+                                 text_columns=('class', ))
+        agent = integer_ids(cols['agent'], 'agent id', path, line)
+        agent_type = ({} if self.classes is None else
+                      self._agent_types(cols['class'], agent, path, line))
+        dt = self.dt
+        if self.source_dt is not None:
+            dt = self.frame_step(cols['frame']) * self.source_dt
+        return Tracks(cols['frame'], agent,
+                      np.stack([cols['x'], cols['y']], axis=1), dt,
+                      self.unit, path, agent_type=agent_type,
+                      line=line).validate()
 
     @staticmethod
-    def check_target(target: Optional[str], domains: Sequence[str]) -> None:
-        r"""Raises :class:`ValueError` unless :obj:`target` is :obj:`None` or
-        one of :obj:`domains`."""
-        if target is not None and target not in domains:
-            raise ValueError(f'unknown target domain {target!r} (domains: '
-                             f'{sorted(domains)})')
+    def frame_step(frame: np.ndarray) -> float:
+        r"""The smallest distance between consecutive distinct frames of
+        :obj:`frame` (:obj:`[R]`), or 1 for fewer than two frames."""
+        steps = np.diff(np.unique(frame))
+        return float(steps.min()) if steps.size else 1.0
 
-    @staticmethod
-    def leave_one_out_tables(tables: DomainTables, target: str, split: str,
-                             val_fraction: float) -> DomainTables:
-        r"""The tables of :obj:`split` under the leave-one-domain-out
-        protocol with unseen domain :obj:`target`."""
-        if split == 'test':
-            return [(d, t) for d, t in tables if d == target]
-        return split_by_time([(d, t) for d, t in tables if d != target],
-                             split, val_fraction)
+    def to_protocol(self, tracks: Tracks) -> List[Tracks]:
+        r""":obj:`tracks` (as :meth:`read` returns it) at :obj:`dt`: resampled
+        to one table per gap-free segment with :obj:`source_dt`, else
+        unchanged."""
+        if self.source_dt is None:
+            return [tracks]
+        return resample_tracks(tracks, self.dt, tracks.dt / self.source_dt)
+
+    def _agent_types(self, label: np.ndarray, agent: np.ndarray, path: str,
+                     line: np.ndarray) -> Dict[int, str]:
+        agent_type: Dict[int, str] = {}
+        first_label: Dict[int, str] = {}
+        for a, lab, number in zip(agent.tolist(), label.tolist(),
+                                  line.tolist()):
+            if lab not in self.classes:
+                raise TrackFormatError(
+                    f'class {lab!r} is not in classes '
+                    f'{sorted(self.classes)}', path, number)
+            if first_label.setdefault(a, lab) != lab:
+                raise TrackFormatError(
+                    f'agent {a} changes class from {first_label[a]!r} to '
+                    f'{lab!r}', path, number)
+            agent_type[a] = self.classes[lab]
+        return agent_type
 
 
-def resample_tracks(tracks: Tracks, source_dt: float, dt: float) -> Tracks:
-    r"""Resamples every agent to a regular time grid by linear interpolation.
-
-    The time of a row is :obj:`frame * source_dt`. The grid is every multiple
-    of :obj:`dt` (aligned to frame 0); an agent gets a row at each grid time
-    between two of its samples at most :obj:`dt` apart (larger gaps are not
-    bridged), with x and y linearly interpolated. Resampled rows keep the
-    file's frame unit (frame :obj:`k * dt / source_dt`) and the line of the
-    sample at or before them.
-
-    Args:
-        tracks (Tracks): A validated table, frames in the file's unit.
-        source_dt (float): Seconds per unit of the frame column.
-        dt (float): Seconds between two resampled frames.
-
-    Returns:
-        Tracks: The resampled table, with :obj:`dt` set to :obj:`dt`.
-    """
-    if source_dt <= 0 or dt <= 0:
-        raise ValueError(f'need source_dt > 0 and dt > 0 (got {source_dt}, '
-                         f'{dt})')
-    ratio = dt / source_dt
-    if abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0):
-        ratio = float(round(ratio))
-    frame, agent, xy, line = [], [], [], []
-    order = np.lexsort((tracks.frame, tracks.agent))
-    ids, starts = np.unique(tracks.agent[order], return_index=True)
-    for a, rows in zip(ids, np.split(order, starts[1:])):
-        f = tracks.frame[rows]
-        breaks = np.flatnonzero(np.diff(f) * source_dt > dt * (1 + 1e-9))
-        for seg in np.split(np.arange(len(rows)), breaks + 1):
-            fs = f[seg]
-            first, last = math.ceil(fs[0] / ratio - 1e-9), math.floor(
-                fs[-1] / ratio + 1e-9)
-            if last < first:
-                continue
-            grid = np.arange(first, last + 1) * ratio
-            grid = np.clip(grid, fs[0], fs[-1])
-            seg_rows = rows[seg]
-            frame.append(grid)
-            agent.append(np.full(len(grid), a, dtype=np.int64))
-            xy.append(np.stack([np.interp(grid, fs, tracks.xy[seg_rows, 0]),
-                                np.interp(grid, fs, tracks.xy[seg_rows, 1])],
-                               axis=1))
-            before = np.searchsorted(fs, grid + 1e-9 * ratio, side='right') - 1
-            line.append(tracks.line[seg_rows[before]])
-    if not frame:
-        raise TrackFormatError(f'no agent has samples at most {dt} s apart '
-                               f'(source_dt {source_dt}); TrackFiles only '
-                               'resamples to a coarser or equal step',
-                               tracks.source)
-    return Tracks(np.concatenate(frame), np.concatenate(agent),
-                  np.concatenate(xy), dt, tracks.unit, tracks.source,
-                  tracks.agent_type, tracks.team, np.concatenate(line),
-                  tracks.default_type)
+def domain_of_file(file: str, domain_of: DomainOf = None) -> str:
+    r"""The domain of a track file: :obj:`domain_of[file]` or
+    :obj:`domain_of(file)`, else the file stem (:obj:`"plaza"` for
+    :obj:`"plaza.csv.gz"`)."""
+    if domain_of is None:
+        name = osp.basename(file)
+        return name[:-3].rsplit('.', 1)[0] if name.endswith(
+            '.gz') else osp.splitext(name)[0]
+    if callable(domain_of):
+        return str(domain_of(file))
+    if file not in domain_of:
+        raise ValueError(f'domain_of has no domain for {file!r}')
+    return str(domain_of[file])
 
 
 def default_relations(units_per_meter: float = 1.0,
@@ -336,15 +191,19 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     names its fields. Agent ids must be integers. Rows are validated
     (non-finite values, duplicate (frame, agent) rows) and, when
     :obj:`source_dt` is given, resampled to :obj:`dt` by
-    :func:`resample_tracks`; then windows are cut with the Social-GAN rule
-    (:func:`~metatra_pyg.data.sliding_windows`; note that it pairs
-    consecutive *annotated* frames, so the file's frames should be evenly
-    spaced). Errors name the file and line.
+    :func:`~metatra_pyg.datasets.tables.resample_tracks` (cut at gaps,
+    never interpolated across a missing row); then windows are cut with the
+    Social-GAN rule (:func:`~metatra_pyg.data.sliding_windows`), which pairs
+    consecutive *annotated* frames, so by default
+    (:obj:`even_spacing=True`) windows whose frames are not evenly spaced,
+    i.e. that span a time gap in which nobody is present, are dropped.
+    Errors name the file and line.
 
     Splits: without :obj:`target`, :obj:`"test"` is every window of every
     file (to evaluate a trained model on the recordings), and
     :obj:`"train"`/:obj:`"val"` split each file by
-    :func:`hold_out_by_time` (to train on them; these overlap
+    :func:`~metatra_pyg.datasets.tables.hold_out_by_time` before resampling
+    (to train on them; these overlap
     :obj:`"test"`). With :obj:`target`, the leave-one-domain-out protocol
     (:meth:`leave_one_domain_out`).
 
@@ -382,6 +241,8 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         min_agents (int): Fewest agents of a kept window.
         relations (Sequence[RelationRule], optional): Relation rules;
             defaults to :func:`default_relations` (only for :obj:`unit="m"`).
+        even_spacing (bool): Drop windows whose frames are not evenly
+            spaced (see :func:`~metatra_pyg.data.sliding_windows`).
         processed_dir, transform, pre_transform, pre_filter, force_reload:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
@@ -389,8 +250,7 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
                  columns: Sequence[Optional[str]] = ('frame', 'agent', 'x',
                                                      'y'),
                  delimiter: Optional[str] = None, header: bool = False,
-                 domain_of: Optional[Union[Mapping[str, str],
-                                           Callable[[str], str]]] = None,
+                 domain_of: DomainOf = None,
                  classes: Optional[Mapping[str, str]] = None,
                  source_dt: Optional[float] = None, obs_len: int = 8,
                  pred_len: int = 12, split: str = 'test',
@@ -401,34 +261,19 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
                  transform: Optional[Callable] = None,
                  pre_transform: Optional[Callable] = None,
                  pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False) -> None:
-        self.columns = tuple(columns)
-        for name in self.columns:
-            if name is not None and name not in TRACK_COLUMNS:
-                raise ValueError(f'unknown column {name!r} (known: '
-                                 f'{TRACK_COLUMNS}, or None to skip)')
-        for name in TRACK_COLUMNS[:4]:
-            if self.columns.count(name) != 1:
-                raise ValueError(f'columns must name {name!r} exactly once '
-                                 f'(got {self.columns})')
-        if ('class' in self.columns) != (classes is not None):
-            raise ValueError('a "class" column and the classes mapping go '
-                             'together')
+                 force_reload: bool = False,
+                 even_spacing: bool = True) -> None:
+        self.format = TrackFileFormat(dt, unit, columns, delimiter, header,
+                                      classes, source_dt)
         if relations is None and unit != 'm':
             raise ValueError(f'give relations (with radii in {unit!r}); the '
                              'default relations are in meters')
         if not files:
             raise ValueError('files is empty')
         self.files = list(files)
-        self.dt = float(dt)
-        self.unit = unit
-        self.delimiter = delimiter
-        self.header = header
-        self.classes = dict(classes) if classes is not None else None
-        self.source_dt = source_dt
         self.val_fraction = val_fraction
         self.relations = tuple(relations or default_relations())
-        self.file_domains = {f: self._domain(f, domain_of)
+        self.file_domains = {f: domain_of_file(f, domain_of)
                              for f in self.files}
         self.check_target(target, list(self.file_domains.values()))
         self.target = target
@@ -437,19 +282,35 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
             self._path(f)) else None for f in self.files}
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
-                         force_reload)
+                         force_reload, even_spacing)
 
-    @staticmethod
-    def _domain(file: str, domain_of) -> str:
-        if domain_of is None:
-            name = osp.basename(file)
-            return name[:-3].rsplit('.', 1)[0] if name.endswith(
-                '.gz') else osp.splitext(name)[0]
-        if callable(domain_of):
-            return str(domain_of(file))
-        if file not in domain_of:
-            raise ValueError(f'domain_of has no domain for {file!r}')
-        return str(domain_of[file])
+    @classmethod
+    def domain_tables(cls, root: str, files: Optional[Sequence[str]] = None,
+                      domain_of: DomainOf = None,
+                      **format_options) -> DomainTables:
+        r"""The tables of every file at :obj:`dt` (resampled as
+        :class:`TrackFiles` does, one table per gap-free segment), tagged by
+        domain.
+
+        Args:
+            root (str): Folder of the files.
+            files (Sequence[str], optional): The files; by default every file
+                in :obj:`root` ending in one of :data:`TRACK_FILE_SUFFIXES`.
+            domain_of (Mapping or Callable, optional): As for
+                :class:`TrackFiles`.
+            **format_options: The fields of :class:`TrackFileFormat`
+                (:obj:`dt` and :obj:`unit` are required).
+        """
+        root = osp.expanduser(root)
+        fmt = TrackFileFormat(**format_options)
+        if files is None:
+            files = sorted(f for f in os.listdir(root)
+                           if f.endswith(TRACK_FILE_SUFFIXES))
+        if not files:
+            raise TrackFormatError(f'no track files (ending in '
+                                   f'{", ".join(TRACK_FILE_SUFFIXES)})', root)
+        return [(domain_of_file(f, domain_of), t) for f in files
+                for t in fmt.to_protocol(fmt.read(osp.join(root, f)))]
 
     def _path(self, file: str) -> str:
         return osp.join(self._root, file)
@@ -469,17 +330,12 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
 
     @property
     def schema(self) -> SceneSchema:
-        node_types = (sorted(set(self.classes.values()))
-                      if self.classes is not None else ['pedestrian'])
-        return SceneSchema(node_types, self.relations)
+        return SceneSchema(self.format.node_types, self.relations)
 
     @property
     def config(self) -> str:
-        return (f'{super().config}-{self.dt}-{self.unit}-{self.columns}-'
-                f'{self.delimiter!r}-{self.header}-'
-                f'{sorted((self.classes or {}).items())}-'
-                f'{self.source_dt}-{self.target}-{self.val_fraction}-'
-                f'{sorted(self.file_domains.items())}-'
+        return (f'{super().config}-{self.format}-{self.target}-'
+                f'{self.val_fraction}-{sorted(self.file_domains.items())}-'
                 f'{sorted(self.sha256.items())}')
 
     @property
@@ -492,49 +348,13 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
             if not osp.isfile(self._path(f)):
                 raise TrackFormatError('file is missing', self._path(f))
 
-    def read_file(self, file: str) -> Tracks:
-        r"""The validated (and, with :obj:`source_dt`, resampled) table of
-        one file."""
-        path = self._path(file)
-        lines = read_lines(path)
-        if self.header:
-            lines = lines[1:]
-        cols, line = parse_table(lines, path, self.columns, self.delimiter,
-                                 text_columns=('class',))
-        agent = integer_ids(cols['agent'], 'agent id', path, line)
-        agent_type = ({} if self.classes is None else
-                      self._agent_types(cols['class'], agent, path, line))
-        tracks = Tracks(cols['frame'], agent,
-                        np.stack([cols['x'], cols['y']], axis=1), self.dt,
-                        self.unit, path, agent_type=agent_type,
-                        line=line).validate()
-        if self.source_dt is not None:
-            tracks = resample_tracks(tracks, self.source_dt, self.dt)
-        return tracks
-
-    def _agent_types(self, label: np.ndarray, agent: np.ndarray, path: str,
-                     line: np.ndarray) -> Dict[int, str]:
-        agent_type: Dict[int, str] = {}
-        first_label: Dict[int, str] = {}
-        for a, lab, number in zip(agent.tolist(), label.tolist(),
-                                  line.tolist()):
-            if lab not in self.classes:
-                raise TrackFormatError(
-                    f'class {lab!r} is not in classes '
-                    f'{sorted(self.classes)}', path, number)
-            if first_label.setdefault(a, lab) != lab:
-                raise TrackFormatError(
-                    f'agent {a} changes class from {first_label[a]!r} to '
-                    f'{lab!r}', path, number)
-            agent_type[a] = self.classes[lab]
-        return agent_type
-
     def read_tracks(self) -> DomainTables:
-        tables = [(self.file_domains[f], self.read_file(f))
+        tables = [(self.file_domains[f], self.format.read(self._path(f)))
                   for f in self.files]
         if self.target is not None:
-            return self.leave_one_out_tables(tables, self.target, self.split,
-                                             self.val_fraction)
-        if self.split == 'test':
-            return tables
-        return split_by_time(tables, self.split, self.val_fraction)
+            tables = self.leave_one_out_tables(tables, self.target,
+                                               self.split, self.val_fraction)
+        elif self.split != 'test':
+            tables = split_by_time(tables, self.split, self.val_fraction)
+        return [(domain, t) for domain, tracks in tables
+                for t in self.format.to_protocol(tracks)]

@@ -321,3 +321,27 @@ def test_missing_raw_file(eth_root, tmp_path, monkeypatch):
     assert info.value.path == str(tmp_path / 'raw' / 'all_data' /
                                   'students003.txt')
     assert f'{RAW_URL}/all_data/students003.txt' in fetched
+
+
+def test_domain_tables_are_the_whole_recordings(eth_root):
+    tables = ETHUCY.domain_tables(eth_root)
+    assert [d for d, _ in tables] == ['eth', 'hotel', 'zara1', 'zara2',
+                                      'zara3', 'univ', 'univ',
+                                      'uni_examples']
+    assert [len(t) for _, t in tables] == [5492, 6543, 5153, 9722, 5005,
+                                           21813, 17953, 2747]
+    assert tables[0][1].source == 'biwi_eth.txt'
+
+
+def test_no_window_spans_a_gap_so_even_spacing_changes_nothing(
+        eth_root, hotel_test, tmp_path):
+    # biwi_hotel has 26 frame gaps (nobody present), but no pedestrian is
+    # on both sides of one, so no Social-GAN window spans a gap.
+    tracks = read_social_gan_txt(
+        osp.join(eth_root, 'raw', 'all_data', 'biwi_hotel.txt'))
+    assert (np.diff(np.unique(tracks.frame)) != 10).sum() == 26
+    even = ETHUCY(eth_root, 'hotel', 'test', even_spacing=True,
+                  processed_dir=str(tmp_path))
+    assert even.processed_paths != hotel_test.processed_paths
+    assert [int(d.start_frame) for d in even] == [
+        int(d.start_frame) for d in hotel_test]

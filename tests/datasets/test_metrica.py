@@ -5,13 +5,14 @@ import shutil
 import numpy as np
 import pytest
 
-from metatra_pyg.data import SceneBuilder, TrackFormatError, Tracks
+from metatra_pyg.data import SceneBuilder, TrackFormatError
 from metatra_pyg.data import scenes_from_tracks
 from metatra_pyg.datasets import metrica, verify_checksums
 from metatra_pyg.datasets.metrica import (GAMES, PITCH_SIZE, STAGED_SHA256,
                                           Metrica, read_epts_metadata,
                                           read_metrica_csv, read_metrica_epts)
-from metatra_pyg.datasets.sports import SPORTS_SCHEMA, resample_segments
+from metatra_pyg.datasets.sports import SPORTS_SCHEMA
+from metatra_pyg.datasets.tables import resample_tracks
 
 
 @pytest.fixture(scope='module')
@@ -81,35 +82,20 @@ def test_epts(epts_periods, excerpts):
     assert first.dt == 0.04 and first.line[0] == 1
 
 
-def test_resampling_keeps_absences_and_splits_at_gaps(epts_periods):
-    coarse = resample_segments(epts_periods[0], 0.4)
+def test_epts_resamples_to_the_nba_step(epts_periods):
+    coarse = resample_tracks(epts_periods[0], 0.4)
     assert len(coarse) == 1
     assert np.unique(coarse[0].frame).tolist() == [450, 460, 470, 480, 490]
     assert coarse[0].dt == 0.4
-    # Agent 1 is missing at frame 3 of 0..6: not bridged by interpolation,
-    # and the frame gap 6 -> 10 starts a new segment.
-    frame = np.array([0, 1, 2, 4, 5, 6, 10, 11, 0, 1, 2, 3, 4, 5, 6, 10, 11])
-    agent = np.array([1] * 8 + [2] * 9)
-    xy = np.stack([frame * 1.0, frame * 0.0], axis=1)
-    tracks = Tracks(frame, agent, xy, 0.04, 'm', 'toy')
-    parts = resample_segments(tracks, 0.08)
-    assert [np.unique(p.frame).tolist() for p in parts] == [[0, 2, 4, 6],
-                                                           [10]]
-    assert sorted(rows_at(parts[0], 4)) == [1, 2]
-    half = resample_segments(tracks, 0.06)[0]
-    # 0.06 s = frame 1.5: agent 1 lacks frame 3, so it is absent at 3.0 and
-    # 4.5 is interpolated between frames 4 and 5.
-    assert sorted(rows_at(half, 3.0)) == [2]
-    assert np.allclose(rows_at(half, 4.5)[1], [4.5, 0])
 
 
 def test_windows_with_a_short_protocol(epts_periods):
     builder = SceneBuilder(SPORTS_SCHEMA, obs_len=2, pred_len=2)
-    scenes = [s for t in epts_periods for seg in resample_segments(t, 0.04)
+    scenes = [s for t in epts_periods for seg in resample_tracks(t, 0.04)
               for s in scenes_from_tracks(seg, builder, 'epts')]
     assert len(scenes) == 2 * (50 - 3)
     assert all(s['ball'].x.size(0) == 1 for s in scenes)
-    coarse = [s for t in epts_periods for seg in resample_segments(t, 0.4)
+    coarse = [s for t in epts_periods for seg in resample_tracks(t, 0.4)
               for s in scenes_from_tracks(seg, builder, 'epts')]
     assert len(coarse) == 2 * 2 and coarse[0].dt == 0.4
 
@@ -236,3 +222,22 @@ def test_bad_csv_rows(tmp_path, excerpts):
     with pytest.raises(TrackFormatError, match='is not Frame / 25') as info:
         read_metrica_csv(path, away)
     assert info.value.line == 4
+
+
+def test_domain_tables_are_games(tmp_path, excerpts, monkeypatch):
+    monkeypatch.setattr(metrica, 'download_url', fake_download(excerpts, []))
+    Metrica(str(tmp_path), 'test', games=['Sample_Game_1', 'Sample_Game_2'],
+            obs_len=2, pred_len=1, dt=0.04)  # fetches the CSV pairs
+    for name in GAMES['Sample_Game_3']:
+        fake_download(excerpts, [])(name, osp.join(tmp_path,
+                                                   osp.dirname(name)))
+    tables = Metrica.domain_tables(str(tmp_path), dt=0.04)
+    assert sorted({d for d, _ in tables}) == sorted(GAMES)
+    assert {t.dt for _, t in tables} == {0.04}
+    # Game 3 (EPTS) is read as read_metrica_epts reads it, per segment.
+    game3 = [t for d, t in tables if d == 'Sample_Game_3']
+    assert sum(len(t) for t in game3) == sum(
+        len(t) for p in read_metrica_epts(
+            osp.join(excerpts, 'epts_metrica_tracking.txt'),
+            osp.join(excerpts, 'epts_metrica_metadata.xml'))
+        for t in resample_tracks(p, 0.04))

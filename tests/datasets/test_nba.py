@@ -16,7 +16,7 @@ from metatra_pyg.datasets.nba import (CLIP_HEADER, CLIP_TABLE_SHA256,
                                       STAGED_SHA256, NBA, NBAArrays,
                                       check_sides, read_socialvae_clips,
                                       split_games)
-from metatra_pyg.datasets.sports import resample_segments
+from metatra_pyg.datasets.tables import resample_tracks
 
 
 @pytest.fixture(scope='module')
@@ -97,7 +97,7 @@ def test_positions_are_feet_converted_to_meters(clips, nba_root):
 
 def test_resampling_interpolates_on_the_dt_grid(clips):
     clip = clips['socialvae_clips_5home/score_test.csv.gz'][0]
-    out, = resample_segments(clip.tracks, 0.4, nba.SOCIALVAE_FRAME_STEP)
+    out, = resample_tracks(clip.tracks, 0.4, nba.SOCIALVAE_FRAME_STEP)
     span = (clip.num_frames - 1) * 0.12
     assert np.allclose(np.unique(out.frame),
                        40 * np.arange(int(span / 0.4 + 1e-6) + 1))
@@ -294,3 +294,31 @@ def test_groupnet_arrays(tmp_path):
         NBAArrays(str(tmp_path), 'val', fmt='groupnet')
     with pytest.raises(ValueError, match='single domain'):
         NBAArrays.leave_one_domain_out('nba', str(tmp_path))
+
+
+def test_truncated_table_names_file_and_line(tmp_path):
+    path = tmp_path / 'cut.csv.gz'
+    write_table(str(path), [r for k in range(200)
+                            for r in frame_rows(CLIP, 12 * k)])
+    path.write_bytes(path.read_bytes()[:-200])
+    with pytest.raises(TrackFormatError, match='truncated') as info:
+        read_socialvae_clips(str(path))
+    assert info.value.path == str(path) and info.value.line > 100
+
+
+def test_domain_tables_are_clips_by_home_team(nba_root, clips):
+    tables = NBA.domain_tables(nba_root, dt=0.4)
+    assert sorted({d for d, _ in tables}) == sorted(HOME_TEAMS)
+    # One gap-free segment per clip, named by the clip.
+    every = all_clips(clips)
+    assert len(tables) == len(every)
+    assert [t.source for _, t in tables] == [c.name for c in every]
+    assert {t.dt for _, t in tables} == {0.4}
+
+
+def test_arrays_domain_tables(nba_root):
+    tables = NBAArrays.domain_tables(
+        osp.join(nba_root, 'led_visualization_excerpt'), fmt='led')
+    assert len(tables) == 20 and {d for d, _ in tables} == {'nba'}
+    with pytest.raises(ValueError, match='fmt must be one of'):
+        NBAArrays.domain_tables(nba_root, fmt='npz')

@@ -11,11 +11,11 @@ import torch
 from metatra_pyg.data import TrackFormatError, sliding_windows
 from metatra_pyg.datasets import sdd
 from metatra_pyg.datasets.sdd import (
-    AGENT_CLASSES, RAW_DIR, RAW_VIDEO_SPLITS, SDD, SHA256, TRAJNET_PIXELS,
-    TRAJNET_SCENES, SDDAllAgents, gzip_like_gnu, location_of,
+    AGENT_CLASSES, LOCATIONS, RAW_DIR, RAW_VIDEO_SPLITS, SDD, SHA256,
+    TRAJNET_PIXELS, TRAJNET_SCENES, SDDAllAgents, gzip_like_gnu, location_of,
     read_estimated_scales, read_pixel_ratios, read_raw_annotations,
     read_trajnet_meters, read_trajnet_pixels, write_trajnet_pixels)
-from metatra_pyg.datasets.track_files import split_by_time
+from metatra_pyg.datasets.tables import split_by_time
 
 # Small subsets keep processing fast: 4 quad test scenes (12 windows), 3
 # TrajNet train scenes long enough for a validation share, 1 little scene.
@@ -401,3 +401,22 @@ def test_all_agents_meters_and_leave_one_out(sdd_root, cache):
                                   'nexus', 'quad')
     with pytest.raises(ValueError, match='unknown target'):
         SDDAllAgents(sdd_root, 'test', target='coupa', processed_dir=cache)
+
+
+def test_domain_tables_per_location(sdd_root):
+    tables = SDD.domain_tables(sdd_root)
+    assert len(tables) == 47 and {t.unit for _, t in tables} == {'px'}
+    assert sorted({d for d, _ in tables}) == sorted(LOCATIONS)
+    meters = SDD.domain_tables(sdd_root, unit='m')
+    assert [d for d, _ in meters] == [d for d, _ in tables]
+    assert {t.unit for _, t in meters} == {'m'}
+    with pytest.raises(ValueError, match='unit must be one of'):
+        SDD.domain_tables(sdd_root, unit='ft')
+
+
+def test_all_agents_domain_tables_are_the_raw_videos(sdd_root):
+    tables = SDDAllAgents.domain_tables(sdd_root)
+    assert len(tables) == 23
+    assert sorted({d for d, _ in tables}) == list(SDDAllAgents.FOLDS)
+    assert tables[0][1].source.endswith(
+        'deathCircle/video2/annotations.txt.gz')

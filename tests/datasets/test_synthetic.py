@@ -251,3 +251,12 @@ def test_bad_options_raise(tmp_path):
         SyntheticCrowds(tmp_path, 'train', frames_per_split={'train': 10})
     with pytest.raises(ValueError, match='split'):
         SyntheticCrowds(tmp_path, 'dev')
+
+
+def test_domain_tables_simulate_each_domain(tmp_path):
+    tables = SyntheticCrowds.domain_tables(str(tmp_path), ['plaza', 'erratic'],
+                                           num_frames=30, seed=1)
+    assert [d for d, _ in tables] == ['plaza', 'erratic']
+    expected = generate_domain(DOMAINS['plaza'], 30, 1)
+    np.testing.assert_array_equal(tables[0][1].xy, expected.xy)
+    assert not any(tmp_path.iterdir())  # nothing written

@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from metatra_pyg.data import NeighborRelation, TrackFormatError, Tracks
-from metatra_pyg.datasets.track_files import (TrackFiles, hold_out_by_time,
-                                              read_lines, resample_tracks)
+from metatra_pyg.data import NeighborRelation, TrackFormatError
+from metatra_pyg.datasets.track_files import TrackFileFormat, TrackFiles
 
 CLASSES = {'person': 'pedestrian', 'bike': 'cyclist'}
 
@@ -59,34 +58,6 @@ def test_without_resampling(tmp_path):
     ds = TrackFiles(str(tmp_path), ['hall.txt'], dt=0.4, unit='m')
     assert len(ds) == 6 and ds.domains == ['hall']
     assert ds[0].node_types == ['pedestrian']
-
-
-def test_resample_tracks_interpolates_and_keeps_gaps():
-    frame = np.r_[np.arange(0, 11), np.arange(20, 31)].astype(float)
-    tracks = Tracks(frame, np.zeros(len(frame)), np.stack(
-        [frame * 0.5, np.zeros(len(frame))], 1), 0.1, 'm', 'a.txt').validate()
-    out = resample_tracks(tracks, source_dt=0.1, dt=0.25)
-    # Grid every 2.5 frames; the 1 s gap between frames 10 and 20 is not
-    # bridged.
-    assert out.frame.tolist() == [0, 2.5, 5, 7.5, 10, 20, 22.5, 25, 27.5, 30]
-    np.testing.assert_allclose(out.xy[:, 0], out.frame * 0.5)
-    assert out.dt == 0.25
-    # Each resampled row names the line of the sample at or before it.
-    assert out.line.tolist() == [1, 3, 6, 8, 11, 12, 14, 17, 19, 22]
-    # Samples 1 s apart are never bridged, and none lies on a 0.4 s grid.
-    odd = tracks.subset(np.flatnonzero(tracks.frame % 2 == 1))
-    with pytest.raises(TrackFormatError, match='no agent has samples'):
-        resample_tracks(odd, source_dt=1.0, dt=0.4)
-
-
-def test_hold_out_by_time():
-    tracks = Tracks(np.arange(10.0), np.zeros(10), np.zeros((10, 2)), 0.4,
-                    'm', 'a.txt')
-    train, val = hold_out_by_time(tracks, 0.2)
-    assert train.frame.tolist() == list(range(8))
-    assert val.frame.tolist() == [8, 9]
-    with pytest.raises(ValueError, match='val_fraction'):
-        hold_out_by_time(tracks, 1.0)
 
 
 def write_walk(path, frames=60, agents=2):
@@ -162,7 +133,8 @@ def test_missing_and_truncated_files(tmp_path):
     raw = (tmp_path / 'walk.txt.gz').read_bytes()
     (tmp_path / 'walk.txt.gz').write_bytes(raw[:len(raw) // 2])
     with pytest.raises(TrackFormatError, match='truncated') as e:
-        read_lines(str(tmp_path / 'walk.txt.gz'))
+        TrackFiles(str(tmp_path), ['walk.txt.gz'], 0.4, 'm')
+    assert e.value.path == str(tmp_path / 'walk.txt.gz')
     assert e.value.line > 100
 
 
@@ -182,3 +154,53 @@ def test_bad_options(tmp_path):
     ds = TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'px',
                     relations=[NeighborRelation(50.0)])
     assert ds[0].unit == 'px'
+
+
+def test_domain_tables_of_every_file(tmp_path):
+    write_walk(tmp_path / 'north.txt.gz', frames=30)
+    write_walk(tmp_path / 'south.txt', frames=20)
+    (tmp_path / 'notes.md').write_text('not a track file')
+    tables = TrackFiles.domain_tables(str(tmp_path), dt=0.4, unit='m')
+    assert [(d, len(t)) for d, t in tables] == [('north', 60),
+                                                ('south', 40)]
+    plaza_root = tmp_path / 'plaza'
+    plaza_root.mkdir()
+    write_plaza(plaza_root / 'plaza.csv')
+    (table, ) = TrackFiles.domain_tables(
+        str(plaza_root), ['plaza.csv'], domain_of=lambda f: 'square',
+        dt=0.4, unit='m', columns=('frame', 'agent', 'x', 'y', 'class'),
+        delimiter=',', header=True, classes=CLASSES, source_dt=0.1)
+    assert table[0] == 'square' and table[1].dt == 0.4
+    assert np.unique(table[1].frame).tolist() == list(range(0, 100, 4))
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(TrackFormatError, match='no track files'):
+        TrackFiles.domain_tables(str(tmp_path / 'empty'), dt=0.4, unit='m')
+
+
+def test_resampling_cuts_at_gaps_and_drops_uneven_windows(tmp_path):
+    # 10 Hz, frames 0..99 and 150..249: the half-second gap is not bridged,
+    # and no window spans it.
+    frames = list(range(100)) + list(range(150, 250))
+    rows = [f'{f} 1 {0.1 * f:.2f} 0.0' for f in frames]
+    (tmp_path / 'gap.txt').write_text('\n'.join(rows) + '\n')
+    fmt = TrackFileFormat(0.4, 'm', source_dt=0.1)
+    raw = fmt.read(str(tmp_path / 'gap.txt'))
+    assert raw.dt == pytest.approx(0.1)
+    parts = fmt.to_protocol(raw)
+    assert [p.frame[[0, -1]].tolist() for p in parts] == [[0, 96],
+                                                         [150, 246]]
+    ds = TrackFiles(str(tmp_path), ['gap.txt'], 0.4, 'm', source_dt=0.1)
+    assert len(ds) == 2 * (25 - 20 + 1)
+    # Without resampling, consecutive annotated frames pair up, and only
+    # even_spacing keeps windows from spanning the gap.
+    (tmp_path / 'every4.txt').write_text('\n'.join(
+        r for r, f in zip(rows, frames) if f % 4 == 2) + '\n')
+    even = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm')
+    plain = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm',
+                       even_spacing=False)
+    assert len(plain) - len(even) == 19 and len(even) == 2 * 6
+
+
+def test_format_options_are_checked():
+    with pytest.raises(ValueError, match='must be positive'):
+        TrackFileFormat(0.4, 'm', source_dt=0.0)

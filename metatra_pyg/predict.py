@@ -1,0 +1,388 @@
+r"""Predicting the futures of a user's own tracks with a trained model.
+
+Input: a CSV file with a header naming the columns :obj:`frame`,
+:obj:`agent`, :obj:`x`, :obj:`y` (any order) and optionally :obj:`class`
+(the node type of each agent, one of the model's node types; without it
+every agent gets the model's only node type). Frames must be evenly spaced;
+consecutive frames are taken to be one step of the training data apart.
+
+For the last :obj:`obs_len` frames (or every window of :obj:`obs_len`
+consecutive frames), the agents present at all of them form one
+*observed-only* scene graph (:obj:`y` is NaN) built with the relation rules
+of the dataset the model was trained on (:class:`TrainingProtocol`, stored in
+the checkpoint); agents
+present at only some of the frames are skipped and reported on stderr.
+
+Output (:func:`write_prediction_csv`): one row per window, agent, sample and
+predicted step, :obj:`window_start,agent,sample,step,frame,x,y`, where
+:obj:`window_start` is the first observed frame, :obj:`step` counts from 1
+and :obj:`frame` is the last observed frame plus :obj:`step` times the
+file's frame spacing; :obj:`x, y` are absolute, in the file's unit.
+"""
+import os
+import os.path as osp
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, replace
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import torch
+from torch_geometric.data import Batch, HeteroData
+from torch_geometric.loader import DataLoader
+
+from metatra_pyg.checkpoint import load_checkpoint, load_model
+from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
+                              Tracks, Window, sliding_windows)
+from metatra_pyg.datasets.tables import read_lines
+from metatra_pyg.datasets.track_files import TrackFileFormat
+from metatra_pyg.models.prediction import Prediction
+
+#: The columns every input CSV has; :obj:`"class"` is optional.
+REQUIRED_COLUMNS = ('frame', 'agent', 'x', 'y')
+#: The columns of the output CSV.
+PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
+                      'y')
+@dataclass(frozen=True)
+class TrainingProtocol:
+    r"""What scenes of new tracks must share with a model's training data.
+
+    Training stores it in the checkpoint (:obj:`extra['protocol']`, see
+    :func:`~metatra_pyg.experiment.train_fold`), so a checkpoint alone
+    says how to turn a user's tracks into scenes.
+
+    Args:
+        schema (SceneSchema): Node types and relation rules.
+        dt (float): Seconds per step.
+        unit (str): Unit of the coordinates.
+    """
+    schema: SceneSchema
+    dt: float
+    unit: str
+
+    @classmethod
+    def of(cls, dataset) -> 'TrainingProtocol':
+        r"""The protocol of a :class:`~metatra_pyg.datasets.TrajectoryDataset`
+        (its schema and the step and unit of its scenes)."""
+        first = dataset[0]
+        return cls(dataset.schema, float(first.dt), first.unit)
+
+    def to_dict(self) -> Dict:
+        r"""A JSON-able dict (see :meth:`from_dict`)."""
+        return {'schema': self.schema.to_dict(), 'dt': self.dt,
+                'unit': self.unit}
+
+    @classmethod
+    def from_dict(cls, entry: Mapping) -> 'TrainingProtocol':
+        return cls(SceneSchema.from_dict(entry['schema']), float(entry['dt']),
+                   entry['unit'])
+
+
+def checkpoint_protocol(path: str) -> TrainingProtocol:
+    r"""The training protocol stored in a checkpoint."""
+    extra = load_checkpoint(path).get('extra', {})
+    if 'protocol' not in extra:
+        raise ValueError(f'{path}: the checkpoint does not store its '
+                         'training protocol (schema, dt, unit); pass it '
+                         'explicitly')
+    return TrainingProtocol.from_dict(extra['protocol'])
+
+
+def check_schema(model: torch.nn.Module, schema: SceneSchema) -> None:
+    r"""Raises :class:`ValueError` unless :obj:`schema` has exactly the node
+    and edge types of :obj:`model.config`."""
+    node_types, edge_types = schema.metadata()
+    expected = (list(model.config['node_types']),
+                sorted(map(tuple, model.config['edge_types'])))
+    if (node_types, sorted(edge_types)) != expected:
+        raise ValueError(f'the scene schema {(node_types, edge_types)} does '
+                         f'not match the model types {expected}')
+
+
+def read_tracks_csv(path: str, dt: float, unit: str,
+                    node_types: Sequence[str] = ('pedestrian', )) -> Tracks:
+    r"""Reads a tracks CSV (see the module docstring) with
+    :class:`~metatra_pyg.datasets.track_files.TrackFileFormat`.
+
+    Args:
+        path (str): The file (:obj:`.gz` is decompressed).
+        dt (float): Seconds between consecutive frames.
+        unit (str): Unit of x and y.
+        node_types (Sequence[str]): The labels the :obj:`class` column may
+            hold; without that column there must be exactly one.
+
+    Returns:
+        Tracks: The validated table, :obj:`R` rows (:obj:`xy` of shape
+        :obj:`[R, 2]`).
+
+    Raises:
+        TrackFormatError: Naming file and line, on a missing or unknown
+            column, a row that is not numbers, a non-integer agent id, a
+            non-finite value, a duplicate row or an unknown class.
+    """
+    lines = read_lines(path)
+    if not lines:
+        raise TrackFormatError('file is empty', path)
+    header_line, header = lines[0]
+    columns = [c.strip().strip('"').lower() for c in header.split(',')]
+    missing = [c for c in REQUIRED_COLUMNS if c not in columns]
+    unknown = [c for c in columns if c not in REQUIRED_COLUMNS + ('class', )]
+    if missing or unknown or len(set(columns)) != len(columns):
+        raise TrackFormatError(
+            f'header {header!r} must name the columns '
+            f'{",".join(REQUIRED_COLUMNS)} once each, plus optionally class',
+            path, header_line)
+    if len(lines) == 1:
+        raise TrackFormatError('no rows after the header', path)
+    has_class = 'class' in columns
+    if not has_class and len(node_types) != 1:
+        raise TrackFormatError(f'no class column; the model predicts node '
+                               f'types {list(node_types)}', path, header_line)
+    fmt = TrackFileFormat(dt, unit, columns, delimiter=',', header=True,
+                          classes={nt: nt for nt in node_types}
+                          if has_class else None)
+    return replace(fmt.read(path), default_type=node_types[0])
+
+
+def frame_spacing(tracks: Tracks) -> float:
+    r"""The spacing of the table's distinct frames.
+
+    Raises:
+        TrackFormatError: If there are fewer than two distinct frames or they
+            are not evenly spaced (naming the first row after the odd gap).
+    """
+    frames = np.unique(tracks.frame)
+    if len(frames) < 2:
+        raise TrackFormatError(f'{len(frames)} distinct frame(s); need at '
+                               'least 2 to infer the frame spacing',
+                               tracks.source)
+    gaps = np.diff(frames)
+    step = TrackFileFormat.frame_step(frames)
+    odd = np.flatnonzero(np.abs(gaps - step) > 1e-6 * step)
+    if len(odd):
+        i = int(odd[0])
+        row = int(np.flatnonzero(tracks.frame == frames[i + 1])[0])
+        raise TrackFormatError(
+            f'frames are not evenly spaced: frame {frames[i + 1]:g} follows '
+            f'{frames[i]:g} ({gaps[i]:g} apart, the smallest spacing is '
+            f'{step:g})', tracks.source, int(tracks.line[row]))
+    return step
+
+
+@dataclass(frozen=True)
+class SkippedAgent:
+    r"""An agent left out of a window for missing some observed frames.
+
+    Args:
+        window_start (float): First observed frame of the window.
+        agent (int): The agent id.
+        frames_present (int): Observed frames at which it has a row.
+    """
+    window_start: float
+    agent: int
+    frames_present: int
+
+
+def observed_windows(tracks: Tracks, obs_len: int, all_windows: bool = False
+                     ) -> Tuple[List[Window], List[SkippedAgent]]:
+    r"""The windows of :obj:`obs_len` consecutive frames to predict from.
+
+    Args:
+        tracks (Tracks): A validated table with evenly spaced frames.
+        obs_len (int): Observed steps.
+        all_windows (bool): Every window instead of the last one.
+
+    Returns:
+        (List[Window], List[SkippedAgent]): The windows (agents present at
+        all of their frames) and the agents present at only some.
+
+    Raises:
+        TrackFormatError: With fewer than :obj:`obs_len` frames, or when no
+            agent is present at all frames of a window (of the last one
+            unless :obj:`all_windows`).
+    """
+    frames = np.unique(tracks.frame)
+    if len(frames) < obs_len:
+        raise TrackFormatError(f'{len(frames)} distinct frames; the model '
+                               f'observes {obs_len}', tracks.source)
+    windows = sliding_windows(tracks, obs_len, min_agents=1)
+    first = 0 if all_windows else len(frames) - obs_len
+    windows = [w for w in windows if all_windows or w.start == first]
+    if not windows:
+        raise TrackFormatError(
+            f'no agent is present at all of {obs_len} consecutive frames '
+            f'from frame {frames[first]:g} on', tracks.source)
+    skipped = []
+    for w in windows:
+        inside = (tracks.frame >= w.frames[0]) & (tracks.frame <= w.frames[-1])
+        ids, counts = np.unique(tracks.agent[inside], return_counts=True)
+        full = set(w.agent.tolist())
+        skipped += [SkippedAgent(w.start_frame, a, c) for a, c in zip(
+            ids.tolist(), counts.tolist()) if a not in full]
+    return windows, skipped
+
+
+def describe_skipped(skipped: Sequence[SkippedAgent],
+                     obs_len: int) -> List[str]:
+    r"""One line per skipped agent, naming the windows it was left out of
+    and why."""
+    by_agent: Dict[int, List[SkippedAgent]] = defaultdict(list)
+    for s in skipped:
+        by_agent[s.agent].append(s)
+    return [f'skipped agent {a} in the window(s) starting at frame '
+            f'{", ".join(f"{s.window_start:g}" for s in items)}: present at '
+            f'{", ".join(str(s.frames_present) for s in items)} of the '
+            f'{obs_len} observed frames, not all'
+            for a, items in sorted(by_agent.items())]
+
+
+def observed_scene(window: Window, builder: SceneBuilder,
+                   domain: str) -> HeteroData:
+    r"""The scene graph of an observed-only window: :obj:`x` as usual,
+    :obj:`y` of shape :obj:`[N, pred_len, 2]` all NaN (unknown future)."""
+    future = np.full((len(window.agent), builder.pred_len, 2), np.nan)
+    padded = Window(window.tracks, window.start, window.frames, window.agent,
+                    np.concatenate([window.pos, future], axis=1))
+    return builder(padded, domain)
+
+
+@dataclass
+class TrackPrediction:
+    r"""Predicted futures of the windows of a tracks table.
+
+    Args:
+        prediction (Prediction): :obj:`K` absolute futures per agent;
+            :obj:`prediction.batch` indexes :obj:`scenes`.
+        scenes (List[HeteroData]): The observed-only scenes, in window order.
+        frame_step (float): Frame units between consecutive frames.
+        skipped (List[SkippedAgent]): Agents left out of some window.
+    """
+    prediction: Prediction
+    scenes: List[HeteroData]
+    frame_step: float
+    skipped: List[SkippedAgent]
+
+    def table(self) -> np.ndarray:
+        r"""The rows of the output CSV, sorted by window, agent, sample and
+        step, shape :obj:`[R, 7]` (columns :data:`PREDICTION_COLUMNS`)."""
+        obs_len = self.scenes[0][self.prediction.node_types[0]].x.size(1)
+        start = torch.tensor([float(s.start_frame) for s in self.scenes],
+                             dtype=torch.float64)
+        last = start + (obs_len - 1) * self.frame_step
+        parts = []
+        for nt, samples in self.prediction.samples.items():
+            k, n, t = samples.shape[:3]
+            agent = torch.cat([s[nt].agent_id for s in self.scenes])
+            scene = self.prediction.batch[nt]
+            step = torch.arange(1, t + 1, dtype=torch.float64)
+            shape = (k, n, t)
+            cols = [start[scene].view(1, n, 1).expand(shape),
+                    agent.double().view(1, n, 1).expand(shape),
+                    torch.arange(k, dtype=torch.float64).view(k, 1, 1).expand(
+                        shape), step.view(1, 1, t).expand(shape),
+                    (last[scene].view(1, n, 1) + step.view(1, 1, t) *
+                     self.frame_step).expand(shape),
+                    samples[..., 0].double(), samples[..., 1].double()]
+            parts.append(torch.stack(cols, dim=-1).reshape(-1, 7))
+        rows = torch.cat(parts).numpy()
+        return rows[np.lexsort(rows[:, 3::-1].T)]
+
+
+def write_prediction_csv(result: TrackPrediction, path: str) -> None:
+    r"""Writes :meth:`TrackPrediction.table` as CSV with a header."""
+    os.makedirs(osp.dirname(osp.abspath(path)), exist_ok=True)
+    np.savetxt(path, result.table(), delimiter=',',
+               fmt=['%.12g', '%d', '%d', '%d', '%.12g', '%.7g', '%.7g'],
+               header=','.join(PREDICTION_COLUMNS), comments='')
+
+
+def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
+                   tracks: Union[str, Tracks], k: int = 20,
+                   all_windows: bool = False,
+                   protocol: Optional[TrainingProtocol] = None,
+                   seed: int = 0, batch_size: int = 64) -> TrackPrediction:
+    r"""Predicts :obj:`k` futures of every fully observed agent.
+
+    Args:
+        model_or_checkpoint (str or torch.nn.Module): A checkpoint path or a
+            learned model (with :obj:`config` and :meth:`predict`, e.g.
+            :class:`~metatra_pyg.models.MetaTra`).
+        tracks (str or Tracks): A tracks CSV (see the module docstring) or a
+            validated table.
+        k (int): Samples per agent.
+        all_windows (bool): Predict from every window of :obj:`obs_len`
+            frames, not only the last one.
+        protocol (TrainingProtocol, optional): Schema, step and unit of the
+            training data; read from the checkpoint by default (required with
+            a model).
+        seed (int): Seed of the sampling.
+        batch_size (int): Scenes per forward pass.
+
+    Returns:
+        TrackPrediction: The futures, scenes and skipped agents (the skipped
+        agents are also reported on stderr).
+    """
+    if isinstance(model_or_checkpoint, str):
+        model = load_model(model_or_checkpoint)
+        protocol = protocol or checkpoint_protocol(model_or_checkpoint)
+    elif protocol is None:
+        raise ValueError('pass the TrainingProtocol with a model')
+    else:
+        model = model_or_checkpoint.eval()
+    check_schema(model, protocol.schema)
+    obs_len, pred_len = model.config['obs_len'], model.config['pred_len']
+    if isinstance(tracks, str):
+        tracks = read_tracks_csv(tracks, protocol.dt, protocol.unit,
+                                 protocol.schema.node_types)
+    step = frame_spacing(tracks)
+    windows, skipped = observed_windows(tracks, obs_len, all_windows)
+    for message in describe_skipped(skipped, obs_len):
+        print(f'{tracks.source}: {message}', file=sys.stderr)
+    builder = SceneBuilder(protocol.schema, obs_len, pred_len)
+    domain = osp.basename(tracks.source)
+    scenes = [observed_scene(w, builder, domain) for w in windows]
+
+    generator = torch.Generator().manual_seed(seed)
+    samples, batches, offset = defaultdict(list), defaultdict(list), 0
+    for batch in DataLoader(scenes, batch_size=batch_size):
+        pred = model.predict(batch, k, generator)
+        for nt in pred.node_types:
+            samples[nt].append(pred[nt])
+            batches[nt].append(pred.batch[nt] + offset)
+        offset += batch.num_graphs
+    prediction = Prediction({nt: torch.cat(v, dim=1)
+                             for nt, v in samples.items()},
+                            {nt: torch.cat(v) for nt, v in batches.items()})
+    return TrackPrediction(prediction, scenes, step, skipped)
+
+
+def plot_predictions(model: torch.nn.Module, scenes: Sequence[HeteroData],
+                     names: Sequence[str], out_dir: str, k: int = 20,
+                     seed: int = 0) -> List[str]:
+    r"""Saves one PNG per scene with its past, :obj:`k` sampled futures and
+    ground truth (:func:`~metatra_pyg.viz.plot_scene`).
+
+    Args:
+        model (torch.nn.Module): Any predictor (:obj:`sample(batch, k,
+            generator)`).
+        scenes (Sequence[HeteroData]): Scenes with ground truth.
+        names (Sequence[str]): File stem of each scene.
+        out_dir (str): Output folder.
+        k (int): Samples per agent.
+        seed (int): Seed of the sampling.
+
+    Returns:
+        List[str]: The PNG paths.
+    """
+    from metatra_pyg.viz import plot_scene
+    os.makedirs(out_dir, exist_ok=True)
+    generator = torch.Generator().manual_seed(seed)
+    paths = []
+    for scene, name in zip(scenes, names):
+        with torch.no_grad():
+            samples = model.sample(Batch.from_data_list([scene]), k,
+                                   generator)
+        path = osp.join(out_dir, f'{name}.png')
+        plot_scene(scene, path, samples)
+        paths.append(path)
+    return paths

@@ -38,20 +38,23 @@ from metatra_pyg.datasets import registry
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 
 #: Per dataset: its variants (name -> constructor options), the options of
-#: its statistics tables, and the horizons (s) reported besides the full one.
+#: its statistics tables, and per variant the horizons (s) reported besides
+#: the full one (whole numbers of steps only).
 BENCHMARKS: Dict[str, Dict] = {
     'eth_ucy': {'variants': {'social_gan': {},
                              'even_spacing': {'even_spacing': True}},
-                'stats': {}, 'horizons': ()},
+                'stats': {}, 'horizons': {}},
     'sdd': {'variants': {'px': {'unit': 'px'}}, 'stats': {'unit': 'px'},
-            'horizons': ()},
+            'horizons': {}},
     'sdd_all': {'variants': {'px': {'unit': 'px'}}, 'stats': {'unit': 'px'},
-                'horizons': ()},
-    # At 0.4 s steps 1 s and 3 s are not whole steps (evaluation rounds them
-    # to 0.8 s and 2.8 s); at 0.2 s (LED's 10 + 20) all four are exact.
+                'horizons': {}},
+    # At 0.4 s steps 1 s and 3 s are not whole steps, so that variant reports
+    # 0.8 s and 2.8 s; at 0.2 s (LED's 10 + 20) 1, 2, 3 and 4 s are exact.
     'nba': {'variants': {'dt0.4': {'dt': 0.4},
                          'dt0.2': {'dt': 0.2, 'obs_len': 10, 'pred_len': 20}},
-            'stats': {'dt': 0.4}, 'horizons': (1.0, 2.0, 3.0, 4.0)},
+            'stats': {'dt': 0.4},
+            'horizons': {'dt0.4': (0.8, 2.0, 2.8, 4.0),
+                         'dt0.2': (1.0, 2.0, 3.0, 4.0)}},
 }
 #: Heading noise of CVM-S, degrees (the CLI's default).
 CVMS_SIGMA = 25.0
@@ -74,7 +77,8 @@ def run_dataset(name: str, root: str) -> Dict:
         results = {'options': options}
         for model_name, (model, k) in baselines(pred_len).items():
             result = evaluate_folds(name, root, folds, model, k, options,
-                                    horizons_s=spec['horizons'],
+                                    horizons_s=spec['horizons'].get(
+                                        variant, ()),
                                     progress=False)
             result['model'] = repr(model)
             results[model_name] = result

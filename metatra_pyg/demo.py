@@ -85,7 +85,7 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
             f'minFDE {results[name]["minFDE"]:.3f} m')
 
     scene = max((test_set[i] for i in range(min(len(test_set), 50))),
-                key=lambda s: s['pedestrian'].num_nodes)
+                key=lambda s: s['pedestrian'].x.size(0))
     samples = model.sample(scene, 20, torch.Generator().manual_seed(seed))
     plot_scene(scene, osp.join(out, 'prediction.png'), samples,
                title=f'MetaTra on unseen domain {target!r} (K=20)')

@@ -6,7 +6,7 @@ A predictor is anything with ``sample(batch, k, generator=None)`` returning
 follow it.
 """
 import time
-from typing import Dict, Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import torch
 from torch_geometric.loader import DataLoader
@@ -16,10 +16,21 @@ from metatra_pyg.metrics import ErrorAccumulator, Protocol
 
 
 def horizon_steps(seconds: Sequence[float], dt: float,
-                  pred_len: int) -> list:
-    r"""The step counts of the given horizons (in seconds) that fit."""
-    steps = [int(round(s / dt)) for s in seconds]
-    return [s for s in steps if 1 <= s <= pred_len]
+                  pred_len: int) -> List[int]:
+    r"""The step counts of horizons given in seconds.
+
+    Raises:
+        ValueError: If a horizon is not a whole number of steps of
+            :obj:`dt`, or lies outside :obj:`1..pred_len` steps.
+    """
+    steps = []
+    for s in seconds:
+        n = round(s / dt)
+        if abs(n * dt - s) > 1e-6 or not 1 <= n <= pred_len:
+            raise ValueError(f'horizon {s:g} s is not a whole number of '
+                             f'steps of {dt:g} s within 1..{pred_len} steps')
+        steps.append(n)
+    return steps
 
 
 @torch.inference_mode()

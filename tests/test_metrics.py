@@ -71,3 +71,4 @@ def test_bad_shapes_and_options():
     with pytest.raises(ValueError, match='horizon'):
         per_agent_errors(PRED, TARGET, horizon=3)
     assert Protocol(8, 12, 0.4, 'm', 20).to_dict()['reduction'] == 'agent'
+

@@ -235,10 +235,12 @@ def absolute(rel: Tensor, origin: Tensor, batch: Tensor) -> Tensor:
 
 
 def scenes_from_tracks(tracks: Tracks, builder: SceneBuilder, domain: str,
-                       min_agents: int = 2, stride: int = 1
-                       ) -> List[HeteroData]:
-    r"""Validates, windows and builds the scenes of one tracks table."""
+                       min_agents: int = 2, stride: int = 1,
+                       even_spacing: bool = False) -> List[HeteroData]:
+    r"""Validates, windows (:func:`~metatra_pyg.data.sliding_windows`) and
+    builds the scenes of one tracks table."""
     tracks.validate()
     seq_len = builder.obs_len + builder.pred_len
     return [builder(w, domain) for w in sliding_windows(
-        tracks, seq_len, min_agents=min_agents, stride=stride)]
+        tracks, seq_len, min_agents=min_agents, stride=stride,
+        even_spacing=even_spacing)]

@@ -12,10 +12,10 @@ from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
 
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
-                              Tracks, sliding_windows)
+                              Tracks, scenes_from_tracks)
 
 #: Bump when the processed scene layout changes, so old caches are rebuilt.
-PROCESSED_VERSION = 1
+PROCESSED_VERSION = 2
 
 
 def sha256_of(path: str) -> str:
@@ -184,12 +184,11 @@ class TrajectoryDataset(InMemoryDataset):
     def process(self) -> None:
         verify_checksums(self.raw_dir, self.checksums)
         builder = self.builder
-        seq_len = self.obs_len + self.pred_len
         data_list = []
         for domain, tracks in self.read_tracks():
-            data_list += [builder(w, domain) for w in sliding_windows(
-                tracks.validate(), seq_len, self.min_agents,
-                even_spacing=self.even_spacing)]
+            data_list += scenes_from_tracks(tracks, builder, domain,
+                                            self.min_agents,
+                                            even_spacing=self.even_spacing)
         if self.pre_filter is not None:
             data_list = [d for d in data_list if self.pre_filter(d)]
         if self.pre_transform is not None:

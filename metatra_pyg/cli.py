@@ -28,12 +28,19 @@ def _dataset_options(args) -> Dict:
         'unit': args.unit, 'dt': args.dt})
 
 
+def _stats_options(args) -> Dict:
+    # The options domain_tables takes (a subset of the dataset's).
+    return registry.accepted_options(args.dataset, {'unit': args.unit,
+                                                    'dt': args.dt})
+
+
 def _root(args) -> str:
     return args.root or registry.default_root(args.dataset)
 
 
 def _folds(args) -> List[str]:
-    all_folds = registry.folds(args.dataset)
+    all_folds = registry.folds(args.dataset, _root(args),
+                               _stats_options(args))
     if args.fold == 'all':
         return all_folds
     if args.fold not in all_folds:
@@ -52,8 +59,7 @@ def _baseline(name: str, pred_len: int, sigma: float):
 def cmd_stats(args) -> None:
     from metatra_pyg import stats
     cls = registry.dataset_class(args.dataset)
-    tables = cls.domain_tables(_root(args), **registry.accepted_options(
-        args.dataset, {'unit': args.unit, 'dt': args.dt}))
+    tables = cls.domain_tables(_root(args), **_stats_options(args))
     result = stats.domain_statistics(tables)
     print(stats.format_table(result))
     os.makedirs(args.out, exist_ok=True)

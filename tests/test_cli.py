@@ -1,3 +1,4 @@
+import json
 import os.path as osp
 
 import numpy as np
@@ -102,3 +103,30 @@ def test_plot_command_baseline(tmp_path, data_root):
           'eth', '--root', osp.join(data_root, 'eth_ucy'), '--index', '3',
           '--out', str(out), '--threads', '1'])
     assert_pngs([str(out / 'eth_00003.png')])
+
+
+def write_track_files(root):
+    # Two recordings of straight walkers; frames 10 apart, 0.4 s.
+    for name, speed in (('plaza', 0.3), ('station', 0.5)):
+        rows = [f'{10 * f}\t{a}\t{speed * (f - 10 * a):.3f}\t{a:.1f}'
+                for a in range(12) for f in range(10 * a, 10 * a + 80)]
+        (root / f'{name}.txt').write_text('\n'.join(rows) + '\n')
+
+
+def test_evaluate_and_stats_on_your_own_files(tmp_path):
+    root = tmp_path / 'mine'
+    root.mkdir()
+    write_track_files(root)
+    out = tmp_path / 'cv.json'
+    main(['evaluate', '--dataset', 'files', '--root', str(root), '--dt',
+          '0.4', '--unit', 'm', '--baseline', 'cv', '--json', str(out)])
+    result = json.loads(out.read_text())
+    assert set(result['folds']) == {'plaza', 'station'}
+    for fold in result['folds'].values():
+        # Straight lines at constant speed: constant velocity is exact.
+        assert fold['minADE'] < 1e-4 and fold['num_windows'] > 0
+        assert fold['protocol']['dt'] == 0.4
+    main(['stats', '--dataset', 'files', '--root', str(root), '--dt', '0.4',
+          '--unit', 'm', '--out', str(tmp_path / 'stats')])
+    stats = json.loads((tmp_path / 'stats' / 'files_stats.json').read_text())
+    assert stats['station']['speed'] == pytest.approx(0.5 / 0.4, rel=1e-3)

@@ -3,7 +3,7 @@ import importlib
 import inspect
 import os
 import os.path as osp
-from typing import Dict, List, Tuple, Type
+from typing import Dict, List, Optional, Tuple, Type
 
 from metatra_pyg.datasets.base import TrajectoryDataset
 
@@ -37,9 +37,19 @@ def default_root(name: str) -> str:
     return osp.join(base, folder) if base else osp.join('datasets', folder)
 
 
-def folds(name: str) -> List[str]:
-    r"""The target domains of the dataset's leave-one-domain-out protocol."""
-    return list(dataset_class(name).FOLDS)
+def folds(name: str, root: Optional[str] = None,
+          options: Optional[Dict] = None) -> List[str]:
+    r"""The target domains of the dataset's leave-one-domain-out protocol:
+    the class's :obj:`FOLDS`, or, for datasets whose domains depend on the
+    data (your own track files), the domains of
+    :obj:`domain_tables(root, **options)`."""
+    cls = dataset_class(name)
+    if hasattr(cls, 'FOLDS'):
+        return list(cls.FOLDS)
+    if root is None:
+        raise ValueError(f'the folds of {name!r} depend on its data; give '
+                         f'its root')
+    return sorted({d for d, _ in cls.domain_tables(root, **(options or {}))})
 
 
 def accepted_options(name: str, options: Dict) -> Dict:

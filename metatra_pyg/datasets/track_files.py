@@ -184,6 +184,19 @@ def default_relations(units_per_meter: float = 1.0,
                           pairs=group_pairs))
 
 
+def list_track_files(root: str) -> List[str]:
+    r"""The files of :obj:`root` ending in one of
+    :data:`TRACK_FILE_SUFFIXES`, sorted; raises :class:`TrackFormatError`
+    if there is none."""
+    root = osp.expanduser(root)
+    files = sorted(f for f in os.listdir(root)
+                   if f.endswith(TRACK_FILE_SUFFIXES))
+    if not files:
+        raise TrackFormatError(f'no track files (ending in '
+                               f'{", ".join(TRACK_FILE_SUFFIXES)})', root)
+    return files
+
+
 class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     r"""Scene graphs from users' own track files, one domain per file.
 
@@ -210,10 +223,12 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     Args:
         root (str): Folder of the files (relative :obj:`files` are resolved
             against it) and of :obj:`processed/`.
-        files (Sequence[str]): The track files (:obj:`.gz` ones are
-            decompressed).
+        files (Sequence[str], optional): The track files (:obj:`.gz` ones
+            are decompressed); every track file of :obj:`root`
+            (:func:`list_track_files`) by default.
         dt (float): Seconds between the frames of a window.
-        unit (str): Unit of x and y, e.g. :obj:`"m"`.
+            (default: :obj:`0.4`)
+        unit (str): Unit of x and y. (default: :obj:`"m"`)
         columns (Sequence[str or None]): Name of every field: :obj:`"frame"`,
             :obj:`"agent"`, :obj:`"x"`, :obj:`"y"` (each once), optionally
             :obj:`"class"`; :obj:`None` skips a field.
@@ -246,7 +261,8 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         processed_dir, transform, pre_transform, pre_filter, force_reload:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
-    def __init__(self, root: str, files: Sequence[str], dt: float, unit: str,
+    def __init__(self, root: str, files: Optional[Sequence[str]] = None,
+                 dt: float = 0.4, unit: str = 'm',
                  columns: Sequence[Optional[str]] = ('frame', 'agent', 'x',
                                                      'y'),
                  delimiter: Optional[str] = None, header: bool = False,
@@ -268,9 +284,9 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         if relations is None and unit != 'm':
             raise ValueError(f'give relations (with radii in {unit!r}); the '
                              'default relations are in meters')
-        if not files:
+        self.files = list_track_files(root) if files is None else list(files)
+        if not self.files:
             raise ValueError('files is empty')
-        self.files = list(files)
         self.val_fraction = val_fraction
         self.relations = tuple(relations or default_relations())
         self.file_domains = {f: domain_of_file(f, domain_of)
@@ -303,12 +319,7 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         """
         root = osp.expanduser(root)
         fmt = TrackFileFormat(**format_options)
-        if files is None:
-            files = sorted(f for f in os.listdir(root)
-                           if f.endswith(TRACK_FILE_SUFFIXES))
-        if not files:
-            raise TrackFormatError(f'no track files (ending in '
-                                   f'{", ".join(TRACK_FILE_SUFFIXES)})', root)
+        files = list_track_files(root) if files is None else files
         return [(domain_of_file(f, domain_of), t) for f in files
                 for t in fmt.to_protocol(fmt.read(osp.join(root, f)))]
 

@@ -1,10 +1,12 @@
-r"""ETH-UCY leave-one-scene-out benchmark of Dual-TT (MetaTra backbone), ERM.
+r"""ETH-UCY leave-one-scene-out benchmark of a backbone trained with ERM or
+MGTP.
 
 For every fold (eth, hotel, univ, zara1, zara2) and seed: train on the four
-source scenes' ``_train`` files, select the epoch by minADE20 on their
-``_val`` files (never the held-out scene), then score the selected
-checkpoint on the held-out scene with K=20 independent prior samples,
-per-agent minimum, meters, 8 observed + 12 predicted steps at 0.4 s.
+source scenes' ``_train`` files (``--method erm``: plain training on their
+union; ``--method mgtp``: meta-learning over them), select the checkpoint by
+minADE20 on their ``_val`` files (never the held-out scene), then score it on
+the held-out scene with K=20 independent prior samples, per-agent minimum,
+meters, 8 observed + 12 predicted steps at 0.4 s.
 
 Runs are resumable: each run lives in ``runs/eth_ucy_<method>/<fold>_s<seed>``
 and a rerun continues where a killed one stopped; finished runs are skipped.
@@ -14,6 +16,7 @@ copies each selected checkpoint to ``benchmarks/checkpoints/eth_ucy_<name>/``
 for ``benchmarks/reproduce.py``.
 
     python benchmarks/eth_ucy.py --seeds 0 1 2 --jobs 2
+    python benchmarks/eth_ucy.py --method mgtp --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
 """
 import argparse
 import json
@@ -82,8 +85,9 @@ def run_one(job) -> Optional[dict]:
     config = load_config(args.config)
     start = time.perf_counter()
     history = train_fold('eth_ucy', args.root, fold, run_dir, config,
-                         seed=seed, threads=args.threads,
+                         method=args.method, seed=seed, threads=args.threads,
                          progress=args.progress)
+    step = 'epoch' if args.method == 'erm' else 'step'
     train_seconds = time.perf_counter() - start
     model = load_model(osp.join(run_dir, 'best.pt'))
     test = ETHUCY.leave_one_domain_out(fold, args.root)[2]
@@ -91,14 +95,14 @@ def run_one(job) -> Optional[dict]:
     result = {'fold': fold, 'seed': seed, 'minADE': res['minADE'],
               'minFDE': res['minFDE'], 'num_windows': res['num_windows'],
               'num_agents': res['num_agents'],
-              'best_epoch': history['best_epoch'],
+              'method': args.method, f'best_{step}': history[f'best_{step}'],
               'best_val_minADE': history['best_val_minADE'],
               'train_seconds': train_seconds,
               'protocol': res['protocol']}
     with open(done, 'w') as f:
         json.dump(result, f, indent=1)
     print(f'{fold} seed {seed}: minADE20 {res["minADE"]:.3f} minFDE20 '
-          f'{res["minFDE"]:.3f} (best epoch {history["best_epoch"]}, '
+          f'{res["minFDE"]:.3f} (best {step} {history[f"best_{step}"]}, '
           f'{train_seconds / 60:.1f} min)', flush=True)
     return collect(args, fold, seed, result)
 
@@ -136,13 +140,19 @@ def summarize(results, config, args) -> dict:
         'benchmark': 'eth_ucy leave-one-scene-out', 'method': args.name,
         'protocol': results[0]['protocol'], 'evaluation': EVAL,
         'seeds': args.seeds, 'folds': folds, 'average': avg,
-        'budget': {'epochs': config['train']['epochs'],
+        'budget': {'method': args.method,
+                   **({'epochs': config['train']['epochs']}
+                      if args.method == 'erm' else
+                      {'outer_steps': config['mgtp']['outer_steps'],
+                       'paths': config['mgtp']['paths'],
+                       'serial_steps': config['mgtp']['serial_steps']}),
                    'threads_per_run': args.threads,
                    'train_minutes_total': sum(r['train_seconds']
                                               for r in results) / 60,
                    'device': 'CPU'},
         'config': config, 'commit': commit,
-        'command': (f'python benchmarks/eth_ucy.py --name {args.name} '
+        'command': (f'python benchmarks/eth_ucy.py --method {args.method} '
+                    f'--config {osp.relpath(args.config)} --name {args.name} '
                     f'--seeds {" ".join(map(str, args.seeds))}'),
     }
 
@@ -170,6 +180,7 @@ def main() -> None:
     p.add_argument('--seeds', nargs='+', type=int, default=[0, 1, 2])
     p.add_argument('--config', default=osp.join(HERE, 'configs',
                                                 'eth_ucy_erm.json'))
+    p.add_argument('--method', default='erm', choices=['erm', 'mgtp'])
     p.add_argument('--name', default='dualtt_erm')
     p.add_argument('--jobs', type=int, default=1,
                    help='runs in parallel (one process each)')

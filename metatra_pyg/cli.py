@@ -4,7 +4,7 @@ import json
 import os
 import os.path as osp
 import sys
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import torch
 
@@ -49,11 +49,26 @@ def _folds(args) -> List[str]:
     return [args.fold]
 
 
-def _baseline(name: str, pred_len: int, sigma: float):
+def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
+    r"""The model of :obj:`--checkpoint` or :obj:`--baseline`, and the
+    dataset options to score it with: the command line's, on top of those
+    the checkpoint was trained with when it names the same dataset."""
+    if (args.baseline is None) == (args.checkpoint is None):
+        raise SystemExit('error: give exactly one of --baseline, '
+                         '--checkpoint')
+    options = _dataset_options(args)
+    if args.checkpoint:
+        from metatra_pyg.checkpoint import load_checkpoint, load_model
+        extra = load_checkpoint(args.checkpoint).get('extra', {})
+        if extra.get('dataset') == args.dataset:
+            options = {**extra.get('options', {}), **options}
+        return load_model(args.checkpoint), options
     from metatra_pyg.models.baselines import CVMS, ConstantVelocity
-    if name == 'cv':
-        return ConstantVelocity(pred_len)
-    return CVMS(pred_len, sigma)
+    pred_len = args.pred_len or registry.default_option(args.dataset,
+                                                        'pred_len')
+    if args.baseline == 'cv':
+        return ConstantVelocity(pred_len), options
+    return CVMS(pred_len, args.sigma), options
 
 
 def cmd_stats(args) -> None:
@@ -100,17 +115,7 @@ def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
 
 def cmd_evaluate(args) -> None:
     torch.set_num_threads(args.threads)
-    options = _dataset_options(args)
-    if (args.baseline is None) == (args.checkpoint is None):
-        raise SystemExit('error: give exactly one of --baseline, '
-                         '--checkpoint')
-    if args.checkpoint:
-        from metatra_pyg.checkpoint import load_model
-        model = load_model(args.checkpoint)
-    else:
-        pred_len = args.pred_len or registry.default_option(args.dataset,
-                                                            'pred_len')
-        model = _baseline(args.baseline, pred_len, args.sigma)
+    model, options = _predictor(args)
     k = args.k or (1 if args.baseline == 'cv' else 20)
     result = evaluate_folds(args.dataset, _root(args), _folds(args), model,
                             k, options, args.reduction, args.horizons,
@@ -170,23 +175,10 @@ def cmd_predict(args) -> None:
 def cmd_plot(args) -> None:
     from metatra_pyg.predict import plot_predictions
     torch.set_num_threads(args.threads)
-    if (args.baseline is None) == (args.checkpoint is None):
-        raise SystemExit('error: give exactly one of --baseline, '
-                         '--checkpoint')
-    options = _dataset_options(args)
-    if args.checkpoint:
-        from metatra_pyg.checkpoint import load_checkpoint, load_model
-        model = load_model(args.checkpoint)
-        extra = load_checkpoint(args.checkpoint).get('extra', {})
-        if extra.get('dataset') == args.dataset:
-            options = {**extra.get('options', {}), **options}
-    else:
-        pred_len = args.pred_len or registry.default_option(args.dataset,
-                                                            'pred_len')
-        model = _baseline(args.baseline, pred_len, args.sigma)
-    (fold, ) = _folds(args) if args.fold != 'all' else (None, )
-    if fold is None:
+    model, options = _predictor(args)
+    if args.fold == 'all':
         raise SystemExit('error: plot needs one --fold')
+    (fold, ) = _folds(args)
     test = registry.dataset_class(args.dataset).leave_one_domain_out(
         fold, _root(args), **options)[2]
     if args.index is not None:

@@ -21,7 +21,7 @@ default) and with the windows that span a time gap dropped
 Run from the repository root (one thread; processed scenes are cached, see
 :func:`metatra_pyg.datasets.default_cache_dir`)::
 
-    METATRA_DATA=/work/shared/data .venv/bin/python benchmarks/baselines.py
+    METATRA_DATA=../shared/data .venv/bin/python benchmarks/baselines.py
 """
 import argparse
 import json
@@ -66,11 +66,20 @@ def baselines(pred_len: int) -> Dict[str, tuple]:
             'cvm-s': (CVMS(pred_len, CVMS_SIGMA), 20)}
 
 
+def portable(root: str) -> str:
+    r""":obj:`root` as written in the results: relative to
+    :obj:`$METATRA_DATA` when it lies there, else to the working folder."""
+    base = os.environ.get('METATRA_DATA')
+    if base and osp.abspath(root).startswith(osp.abspath(base) + os.sep):
+        return osp.join('$METATRA_DATA', osp.relpath(root, base))
+    return osp.relpath(root)
+
+
 def run_dataset(name: str, root: str) -> Dict:
     r"""Every variant and baseline of one dataset (see :data:`BENCHMARKS`)."""
     spec = BENCHMARKS[name]
     folds = registry.folds(name)
-    out = {'dataset': name, 'root': root, 'variants': {}}
+    out = {'dataset': name, 'root': portable(root), 'variants': {}}
     for variant, options in spec['variants'].items():
         pred_len = options.get('pred_len',
                                registry.default_option(name, 'pred_len'))

@@ -231,7 +231,7 @@ def markdown(result: Dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--root', default=osp.join(
-        os.environ.get('METATRA_DATA', '/work/shared/data'), 'eth_ucy'))
+        os.environ.get('METATRA_DATA', 'datasets'), 'eth_ucy'))
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--latency-windows', type=int, default=100)
     parser.add_argument('--train-batches', type=int, default=20)

@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 # The CPU build of torch; an unpinned torch pulls a multi-GB CUDA build.
 TORCH := torch==2.13.0
-METATRA_DATA ?= $(abspath ../shared/data)
+METATRA_DATA ?= $(wildcard $(abspath ../shared/data))
 export METATRA_DATA
 
 .PHONY: install demo test clean

@@ -22,6 +22,11 @@ def _add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--dt', type=float, help='seconds per step')
 
 
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+
+
 def _dataset_options(args) -> Dict:
     return registry.accepted_options(args.dataset, {
         'obs_len': args.obs_len, 'pred_len': args.pred_len,
@@ -227,8 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--horizons', type=float, nargs='*', default=[],
                    help='also report these horizons (seconds)')
     p.add_argument('--batch-size', type=int, default=256)
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    _add_run_args(p)
     p.add_argument('--json', help='write the results here')
     p.set_defaults(func=cmd_evaluate)
 
@@ -251,8 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--J', type=int, help='serial updates per path (mgtp)')
     p.add_argument('--metamix', choices=['paper', 'convex', 'off'],
                    help='latent mixup of the meta-test batch (mgtp)')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    _add_run_args(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser('demo', help='end to end on the built-in synthetic '
@@ -263,8 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--epochs', type=int, default=6)
     p.add_argument('--data-root', default='datasets/synthetic',
                    help='cache of the generated scenes')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    _add_run_args(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser('predict', help='K futures of the agents of a tracks '
@@ -278,8 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--all-windows', action='store_true',
                    help='predict from every window, not only the last '
                    'obs_len frames')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    _add_run_args(p)
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser('plot', help='PNGs of test scenes of a fold: past, K '
@@ -296,8 +297,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help='plot this many evenly spaced test scenes')
     p.add_argument('--k', type=int, default=20, help='samples per agent')
     p.add_argument('--out', required=True, help='folder of the PNGs')
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+    _add_run_args(p)
     p.set_defaults(func=cmd_plot)
     return parser
 

@@ -92,6 +92,10 @@ class TrajectoryDataset(InMemoryDataset):
             keeps the Social-GAN rule.
     """
     splits = ('train', 'val', 'test')
+    #: Folder of the raw files under :obj:`root` (PyG's :obj:`"raw"`), or
+    #: :obj:`None` for datasets whose published layout puts them in
+    #: :obj:`root` itself.
+    raw_folder: Optional[str] = 'raw'
 
     def __init__(self, root: str, split: str, obs_len: int, pred_len: int,
                  min_agents: int = 2, processed_dir: Optional[str] = None,
@@ -160,6 +164,12 @@ class TrajectoryDataset(InMemoryDataset):
         raise NotImplementedError
 
     # -- shared behaviour --------------------------------------------------
+    @property
+    def raw_dir(self) -> str:
+        if self.raw_folder is None:
+            return self.root
+        return osp.join(self.root, self.raw_folder)
+
     @property
     def processed_dir(self) -> str:
         return self._processed_dir or osp.join(self.root, 'processed')

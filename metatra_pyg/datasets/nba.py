@@ -552,6 +552,7 @@ class NBAArrays(TrajectoryDataset):
         min_agents, processed_dir, transform, pre_transform, pre_filter,
         force_reload: As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
+    raw_folder = None  # the files lie in root itself
     domain = 'nba'
 
     def __init__(self, root: str, split: str = 'test', fmt: str = 'groupnet',
@@ -568,10 +569,6 @@ class NBAArrays(TrajectoryDataset):
         super().__init__(root, split, spec.obs_len, spec.pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)
-
-    @property
-    def raw_dir(self) -> str:
-        return self.root
 
     @property
     def raw_file_names(self) -> List[str]:

@@ -513,6 +513,7 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
     :func:`~metatra_pyg.datasets.tables.hold_out_by_time` share) and
     :meth:`read_scenes`.
     """
+    raw_folder = None  # the files lie in root itself
     units = ('px', 'm')
     parts: Dict[str, Tuple[str, ...]]
     part_of_split: Dict[str, Tuple[str, bool]]
@@ -548,10 +549,6 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)
-
-    @property
-    def raw_dir(self) -> str:
-        return self.root
 
     @property
     def checksums(self) -> Dict[str, str]:

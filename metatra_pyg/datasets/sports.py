@@ -70,6 +70,7 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
         processed_dir, transform, pre_transform, pre_filter, force_reload:
             As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
+    raw_folder = None  # the files lie in root itself
     FOLDS: Tuple[str, ...] = ()
 
     def __init__(self, root: str, split: str,
@@ -114,10 +115,6 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
         r"""Whether this split holds every scene of its domains (the target
         side of the leave-one-domain-out protocol)."""
         return self.target is not None and self.split == 'test'
-
-    @property
-    def raw_dir(self) -> str:
-        return self.root
 
     @property
     def schema(self) -> SceneSchema:

@@ -261,6 +261,7 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         processed_dir, transform, pre_transform, pre_filter, force_reload:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
+    raw_folder = None  # the files lie in root itself
     def __init__(self, root: str, files: Optional[Sequence[str]] = None,
                  dt: float = 0.4, unit: str = 'm',
                  columns: Sequence[Optional[str]] = ('frame', 'agent', 'x',
@@ -325,10 +326,6 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
 
     def _path(self, file: str) -> str:
         return osp.join(self._root, file)
-
-    @property
-    def raw_dir(self) -> str:
-        return self.root
 
     @property
     def raw_file_names(self) -> List[str]:

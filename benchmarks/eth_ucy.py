@@ -34,7 +34,8 @@ import torch
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 from metatra_pyg.evaluation import evaluate
-from metatra_pyg.experiment import load_config, train_fold
+from metatra_pyg.experiment import (load_config, merge_config, train_fold,
+                                   with_budget)
 
 HERE = osp.dirname(osp.abspath(__file__))
 #: The evaluation protocol of every committed number (reproduce.py uses it).
@@ -43,6 +44,26 @@ EVAL = {'k': 20, 'batch_size': 256, 'reduction': 'agent', 'seed': 0}
 
 def default_root() -> str:
     return osp.join(os.environ.get('METATRA_DATA', 'datasets'), 'eth_ucy')
+
+
+def commit() -> str:
+    r"""The git commit of the checkout that ran a benchmark."""
+    return subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=HERE,
+                          capture_output=True, text=True).stdout.strip()
+
+
+def arm_config(spec: dict, name: str) -> tuple:
+    r"""The method and run config of arm :obj:`name` of a benchmark spec
+    (``benchmarks/configs/ablation.json`` and friends): the spec's ``base``
+    config updated with the arm's sections, with the spec's budget of
+    training CPU seconds (:func:`metatra_pyg.experiment.with_budget`)."""
+    arm = dict(spec['arms'][name])
+    method = arm.pop('method')
+    config = merge_config(spec['base'])
+    for section, values in arm.items():
+        config[section].update(values)
+    merge_config(config)  # validates the arm's keys
+    return method, with_budget(config, method, spec['budget_cpu_seconds'])
 
 
 def committed(args, fold: str, seed: int):
@@ -82,9 +103,8 @@ def run_one(job) -> Optional[dict]:
     if args.no_train:
         return None
     torch.set_num_threads(args.threads)
-    config = load_config(args.config)
     start = time.perf_counter()
-    history = train_fold('eth_ucy', args.root, fold, run_dir, config,
+    history = train_fold('eth_ucy', args.root, fold, run_dir, args.run_config,
                          method=args.method, seed=seed, threads=args.threads,
                          progress=args.progress)
     step = 'epoch' if args.method == 'erm' else 'step'
@@ -98,6 +118,8 @@ def run_one(job) -> Optional[dict]:
               'method': args.method, f'best_{step}': history[f'best_{step}'],
               'best_val_minADE': history['best_val_minADE'],
               'train_seconds': train_seconds,
+              'train_cpu_seconds': history[f'{step}s'][-1].get(
+                  'train_cpu_seconds'),
               'protocol': res['protocol']}
     with open(done, 'w') as f:
         json.dump(result, f, indent=1)
@@ -107,9 +129,10 @@ def run_one(job) -> Optional[dict]:
     return collect(args, fold, seed, result)
 
 
-def summarize(results, config, args) -> dict:
+def summarize(results, args) -> dict:
     r"""Mean and std over seeds per fold, and of the per-seed averages
     over folds (only seeds with every fold finished count there)."""
+    config = args.run_config
     folds = {}
     for fold in args.folds:
         runs = sorted((r for r in results if r['fold'] == fold),
@@ -134,8 +157,6 @@ def summarize(results, config, args) -> dict:
         avg[m] = statistics.mean(seed_avgs)
         avg[f'{m}_std'] = statistics.stdev(seed_avgs) if len(seed_avgs) > 1 \
             else 0.0
-    commit = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=HERE,
-                            capture_output=True, text=True).stdout.strip()
     return {
         'benchmark': 'eth_ucy leave-one-scene-out', 'method': args.name,
         'protocol': results[0]['protocol'], 'evaluation': EVAL,
@@ -146,14 +167,14 @@ def summarize(results, config, args) -> dict:
                       {'outer_steps': config['mgtp']['outer_steps'],
                        'paths': config['mgtp']['paths'],
                        'serial_steps': config['mgtp']['serial_steps']}),
+                   'max_train_cpu_seconds': config[
+                       'train' if args.method == 'erm' else 'mgtp'].get(
+                           'max_seconds', 0.0),
                    'threads_per_run': args.threads,
                    'train_minutes_total': sum(r['train_seconds']
                                               for r in results) / 60,
                    'device': 'CPU'},
-        'config': config, 'commit': commit,
-        'command': (f'python benchmarks/eth_ucy.py --method {args.method} '
-                    f'--config {osp.relpath(args.config)} --name {args.name} '
-                    f'--seeds {" ".join(map(str, args.seeds))}'),
+        'config': config, 'commit': commit(), 'command': args.command,
     }
 
 
@@ -192,6 +213,10 @@ def main() -> None:
                    help='only collect finished runs and write the summary')
     args = p.parse_args()
     args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
+    args.run_config = load_config(args.config)
+    args.command = (f'python benchmarks/eth_ucy.py --method {args.method} '
+                    f'--config {osp.relpath(args.config)} --name {args.name} '
+                    f'--seeds {" ".join(map(str, args.seeds))}')
     jobs = [(f, s, args) for s in args.seeds for f in args.folds]
     if not args.no_train:  # process the caches once, before any worker
         for fold in args.folds:
@@ -204,7 +229,7 @@ def main() -> None:
     results = [r for r in results if r is not None]
     if not results:
         raise SystemExit('no finished run yet')
-    summary = summarize(results, load_config(args.config), args)
+    summary = summarize(results, args)
     out = osp.join(HERE, 'results', f'eth_ucy_{args.name}')
     with open(out + '.json', 'w') as f:
         json.dump(summary, f, indent=1)

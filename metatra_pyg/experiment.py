@@ -62,6 +62,19 @@ def merge_config(override: Optional[Dict] = None) -> Dict:
     return config
 
 
+def with_budget(config: Dict, method: str, seconds: float) -> Dict:
+    r"""A copy of :obj:`config` whose :obj:`method` (:obj:`"erm"` or
+    :obj:`"mgtp"`) stops after :obj:`seconds` of training CPU time (see
+    :func:`metatra_pyg.train.cpu_seconds`): the way to compare methods at
+    equal compute."""
+    if method not in METHODS:
+        raise ValueError(f'method must be one of {METHODS} (got {method!r})')
+    section = 'train' if method == 'erm' else 'mgtp'
+    config = copy.deepcopy(config)
+    config[section]['max_seconds'] = float(seconds)
+    return config
+
+
 def load_config(path: Optional[str]) -> Dict:
     r"""Reads a JSON run config (or the defaults when :obj:`path` is
     :obj:`None`)."""

@@ -6,6 +6,11 @@ arguments can be trained. Model selection uses the source-domain validation
 split only (best validation minADE_K); the held-out target domain is never
 read here.
 
+Budgets: :obj:`TrainConfig.max_seconds` caps the CPU time of the training
+steps (:func:`cpu_seconds`, validation excluded), so that runs of different
+methods can be compared at equal compute; the history records the
+cumulative figure (``train_cpu_seconds``) after every epoch.
+
 Resuming: ``train`` checkpoints ``last.pt`` after every epoch (weights,
 optimizer, scheduler, RNG states, history) and, when ``out_dir`` already holds
 one, continues from it. Shuffling uses a generator re-seeded per epoch from
@@ -17,7 +22,7 @@ import os
 import random
 import time
 from dataclasses import asdict, dataclass
-from typing import Dict, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -40,6 +45,9 @@ class TrainConfig:
         lr_step (int): Epochs between learning-rate decays (0: none).
         lr_gamma (float): Decay factor.
         grad_clip (float): Max gradient norm (0: none).
+        max_seconds (float): Budget of training CPU seconds (0: none); the
+            epoch in which it runs out ends early and is the last (see
+            :func:`within_budget`).
         val_k (int): Samples per agent in validation.
         val_every (int): Epochs between validations.
         seed (int): Seed of initialisation, shuffling and sampling.
@@ -53,11 +61,37 @@ class TrainConfig:
     lr_step: int = 0
     lr_gamma: float = 0.5
     grad_clip: float = 1.0
+    max_seconds: float = 0.0
     val_k: int = 20
     val_every: int = 1
     seed: int = 0
     threads: int = 2
     progress: bool = True
+
+
+def cpu_seconds() -> float:
+    r"""CPU time of this process (all its threads), the clock of training
+    budgets: unlike wall time it is not inflated by other processes sharing
+    the machine."""
+    return time.process_time()
+
+
+def spent_seconds(records: List[Dict]) -> Tuple[float, float]:
+    r"""The training CPU seconds used so far by a (resumed) run whose
+    history lists :obj:`records`, and the cost of its last step."""
+    if not records:
+        return 0.0, 0.0
+    return (records[-1].get('train_cpu_seconds', 0.0),
+            records[-1].get('step_cpu_seconds', 0.0))
+
+
+def within_budget(spent: float, step_cost: float, budget: float) -> bool:
+    r"""Whether to take another step of a run with a budget of
+    :obj:`budget` training CPU seconds (0: none) after :obj:`spent` seconds,
+    when the last step took :obj:`step_cost`: yes while the next step is
+    expected to end nearer the budget than this one (so runs whose steps
+    cost differently still use the budget equally on average)."""
+    return not budget or spent + 0.5 * step_cost < budget
 
 
 def seed_everything(seed: int) -> None:
@@ -111,8 +145,11 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
     start_epoch = run.resume()
     if start_epoch == 0:
         seed_everything(config.seed)
+    spent, step_cost = spent_seconds(run.history['epochs'])
 
     for epoch in range(start_epoch, config.epochs):
+        if not within_budget(spent, step_cost, config.max_seconds):
+            break
         start = time.perf_counter()
         model.train()
         shuffle = torch.Generator().manual_seed(config.seed * 100003 + epoch)
@@ -121,7 +158,10 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
         total, count = 0.0, 0
         bar = tqdm(loader, desc=f'epoch {epoch + 1}/{config.epochs}',
                    disable=not config.progress, leave=False)
+        clock = cpu_seconds()  # batch collation counts too
         for batch in bar:
+            if not within_budget(spent, step_cost, config.max_seconds):
+                break
             optimizer.zero_grad()
             loss = model.loss(batch)
             if not torch.isfinite(loss):
@@ -133,14 +173,20 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
                 torch.nn.utils.clip_grad_norm_(model.parameters(),
                                                config.grad_clip)
             optimizer.step()
+            now = cpu_seconds()
+            step_cost, clock = now - clock, now
+            spent += step_cost
             total += float(loss.detach()) * batch.num_graphs
             count += batch.num_graphs
             bar.set_postfix(loss=f'{total / count:.4f}')
         if scheduler is not None:
             scheduler.step()
-        record = {'epoch': epoch + 1, 'train_loss': total / max(count, 1)}
+        record = {'epoch': epoch + 1, 'train_loss': total / max(count, 1),
+                  'train_cpu_seconds': spent, 'step_cpu_seconds': step_cost}
+        last = epoch + 1 == config.epochs or not within_budget(
+            spent, step_cost, config.max_seconds)
         val = None
-        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+        if (epoch + 1) % config.val_every == 0 or last:
             val = validate(model, val_set, config.val_k,
                            max(config.batch_size, 128), config.seed)
         record['seconds'] = time.perf_counter() - start

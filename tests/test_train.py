@@ -84,3 +84,18 @@ def test_train_selects_on_val_and_resumes_exactly(tmp_path):
     with pytest.raises(ValueError, match='another training config'):
         train(TinyModel(), data, val, TrainConfig(epochs=5, progress=False),
               str(tmp_path / 'resumed'))
+
+
+def test_a_cpu_budget_ends_the_epoch_early_and_validates(tmp_path):
+    train_set, val_set = Lines(str(tmp_path)), Lines(str(tmp_path), 'val')
+    model = TinyModel()
+    config = TrainConfig(epochs=20, batch_size=2, max_seconds=1e-9,
+                         progress=False, threads=1)
+    history = train(model, train_set, val_set, config, str(tmp_path / 'r'))
+    [record] = history['epochs']
+    assert model.calls == 1  # one batch, then the budget was spent
+    assert record['train_cpu_seconds'] > 0 and 'val_minADE' in record
+    again = TinyModel()  # rerunning a finished budgeted run trains no more
+    assert train(again, train_set, val_set, config,
+                 str(tmp_path / 'r'))['epochs'] == history['epochs']
+    assert again.calls == 0

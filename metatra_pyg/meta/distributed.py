@@ -76,6 +76,12 @@ class DistributedPaths(PathGroup):
         return {n: p.view_as(v) / self.num_paths
                 for n, p, v in zip(names, parts, values)}
 
+    def total(self, seconds: float) -> float:
+        r"""All-reduces (sums) the CPU seconds of the processes."""
+        value = torch.tensor([seconds], dtype=torch.float64)
+        dist.all_reduce(value, op=dist.ReduceOp.SUM, group=self.group)
+        return float(value)
+
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.num_paths}, '
                 f'rank={self.rank}, world_size={self.world_size})')

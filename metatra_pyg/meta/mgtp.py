@@ -43,9 +43,23 @@ displacement of :obj:`J` SGD steps of size :math:`\lambda`, i.e. like SGD
 with a learning rate of about :math:`\kappa\lambda J = 6 \cdot 10^{-6}`
 (thousands of outer steps change a freshly initialised model very little).
 With Adam each parameter moves by up to about :math:`\kappa = 10^{-3}` per
-outer step, the step size of the ERM baseline's Adam. **Benchmarks should
-use** :obj:`outer_optimizer="adam"`; :obj:`"plain"` is the literal rule of
-the paper, kept as the default for faithfulness.
+outer step, the step size of one ERM Adam step, for the price of
+:math:`C J` serial updates.
+
+**Serial Adam** (:obj:`serial_optimizer="adam"`). The serial update can
+instead be an Adam step of size :math:`\lambda` on the same meta-gradient
+(the look-ahead :math:`\theta'` stays an SGD step of size :math:`\lambda`).
+Adam's moments are shared by all paths at the start of an outer step and
+averaged over the paths at its end, like the weights
+(:class:`MetaOptimizer`). With :math:`\kappa = 1` and the plain rule the
+outer step then simply averages the paths' end points, and every serial
+update makes the progress of an Adam step; this is what the benchmarks use
+(see ``benchmarks/ablation.py`` for how the variants compare at equal
+compute).
+
+**Budgets.** :obj:`MGTPConfig.max_seconds` caps the CPU time of the outer
+steps (:func:`~metatra_pyg.train.cpu_seconds`, validation excluded), the
+clock that ERM's :obj:`TrainConfig.max_seconds` uses too.
 
 **Randomness.** Every path of every outer step runs under its own seed
 (:func:`~metatra_pyg.meta.tasks.task_seed` of the run seed, the outer step
@@ -72,9 +86,11 @@ from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
 from metatra_pyg.meta.tasks import DomainTaskSampler, MetaTask, task_seed
 from metatra_pyg.nn.cvae import LatentStats
-from metatra_pyg.train import seed_everything, validate
+from metatra_pyg.train import (cpu_seconds, seed_everything, spent_seconds,
+                               validate, within_budget)
 
 OUTER_OPTIMIZERS = ('plain', 'adam')
+SERIAL_OPTIMIZERS = ('sgd', 'adam')
 
 
 class MetaLearnable(Protocol):
@@ -142,12 +158,15 @@ class MGTPConfig:
         serial_steps (int): Serial updates :obj:`J` per path.
         batch_size (int): Scenes :obj:`B` per meta-train and per meta-test
             task.
-        inner_lr (float): Serial learning rate :math:`\lambda`.
+        inner_lr (float): Serial learning rate :math:`\lambda` (of the
+            look-ahead and of the serial update).
+        serial_optimizer (str): :obj:`"sgd"` (the paper's serial update)
+            or :obj:`"adam"` (an Adam step on the meta-gradient; see the
+            module docstring).
         outer_lr (float): Outer learning rate :math:`\kappa`.
         outer_optimizer (str): :obj:`"plain"` (the paper's
             :math:`\theta + \kappa(\bar\theta_J - \theta)`) or :obj:`"adam"`
-            (Adam on the pseudo-gradient; use it for benchmarks, see the
-            module docstring).
+            (Adam on the pseudo-gradient); see the module docstring.
         first_order (bool): Drop the second-order term of the meta-test
             gradient.
         metamix (str): :obj:`"paper"` (the paper's formula),
@@ -155,6 +174,8 @@ class MGTPConfig:
             :mod:`metatra_pyg.meta.metamix`.
         grad_clip (float): Max norm of each serial update's gradient
             (0: none).
+        max_seconds (float): Budget of training CPU seconds (0: none);
+            see :func:`~metatra_pyg.train.within_budget`.
         val_every (int): Outer steps between validations.
         val_k (int): Samples per agent in validation.
         seed (int): Seed of initialisation, tasks and sampling.
@@ -166,11 +187,13 @@ class MGTPConfig:
     serial_steps: int = 4
     batch_size: int = 32
     inner_lr: float = 0.0015
+    serial_optimizer: str = 'sgd'
     outer_lr: float = 0.001
     outer_optimizer: str = 'plain'
     first_order: bool = False
     metamix: str = 'paper'
     grad_clip: float = 0.0
+    max_seconds: float = 0.0
     val_every: int = 50
     val_k: int = 20
     seed: int = 0
@@ -187,6 +210,10 @@ class MGTPConfig:
             raise ValueError(f'unknown outer_optimizer '
                              f'{self.outer_optimizer!r}; expected one of '
                              f'{OUTER_OPTIMIZERS}')
+        if self.serial_optimizer not in SERIAL_OPTIMIZERS:
+            raise ValueError(f'unknown serial_optimizer '
+                             f'{self.serial_optimizer!r}; expected one of '
+                             f'{SERIAL_OPTIMIZERS}')
         if self.metamix not in MIX_MODES:
             raise ValueError(f'unknown metamix mode {self.metamix!r}; '
                              f'expected one of {MIX_MODES}')
@@ -275,32 +302,82 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
     return grads, train_loss.detach(), test_loss.detach()
 
 
-def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
-                  task: MetaTask, config: MGTPConfig
-                  ) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
-    r"""One serial update :math:`\theta \leftarrow \theta - \lambda
-    \nabla_\theta(L_S(\theta) + L_T(\theta'))` (see :func:`meta_gradient`).
+def adam_step(params: Dict[str, Tensor], grads: Dict[str, Tensor],
+              moments: Dict[str, Tensor], step: int, lr: float,
+              betas: Tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
+              ) -> Tuple[Dict[str, Tensor], Dict[str, Tensor]]:
+    r"""One Adam step (the arithmetic of :class:`torch.optim.Adam`) on
+    explicit tensors.
+
+    Args:
+        params (Dict[str, Tensor]): The parameters.
+        grads (Dict[str, Tensor]): Their gradients.
+        moments (Dict[str, Tensor]): :obj:`"exp_avg.<name>"` and
+            :obj:`"exp_avg_sq.<name>"` of every parameter.
+        step (int): The 1-based index of this step (bias correction).
+        lr (float): The step size.
 
     Returns:
-        Tuple[Dict[str, Tensor], Tensor, Tensor]: The new parameters (fresh
-        leaves requiring grad), :math:`L_S` and :math:`L_T`.
+        Tuple[Dict[str, Tensor], Dict[str, Tensor]]: The new parameters
+        (detached) and moments.
+    """
+    beta1, beta2 = betas
+    new, new_moments = {}, {}
+    for name, p in params.items():
+        g = grads[name]
+        m = moments[f'exp_avg.{name}'] * beta1 + (1 - beta1) * g
+        v = moments[f'exp_avg_sq.{name}'] * beta2 + (1 - beta2) * g * g
+        m_hat = m / (1 - beta1 ** step)
+        v_hat = v / (1 - beta2 ** step)
+        new[name] = p.detach() - lr * m_hat / (v_hat.sqrt() + eps)
+        new_moments[f'exp_avg.{name}'] = m
+        new_moments[f'exp_avg_sq.{name}'] = v
+    return new, new_moments
+
+
+def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
+                  task: MetaTask, config: MGTPConfig,
+                  moments: Optional[Dict[str, Tensor]] = None,
+                  step: int = 1
+                  ) -> Tuple[Dict[str, Tensor], Optional[Dict[str, Tensor]],
+                             Tensor, Tensor]:
+    r"""One serial update of :math:`\theta` with the meta-gradient
+    :math:`\nabla_\theta(L_S(\theta) + L_T(\theta'))` (see
+    :func:`meta_gradient`): an SGD step of size :math:`\lambda`, or with
+    :obj:`config.serial_optimizer="adam"` an :func:`adam_step`.
+
+    Args:
+        moments (Dict[str, Tensor], optional): The serial Adam moments
+            (with :obj:`"adam"` only).
+        step (int): 1-based index of this Adam step.
+
+    Returns:
+        Tuple: The new parameters (fresh leaves requiring grad), the new
+        moments (:obj:`None` for SGD), :math:`L_S` and :math:`L_T`.
     """
     grads, train_loss, test_loss = meta_gradient(
         model, params, task, config.inner_lr, config.first_order,
         config.metamix)
-    step = config.inner_lr
     if config.grad_clip > 0:
         norm = torch.nn.utils.get_total_norm(list(grads.values()))
-        step = step * float(torch.clamp(config.grad_clip / (norm + 1e-6),
-                                        max=1.0))
-    new = {n: (p.detach() - step * grads[n]).requires_grad_()
-           for n, p in params.items()}
-    return new, train_loss, test_loss
+        scale = float(torch.clamp(config.grad_clip / (norm + 1e-6), max=1.0))
+        grads = {n: g * scale for n, g in grads.items()}
+    if config.serial_optimizer == 'adam':
+        new, moments = adam_step(params, grads, moments, step,
+                                 config.inner_lr)
+    else:
+        new = {n: p.detach() - config.inner_lr * grads[n]
+               for n, p in params.items()}
+    new = {n: p.requires_grad_() for n, p in new.items()}
+    return new, moments, train_loss, test_loss
 
 
 def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
              sampler: DomainTaskSampler, config: MGTPConfig, outer_step: int,
-             path: int) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
+             path: int, moments: Optional[Dict[str, Tensor]] = None,
+             adam_steps: int = 0
+             ) -> Tuple[Dict[str, Tensor], Optional[Dict[str, Tensor]],
+                        Tensor, Tensor]:
     r"""Runs :obj:`J` serial updates of path :obj:`path` from
     :math:`\theta`, under the path's own seed (see the module docstring).
 
@@ -308,9 +385,15 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
     chooses the unseen domain of the :obj:`i`-th update, so the role
     rotates over the source domains across updates, paths and outer steps.
 
+    Args:
+        moments (Dict[str, Tensor], optional): The shared serial Adam
+            moments at the start of the outer step (serial Adam only).
+        adam_steps (int): Serial Adam steps taken before this outer step.
+
     Returns:
-        Tuple[Dict[str, Tensor], Tensor, Tensor]: :math:`\tilde\theta_J`
-        (detached) and the mean :math:`L_S` and :math:`L_T` over the path.
+        Tuple: :math:`\tilde\theta_J` (detached), the path's final Adam
+        moments (or :obj:`None`), and the mean :math:`L_S` and :math:`L_T`
+        over the path.
     """
     seed = task_seed(config.seed, outer_step, path)
     generator = torch.Generator().manual_seed(seed)
@@ -327,12 +410,12 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
             task = sampler.sample(serial, generator)
             task = MetaTask(task.meta_train.to(device),
                             task.meta_test.to(device), task.unseen_domain)
-            params, train_loss, test_loss = serial_update(
-                model, params, task, config)
+            params, moments, train_loss, test_loss = serial_update(
+                model, params, task, config, moments, adam_steps + i + 1)
             train_total = train_total + train_loss
             test_total = test_total + test_loss
     end = {n: p.detach() for n, p in params.items()}
-    return (end, train_total / config.serial_steps,
+    return (end, moments, train_total / config.serial_steps,
             test_total / config.serial_steps)
 
 
@@ -364,22 +447,64 @@ class PathGroup:
         r"""Sums over this process's paths, divided by :obj:`C`."""
         return {n: t / self.num_paths for n, t in totals.items()}
 
+    def total(self, seconds: float) -> float:
+        r"""The CPU seconds all processes spent, from this process's
+        :obj:`seconds` (the same figure in every process, so that they all
+        stop at the same step of a budget)."""
+        return seconds
+
     def __repr__(self) -> str:
         return f'{self.__class__.__name__}({self.num_paths})'
 
 
-def outer_optimizer(model: torch.nn.Module,
-                    config: MGTPConfig) -> torch.optim.Optimizer:
-    r"""The optimizer of the outer step: SGD (:obj:`"plain"`) or Adam with
-    learning rate :math:`\kappa`."""
-    if config.outer_optimizer == 'adam':
-        return torch.optim.Adam(model.parameters(), lr=config.outer_lr)
-    return torch.optim.SGD(model.parameters(), lr=config.outer_lr)
+class MetaOptimizer:
+    r"""The optimizer state MGTP carries from one outer step to the next:
+    the outer optimizer of the pseudo-gradient (SGD for
+    :obj:`outer_optimizer="plain"`, Adam for :obj:`"adam"`, learning rate
+    :math:`\kappa`) and, with :obj:`serial_optimizer="adam"`, the serial
+    Adam moments that every path starts from.
+
+    Args:
+        model (torch.nn.Module): The model holding :math:`\theta`.
+        config (MGTPConfig): Options.
+    """
+    def __init__(self, model: torch.nn.Module, config: MGTPConfig) -> None:
+        cls = (torch.optim.Adam if config.outer_optimizer == 'adam'
+               else torch.optim.SGD)
+        self.outer = cls(model.parameters(), lr=config.outer_lr)
+        self.moments: Optional[Dict[str, Tensor]] = None
+        if config.serial_optimizer == 'adam':
+            self.moments = {f'{kind}.{n}': torch.zeros_like(p)
+                            for n, p in model.named_parameters()
+                            for kind in ('exp_avg', 'exp_avg_sq')}
+        self.adam_steps = 0
+
+    def step(self, model: torch.nn.Module, mean: Dict[str, Tensor],
+             serial_steps: int) -> None:
+        r"""Moves :math:`\theta` towards the mean path end point
+        :obj:`mean` (keyed like :meth:`named_parameters`) and adopts the
+        mean moments (the :obj:`"exp_avg*"` entries of :obj:`mean`)."""
+        self.outer.zero_grad()
+        with torch.no_grad():
+            for name, p in model.named_parameters():
+                p.grad = p - mean[name]  # the pseudo-gradient
+        self.outer.step()
+        if self.moments is not None:
+            self.moments = {k: mean[k] for k in self.moments}
+            self.adam_steps += serial_steps
+
+    def state_dict(self) -> Dict[str, Any]:
+        return {'outer': self.outer.state_dict(), 'moments': self.moments,
+                'adam_steps': self.adam_steps}
+
+    def load_state_dict(self, state: Dict[str, Any]) -> None:
+        self.outer.load_state_dict(state['outer'])
+        self.moments, self.adam_steps = state['moments'], state['adam_steps']
 
 
 def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
              config: MGTPConfig, outer_step: int,
-             optimizer: torch.optim.Optimizer,
+             optimizer: MetaOptimizer,
              paths: Optional[PathGroup] = None) -> Dict[str, float]:
     r"""One outer iteration of serial and parallel training, in place.
 
@@ -388,7 +513,7 @@ def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
         sampler (DomainTaskSampler): Source of the tasks.
         config (MGTPConfig): Options.
         outer_step (int): Index of this outer step (0-based).
-        optimizer (torch.optim.Optimizer): From :func:`outer_optimizer`.
+        optimizer (MetaOptimizer): The state between outer steps.
         paths (PathGroup, optional): The paths of this process (all
             :obj:`config.paths` if :obj:`None`).
 
@@ -400,17 +525,15 @@ def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
     theta = dict(model.named_parameters())
     totals: Dict[str, Tensor] = {}
     for path in paths.paths:
-        end, train_loss, test_loss = run_path(model, theta, sampler, config,
-                                              outer_step, path)
-        for name, value in (*end.items(), ('meta_train_loss', train_loss),
+        end, moments, train_loss, test_loss = run_path(
+            model, theta, sampler, config, outer_step, path,
+            optimizer.moments, optimizer.adam_steps)
+        for name, value in (*end.items(), *(moments or {}).items(),
+                            ('meta_train_loss', train_loss),
                             ('meta_test_loss', test_loss)):
             totals[name] = totals[name] + value if name in totals else value
     mean = paths.average(totals)
-    optimizer.zero_grad()
-    with torch.no_grad():
-        for name, p in theta.items():
-            p.grad = p - mean[name]  # the pseudo-gradient
-    optimizer.step()
+    optimizer.step(model, mean, config.serial_steps)
     return {'meta_train_loss': float(mean['meta_train_loss']),
             'meta_test_loss': float(mean['meta_test_loss'])}
 
@@ -467,7 +590,7 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
                          f'of the config')
     torch.set_num_threads(config.threads)
     sampler = DomainTaskSampler(train_set, config.batch_size)
-    optimizer = outer_optimizer(model, config)
+    optimizer = MetaOptimizer(model, config)
     if paths.is_main:
         os.makedirs(out_dir, exist_ok=True)
     run = ResumableRun(out_dir, model, optimizer, 'mgtp_config',
@@ -476,20 +599,28 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
     start_step = run.resume()
     if start_step == 0:
         seed_everything(config.seed)
+    spent, step_cost = spent_seconds(run.history['steps'])
 
     bar = tqdm(range(start_step, config.outer_steps), initial=start_step,
                total=config.outer_steps, desc='MGTP outer steps',
                disable=not (config.progress and paths.is_main))
     for step in bar:
-        start = time.perf_counter()
+        if not within_budget(spent, step_cost, config.max_seconds):
+            break
+        start, clock = time.perf_counter(), cpu_seconds()
         model.train()
         record: Dict[str, Any] = {'step': step + 1}
         record.update(spt_step(model, sampler, config, step, optimizer,
                                paths))
-        bar.set_postfix(meta_test=f'{record["meta_test_loss"]:.4f}')
+        step_cost = paths.total(cpu_seconds() - clock)
+        spent += step_cost
+        record.update(train_cpu_seconds=spent, step_cpu_seconds=step_cost)
+        bar.set_postfix(meta_test=f'{record["meta_test_loss"]:.4f}',
+                        cpu_s=f'{spent:.0f}')
+        last = step + 1 == config.outer_steps or not within_budget(
+            spent, step_cost, config.max_seconds)
         val = None
-        if paths.is_main and ((step + 1) % config.val_every == 0
-                              or step + 1 == config.outer_steps):
+        if paths.is_main and ((step + 1) % config.val_every == 0 or last):
             val = validate(_validation_copy(model), val_set, config.val_k,
                            max(config.batch_size, 128), config.seed)
         record['seconds'] = time.perf_counter() - start

@@ -7,12 +7,14 @@ import torch.multiprocessing as mp
 
 from metatra_pyg.datasets import SyntheticCrowds
 from metatra_pyg.meta.distributed import DistributedPaths
-from metatra_pyg.meta.mgtp import MGTPConfig, outer_optimizer, spt_step
+from metatra_pyg.meta.mgtp import MGTPConfig, MetaOptimizer, spt_step
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 
+# Serial Adam with an Adam outer step: both optimizer states must agree.
 CONFIG = dict(paths=2, serial_steps=2, batch_size=4, threads=1,
-              outer_optimizer='adam', progress=False)
+              serial_optimizer='adam', outer_optimizer='adam',
+              progress=False)
 OUTER_STEPS = 2
 
 
@@ -22,7 +24,7 @@ def train_steps(train_set, paths=None):
                      hidden_channels=8, latent_dim=3)
     config = MGTPConfig(**CONFIG)
     sampler = DomainTaskSampler(train_set, config.batch_size)
-    optimizer = outer_optimizer(model, config)
+    optimizer = MetaOptimizer(model, config)
     for step in range(OUTER_STEPS):
         spt_step(model, sampler, config, step, optimizer, paths)
     return model.state_dict()

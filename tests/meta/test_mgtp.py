@@ -2,9 +2,9 @@ import pytest
 import torch
 
 from metatra_pyg.checkpoint import load_checkpoint
-from metatra_pyg.meta.mgtp import (LatentModel, MGTPConfig, PathGroup,
-                                   functional_loss, meta_gradient,
-                                   outer_optimizer, run_path, spt_step,
+from metatra_pyg.meta.mgtp import (LatentModel, MetaOptimizer, MGTPConfig,
+                                   PathGroup, adam_step, functional_loss,
+                                   meta_gradient, run_path, spt_step,
                                    train_mgtp)
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
@@ -92,7 +92,7 @@ def test_plain_outer_step_is_the_papers_rule(crowds):
     ends = [run_path(model, theta, sampler, config, 5, c)[0]
             for c in range(config.paths)]
     losses = spt_step(model, sampler, config, 5,
-                      outer_optimizer(model, config))
+                      MetaOptimizer(model, config))
     for name, p in model.named_parameters():
         mean = sum(end[name] for end in ends) / config.paths
         expected = theta[name] + 0.3 * (mean - theta[name])
@@ -108,10 +108,48 @@ def test_adam_outer_step_moves_more_than_the_plain_rule(crowds):
         model = tiny_lstm()
         start = [p.detach().clone() for p in model.parameters()]
         config = MGTPConfig(outer_optimizer=mode, **SMALL)
-        spt_step(model, sampler, config, 0, outer_optimizer(model, config))
+        spt_step(model, sampler, config, 0, MetaOptimizer(model, config))
         moved[mode] = max(float((p.detach() - s).abs().max())
                           for p, s in zip(model.parameters(), start))
     assert moved['plain'] < 1e-4 < moved['adam'] <= 1.01e-3
+
+
+def test_adam_step_is_torchs_adam():
+    torch.manual_seed(0)
+    weight = torch.randn(4, 3, requires_grad=True)
+    reference = torch.optim.Adam([weight], lr=0.01)
+    params = {'w': weight.detach().clone()}
+    moments = {'exp_avg.w': torch.zeros(4, 3),
+               'exp_avg_sq.w': torch.zeros(4, 3)}
+    for step in range(1, 4):
+        grad = torch.randn(4, 3)
+        weight.grad = grad.clone()
+        reference.step()
+        params, moments = adam_step(params, {'w': grad}, moments, step, 0.01)
+        assert torch.allclose(params['w'], weight.detach(), atol=1e-7)
+
+
+def test_serial_adam_paths_share_and_average_their_moments(crowds):
+    torch.manual_seed(0)
+    model = tiny_lstm()
+    config = MGTPConfig(serial_optimizer='adam', outer_lr=1.0, **SMALL)
+    sampler = DomainTaskSampler(crowds[0], config.batch_size)
+    optimizer = MetaOptimizer(model, config)
+    spt_step(model, sampler, config, 0, optimizer)  # non-zero moments
+    assert optimizer.adam_steps == config.serial_steps
+    theta = {n: p.detach().clone() for n, p in model.named_parameters()}
+    start = dict(optimizer.moments)
+    runs = [run_path(model, theta, sampler, config, 1, c, start,
+                     optimizer.adam_steps) for c in range(config.paths)]
+    spt_step(model, sampler, config, 1, optimizer)
+    for name, p in model.named_parameters():  # kappa = 1: the mean end
+        mean = sum(r[0][name] for r in runs) / config.paths
+        assert torch.allclose(p.detach(), mean, atol=1e-7)
+    for key, value in optimizer.moments.items():
+        mean = sum(r[1][key] for r in runs) / config.paths
+        assert torch.allclose(value, mean, atol=1e-9)
+        assert not torch.equal(value, start[key])
+    assert optimizer.adam_steps == 2 * config.serial_steps
 
 
 def test_metatra_plugs_in_with_metamix(crowds):
@@ -126,7 +164,7 @@ def test_metatra_plugs_in_with_metamix(crowds):
     start = [p.detach().clone() for p in model.parameters()]
     config = MGTPConfig(outer_optimizer='adam', **SMALL)
     losses = spt_step(model, DomainTaskSampler(crowds[0], 4), config, 0,
-                      outer_optimizer(model, config))
+                      MetaOptimizer(model, config))
     assert all(torch.isfinite(torch.tensor(v)) for v in losses.values())
     assert any(not torch.equal(p, s)
                for p, s in zip(model.parameters(), start))
@@ -146,6 +184,22 @@ def test_config_is_validated():
         MGTPConfig(metamix='mixup')
     with pytest.raises(ValueError, match='paths'):
         MGTPConfig(paths=0)
+    with pytest.raises(ValueError, match='serial_optimizer'):
+        MGTPConfig(serial_optimizer='rmsprop')
+
+
+def test_a_cpu_budget_ends_training_with_a_validated_step(crowds, tmp_path):
+    train_set, val_set, _ = crowds
+    config = MGTPConfig(outer_steps=50, val_every=10, metamix='off',
+                        max_seconds=1e-9, **SMALL)
+    history = train_mgtp(tiny_lstm(), train_set, val_set, config,
+                         str(tmp_path))
+    [record] = history['steps']  # the budget ran out in the first step
+    assert record['train_cpu_seconds'] > 0 and 'val_minADE' in record
+    assert history['best_step'] == 1
+    rerun = train_mgtp(tiny_lstm(), train_set, val_set, config,
+                       str(tmp_path))  # a finished budgeted run
+    assert rerun['steps'] == history['steps']
 
 
 class DomainGuard(LSTMCVAE):
@@ -192,10 +246,12 @@ class Killable(LSTMCVAE):
         return super().loss(batch)
 
 
-def test_train_mgtp_selects_on_val_and_resumes_exactly(crowds, tmp_path):
+@pytest.mark.parametrize('serial', ['sgd', 'adam'])
+def test_train_mgtp_selects_on_val_and_resumes_exactly(crowds, tmp_path,
+                                                       serial):
     train_set, val_set, _ = crowds
     config = MGTPConfig(outer_steps=4, val_every=2, outer_optimizer='adam',
-                        metamix='off', **SMALL)
+                        serial_optimizer=serial, metamix='off', **SMALL)
     torch.manual_seed(3)
     full = tiny_lstm(Killable)
     history = train_mgtp(full, train_set, val_set, config,

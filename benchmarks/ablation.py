@@ -1,0 +1,182 @@
+r"""The paper's ablation (its Table 5) at equal compute: ERM vs ML vs ML+SPT
+vs ML+SPT+MM, Dual-TT backbone, ETH-UCY leave-one-scene-out.
+
+Arms (``benchmarks/configs/ablation.json``):
+
+* ``erm``: plain training on the union of the four source scenes;
+* ``ml``: the second-order meta-train/meta-test update alone (C = J = 1);
+* ``ml_spt``: plus serial and parallel training (C = J = 4);
+* ``ml_spt_mm``: plus MetaMix (the paper's formula).
+
+**Equal compute**: every run gets the same budget of training CPU seconds
+on one thread (:func:`metatra_pyg.train.cpu_seconds`; validation and the
+final test excluded), and each JSON states the CPU seconds the run actually
+used. Model selection: best source-validation minADE20; the held-out scene
+is only scored at the end (K=20 independent samples, per-agent minimum,
+meters, 8 observed + 12 predicted steps at 0.4 s).
+
+Every arm is an :mod:`eth_ucy` benchmark named ``ablation_<arm>``: its runs
+go to ``runs/eth_ucy_ablation_<arm>``, per-run JSON and checkpoints are
+committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
+``benchmarks/checkpoints/eth_ucy_ablation_<arm>`` (so
+``benchmarks/reproduce.py`` re-checks them), and the comparison goes to
+``benchmarks/results/ablation.{json,md}``. Killed runs resume.
+
+    python benchmarks/ablation.py --jobs 2
+"""
+import argparse
+import json
+import multiprocessing as mp
+import os.path as osp
+import statistics
+from types import SimpleNamespace
+
+from eth_ucy import (HERE, arm_config, commit, default_root, markdown,
+                     run_one, summarize)
+
+from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
+
+#: Which components an arm has (the columns of the paper's table).
+COMPONENTS = ('ML', 'SPT', 'MM')
+
+
+def arms(spec: dict, args, prefix: str) -> list:
+    r"""One :mod:`eth_ucy` run namespace per arm of :obj:`spec`."""
+    out = []
+    for name in spec['arms']:
+        method, config = arm_config(spec, name)
+        out.append(SimpleNamespace(
+            arm=name, name=f'{prefix}_{name}', method=method,
+            run_config=config, folds=args.folds, seeds=spec['seeds'],
+            threads=1, root=args.root, progress=False,
+            no_train=args.no_train,
+            runs=osp.join('runs', f'eth_ucy_{prefix}_{name}'),
+            command=f'python benchmarks/{prefix}.py --jobs 2'))
+    return out
+
+
+def run_arms(spec: dict, args, prefix: str) -> list:
+    r"""Runs (or collects) every (arm, fold, seed), two at a time, and
+    writes each arm's :mod:`eth_ucy` summary; returns the summaries."""
+    runs = arms(spec, args, prefix)
+    if not args.no_train:  # process the caches once, before any worker
+        for fold in args.folds:
+            ETHUCY.leave_one_domain_out(fold, args.root)
+    jobs = [(fold, seed, arm) for seed in spec['seeds'] for arm in runs
+            for fold in args.folds]
+    with mp.get_context('spawn').Pool(args.jobs) as pool:
+        results = pool.map(run_one, jobs, chunksize=1)
+    summaries = []
+    for arm in runs:
+        mine = [r for r, (_, _, a) in zip(results, jobs)
+                if r is not None and a is arm]
+        if not mine:
+            continue
+        summary = summarize(mine, arm)
+        summary['arm'] = arm.arm
+        out = osp.join(HERE, 'results', f'eth_ucy_{arm.name}')
+        with open(out + '.json', 'w') as f:
+            json.dump(summary, f, indent=1)
+        with open(out + '.md', 'w') as f:
+            f.write(markdown(summary))
+        summaries.append(summary)
+    return summaries
+
+
+def cpu_seconds(summary: dict) -> dict:
+    r"""Mean, min and max training CPU seconds of an arm's runs."""
+    used = [r['train_cpu_seconds'] for e in summary['folds'].values()
+            for r in e['runs']]
+    return {'mean': statistics.mean(used), 'min': min(used),
+            'max': max(used)}
+
+
+def table(summaries: list, spec: dict, label) -> str:
+    r"""The comparison table: one row per arm, mean ± std over seeds per
+    fold and for the average over folds, and the change against ERM."""
+    folds = list(summaries[0]['folds'])
+    rows = [' | '.join(['| arm'] + [f'{f} ADE/FDE' for f in folds]
+                       + ['average ADE/FDE', 'vs ERM (ADE)',
+                          'train CPU s']) + ' |',
+            '|' + ' --- |' * (len(folds) + 4)]
+    erm = next((s for s in summaries if s['arm'] == 'erm'), None)
+    for s in summaries:
+        cells = [label(s['arm'])]
+        for f in folds:
+            e = s['folds'].get(f)
+            cells.append(f'{e["minADE"]:.3f}±{e["minADE_std"]:.3f} / '
+                         f'{e["minFDE"]:.3f}±{e["minFDE_std"]:.3f}'
+                         if e else '')
+        a = s['average']
+        cells.append(f'**{a["minADE"]:.3f}±{a["minADE_std"]:.3f} / '
+                     f'{a["minFDE"]:.3f}±{a["minFDE_std"]:.3f}**'
+                     if 'minADE' in a else '')
+        if erm is not None and 'minADE' in a and 'minADE' in erm['average']:
+            change = a['minADE'] / erm['average']['minADE'] - 1
+            cells.append(f'{100 * change:+.1f} %')
+        else:
+            cells.append('')
+        cells.append(f'{cpu_seconds(s)["mean"]:.0f}')
+        rows.append('| ' + ' | '.join(cells) + ' |')
+    return '\n'.join(rows) + '\n'
+
+
+def write(summaries: list, spec: dict, name: str, description: str,
+          label) -> None:
+    r"""Writes ``benchmarks/results/<name>.{json,md}``."""
+    out = osp.join(HERE, 'results', name)
+    report = {
+        'benchmark': description, 'protocol': summaries[0]['protocol'],
+        'evaluation': summaries[0]['evaluation'],
+        'budget': {'train_cpu_seconds_per_run': spec['budget_cpu_seconds'],
+                   'threads_per_run': 1, 'device': 'CPU',
+                   'measured_train_cpu_seconds': {
+                       s['arm']: cpu_seconds(s) for s in summaries}},
+        'arms': {s['arm']: {'folds': {f: {k: e[k] for k in (
+            'minADE', 'minADE_std', 'minFDE', 'minFDE_std')}
+            for f, e in s['folds'].items()}, 'average': s['average'],
+            'results': f'eth_ucy_{name}_{s["arm"]}.json'}
+            for s in summaries},
+        'spec': spec, 'commit': commit(),
+        'command': f'python benchmarks/{name}.py --jobs 2',
+    }
+    with open(out + '.json', 'w') as f:
+        json.dump(report, f, indent=1)
+    text = table(summaries, spec, label)
+    with open(out + '.md', 'w') as f:
+        f.write(text)
+    print(text)
+
+
+def label(arm: str) -> str:
+    have = {'erm': (), 'ml': ('ML', ), 'ml_spt': ('ML', 'SPT'),
+            'ml_spt_mm': ('ML', 'SPT', 'MM')}[arm]
+    return arm + ' (' + ' '.join(
+        c + ('✓' if c in have else '✗') for c in COMPONENTS) + ')'
+
+
+def parser(doc: str, spec: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=doc.split('\n')[0])
+    p.add_argument('--root', default=default_root())
+    p.add_argument('--spec', default=osp.join(HERE, 'configs', spec))
+    p.add_argument('--folds', nargs='+', default=list(FOLDS))
+    p.add_argument('--jobs', type=int, default=2,
+                   help='runs in parallel (one process and thread each)')
+    p.add_argument('--no-train', action='store_true',
+                   help='only collect finished runs and write the tables')
+    return p
+
+
+def main() -> None:
+    args = parser(__doc__, 'ablation.json').parse_args()
+    with open(args.spec) as f:
+        spec = json.load(f)
+    summaries = run_arms(spec, args, 'ablation')
+    if not summaries:
+        raise SystemExit('no finished run yet')
+    write(summaries, spec, 'ablation', 'ETH-UCY leave-one-scene-out '
+          'ablation of MGTP at equal training CPU time', label)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,40 @@
+r"""Sensitivity of MGTP (ML+SPT+MM, Dual-TT) to the number of parallel
+paths C and serial steps J, at equal compute, on the ETH-UCY hotel fold.
+
+Arms (``benchmarks/configs/sensitivity.json``): (C, J) in (1, 4), (2, 4),
+(4, 1), (4, 2), (4, 4), the rest as in ``benchmarks/ablation.py`` (the
+same budget of training CPU seconds on one thread, source-validation model
+selection, K=20 per-agent minimum in meters, 8 observed + 12 predicted steps
+at 0.4 s). These arms were not used to choose any setting of the ablation.
+
+Each arm is an :mod:`eth_ucy` benchmark named ``sensitivity_<arm>``; the
+comparison goes to ``benchmarks/results/sensitivity.{json,md}``.
+
+    python benchmarks/sensitivity.py --jobs 2
+"""
+import json
+
+from ablation import parser, run_arms, write
+
+
+def label(arm: str) -> str:
+    c, j = arm[1:].split('_j')
+    return f'C={c}, J={j}'
+
+
+def main() -> None:
+    p = parser(__doc__, 'sensitivity.json')
+    p.set_defaults(folds=None)
+    args = p.parse_args()
+    with open(args.spec) as f:
+        spec = json.load(f)
+    args.folds = args.folds or spec['folds']
+    summaries = run_arms(spec, args, 'sensitivity')
+    if not summaries:
+        raise SystemExit('no finished run yet')
+    write(summaries, spec, 'sensitivity', 'Sensitivity of MGTP to C and J '
+          'at equal training CPU time, ETH-UCY hotel fold', label)
+
+
+if __name__ == '__main__':
+    main()

@@ -41,7 +41,10 @@ COMPONENTS = ('ML', 'SPT', 'MM')
 
 
 def arms(spec: dict, args, prefix: str) -> list:
-    r"""One :mod:`eth_ucy` run namespace per arm of :obj:`spec`."""
+    r"""One :mod:`eth_ucy` run namespace per arm of :obj:`spec`. An arm
+    with an ``init`` entry (a committed benchmark name, e.g.
+    ``"ablation_erm"``) starts each run from that benchmark's checkpoint of
+    the same fold and seed."""
     out = []
     for name in spec['arms']:
         method, config = arm_config(spec, name)
@@ -51,6 +54,7 @@ def arms(spec: dict, args, prefix: str) -> list:
             threads=1, root=args.root, progress=False,
             no_train=args.no_train,
             runs=osp.join('runs', f'eth_ucy_{prefix}_{name}'),
+            init=spec['arms'][name].get('init'),
             command=f'python benchmarks/{prefix}.py --jobs 2'))
     return out
 

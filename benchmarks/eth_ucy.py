@@ -27,6 +27,7 @@ import shutil
 import statistics
 import subprocess
 import time
+from types import SimpleNamespace
 from typing import Optional
 
 import torch
@@ -59,6 +60,7 @@ def arm_config(spec: dict, name: str) -> tuple:
     training CPU seconds (:func:`metatra_pyg.experiment.with_budget`)."""
     arm = dict(spec['arms'][name])
     method = arm.pop('method')
+    arm.pop('init', None)  # see ablation.arms
     config = merge_config(spec['base'])
     for section, values in arm.items():
         config[section].update(values)
@@ -103,10 +105,13 @@ def run_one(job) -> Optional[dict]:
     if args.no_train:
         return None
     torch.set_num_threads(args.threads)
+    init = getattr(args, 'init', None)  # a committed benchmark to continue
+    if init is not None:
+        init = committed(SimpleNamespace(name=init), fold, seed)[1]
     start = time.perf_counter()
     history = train_fold('eth_ucy', args.root, fold, run_dir, args.run_config,
                          method=args.method, seed=seed, threads=args.threads,
-                         progress=args.progress)
+                         progress=args.progress, init=init)
     step = 'epoch' if args.method == 'erm' else 'step'
     train_seconds = time.perf_counter() - start
     model = load_model(osp.join(run_dir, 'best.pt'))

@@ -2,7 +2,8 @@ r"""Sensitivity of MGTP (ML+SPT+MM, Dual-TT) to the number of parallel
 paths C and serial steps J, at equal compute, on the ETH-UCY hotel fold.
 
 Arms (``benchmarks/configs/sensitivity.json``): (C, J) in (1, 4), (2, 4),
-(4, 1), (4, 2), (4, 4), the rest as in ``benchmarks/ablation.py`` (the
+(4, 1), (4, 2), (4, 4), and (4, 4) with the first-order update, the rest as
+in ``benchmarks/ablation.py`` (the
 same budget of training CPU seconds on one thread, source-validation model
 selection, K=20 per-agent minimum in meters, 8 observed + 12 predicted steps
 at 0.4 s). These arms were not used to choose any setting of the ablation.
@@ -18,8 +19,8 @@ from ablation import parser, run_arms, write
 
 
 def label(arm: str) -> str:
-    c, j = arm[1:].split('_j')
-    return f'C={c}, J={j}'
+    c, j, *rest = arm[1:].replace('_j', '_', 1).split('_', 2)
+    return f'C={c}, J={j}' + (', first order' if rest else '')
 
 
 def main() -> None:

@@ -138,7 +138,7 @@ def cmd_evaluate(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from metatra_pyg.experiment import load_config, train_fold
+    from metatra_pyg.experiment import load_config, train_fold, with_budget
     config = load_config(args.config)
     if args.epochs is not None:
         config['train']['epochs'] = args.epochs
@@ -146,13 +146,15 @@ def cmd_train(args) -> None:
             'serial_steps': args.J, 'outer_steps': args.outer_steps,
             'metamix': args.metamix}
     config['mgtp'].update({k: v for k, v in mgtp.items() if v is not None})
+    if args.max_seconds is not None:
+        config = with_budget(config, args.method, args.max_seconds)
     if args.fold == 'all':
         raise SystemExit('error: train needs one --fold')
     (fold, ) = _folds(args)
     history = train_fold(args.dataset, _root(args), fold, args.out, config,
                          method=args.method, seed=args.seed,
                          threads=args.threads,
-                         options=_dataset_options(args))
+                         options=_dataset_options(args), init=args.init)
     step = 'epoch' if args.method == 'erm' else 'step'
     print(f'best {step} {history["best_" + step]}: source-val minADE '
           f'{history["best_val_minADE"]:.3f}; checkpoint '
@@ -255,6 +257,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--J', type=int, help='serial updates per path (mgtp)')
     p.add_argument('--metamix', choices=['paper', 'convex', 'off'],
                    help='latent mixup of the meta-test batch (mgtp)')
+    p.add_argument('--max-seconds', type=float,
+                   help='budget of training CPU seconds (compare methods '
+                   'at equal compute)')
+    p.add_argument('--init', help='start from the weights of this '
+                   'checkpoint (a run on the same fold)')
     _add_run_args(p)
     p.set_defaults(func=cmd_train)
 

@@ -20,6 +20,7 @@ from typing import Dict, Optional
 
 import torch
 
+from metatra_pyg.checkpoint import load_checkpoint, model_entry
 from metatra_pyg.data.transforms import RandomRotation
 from metatra_pyg.datasets import registry
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
@@ -97,11 +98,28 @@ def build_model(config: Dict, dataset) -> torch.nn.Module:
                      f'"MetaTra" or "LSTMCVAE"')
 
 
+def load_initial_weights(model: torch.nn.Module, path: str,
+                         fold: str) -> None:
+    r"""Loads the weights of checkpoint :obj:`path` into :obj:`model`,
+    after checking that it holds the same model and was trained without the
+    domain :obj:`fold`."""
+    ckpt = load_checkpoint(path)
+    if ckpt['model'] != model_entry(model):
+        raise ValueError(f'{path} holds {ckpt["model"]["class"]} with '
+                         f'another config than the run\'s '
+                         f'{type(model).__name__}')
+    held_out = ckpt.get('extra', {}).get('fold')
+    if held_out != fold:
+        raise ValueError(f'{path} was trained for fold {held_out!r}, not '
+                         f'{fold!r}: its training may have seen the target')
+    model.load_state_dict(ckpt['state_dict'])
+
+
 def train_fold(dataset: str, root: str, fold: str, out_dir: str,
                config: Dict, method: str = 'erm', seed: int = 0,
                threads: int = 2, options: Optional[Dict] = None,
                progress: bool = True, device: str = 'cpu',
-               paths=None) -> Dict:
+               paths=None, init: Optional[str] = None) -> Dict:
     r"""Trains the configured backbone on the source domains of
     :obj:`fold` with ERM or MGTP (selecting on the source validation split)
     and returns the training history. Resumes when :obj:`out_dir` holds a
@@ -122,6 +140,10 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
         paths (optional): The MGTP paths of this process (a
             :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
             multi-process run).
+        init (str, optional): A checkpoint whose weights replace the fresh
+            initialisation (e.g. an ERM run to continue with MGTP); it must
+            hold the same model class and config, and it must come from a
+            run on the same fold (its held-out domain is checked).
     """
     if method not in METHODS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
@@ -131,11 +153,15 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
     if config['augment'].get('rotate'):
         train_set.transform = RandomRotation()
     seed_everything(seed)
-    model = build_model(config, train_set).to(device)
+    model = build_model(config, train_set)
+    if init is not None:
+        load_initial_weights(model, init, fold)
+    model = model.to(device)
     extra = {'dataset': dataset, 'fold': fold, 'options': options,
              'method': method, 'config': json.dumps(config),
              'source_domains': train_set.domains,
-             'protocol': TrainingProtocol.of(train_set).to_dict()}
+             'protocol': TrainingProtocol.of(train_set).to_dict(),
+             **({'init': init} if init is not None else {})}
     if method == 'erm':
         train_config = TrainConfig(**{**config['train'], 'seed': seed,
                                       'threads': threads,

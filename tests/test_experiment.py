@@ -1,10 +1,11 @@
 import json
 
 import pytest
+import torch
 
 from metatra_pyg.checkpoint import load_checkpoint, load_model
 from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
-                                    merge_config, train_fold)
+                                    merge_config, train_fold, with_budget)
 from metatra_pyg.models import LSTMCVAE, MetaTra
 from metatra_pyg.predict import checkpoint_protocol
 
@@ -59,3 +60,41 @@ def test_train_fold_both_methods(method, crowds, crowds_root,
     assert protocol.schema.to_dict() == crowds[0].schema.to_dict()
     with pytest.raises(ValueError, match='method'):
         train_fold('synthetic', crowds_root, 'plaza', out, config, 'sgd')
+
+
+def test_with_budget_sets_the_methods_section():
+    config = merge_config()
+    assert with_budget(config, 'erm', 60)['train']['max_seconds'] == 60.0
+    assert with_budget(config, 'mgtp', 60)['mgtp']['max_seconds'] == 60.0
+    assert 'max_seconds' not in config['train']  # a copy
+    with pytest.raises(ValueError, match='method'):
+        with_budget(config, 'sgd', 60)
+
+
+def test_train_fold_starts_from_a_checkpoint_of_the_same_fold(
+        crowds, crowds_root, crowds_kwargs, tmp_path):
+    config = merge_config({
+        'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2},
+        'train': {'epochs': 1, 'batch_size': 16, 'val_k': 2},
+        'mgtp': {'outer_steps': 1, 'paths': 1, 'serial_steps': 1,
+                 'batch_size': 4, 'val_k': 2, 'outer_lr': 0.0},
+    })
+    kwargs = dict(threads=1, options=crowds_kwargs, progress=False)
+    erm = str(tmp_path / 'erm')
+    train_fold('synthetic', crowds_root, 'plaza', erm, config, **kwargs)
+    start = load_checkpoint(erm + '/last.pt')['state_dict']
+    # kappa = 0: MGTP keeps the initial weights, so they must be the ERM's.
+    out = str(tmp_path / 'mgtp')
+    train_fold('synthetic', crowds_root, 'plaza', out, config, 'mgtp',
+               init=erm + '/last.pt', **kwargs)
+    ckpt = load_checkpoint(out + '/last.pt')
+    assert ckpt['extra']['init'] == erm + '/last.pt'
+    for name, value in start.items():
+        assert torch.equal(ckpt['state_dict'][name], value), name
+    with pytest.raises(ValueError, match='trained for fold'):
+        train_fold('synthetic', crowds_root, 'corridor', str(tmp_path / 'x'),
+                   config, 'mgtp', init=erm + '/last.pt', **kwargs)
+    other = merge_config({**config, 'model': {'hidden_channels': 16}})
+    with pytest.raises(ValueError, match='another config'):
+        train_fold('synthetic', crowds_root, 'plaza', str(tmp_path / 'y'),
+                   other, 'mgtp', init=erm + '/last.pt', **kwargs)

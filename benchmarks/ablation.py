@@ -15,7 +15,8 @@ used. Model selection: best source-validation minADE20; the held-out scene
 is only scored at the end (K=20 independent samples, per-agent minimum,
 meters, 8 observed + 12 predicted steps at 0.4 s).
 
-Every arm is an :mod:`eth_ucy` benchmark named ``ablation_<arm>``: its runs
+Every arm is an :mod:`eth_ucy` benchmark named ``ablation_<arm>`` (``<name>_<arm>``
+with ``--name``; ``--spec`` picks another arm file): its runs
 go to ``runs/eth_ucy_ablation_<arm>``, per-run JSON and checkpoints are
 committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 ``benchmarks/checkpoints/eth_ucy_ablation_<arm>`` (so
@@ -29,6 +30,7 @@ import json
 import multiprocessing as mp
 import os.path as osp
 import statistics
+import sys
 from types import SimpleNamespace
 
 from eth_ucy import (HERE, arm_config, commit, default_root, markdown,
@@ -38,6 +40,11 @@ from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 
 #: Which components an arm has (the columns of the paper's table).
 COMPONENTS = ('ML', 'SPT', 'MM')
+
+
+def command_line() -> str:
+    r"""The command that ran this benchmark (it regenerates the results)."""
+    return ' '.join(['python', osp.relpath(sys.argv[0])] + sys.argv[1:])
 
 
 def arms(spec: dict, args, prefix: str) -> list:
@@ -55,7 +62,7 @@ def arms(spec: dict, args, prefix: str) -> list:
             no_train=args.no_train,
             runs=osp.join('runs', f'eth_ucy_{prefix}_{name}'),
             init=spec['arms'][name].get('init'),
-            command=f'python benchmarks/{prefix}.py --jobs 2'))
+            command=command_line()))
     return out
 
 
@@ -142,7 +149,7 @@ def write(summaries: list, spec: dict, name: str, description: str,
             'results': f'eth_ucy_{name}_{s["arm"]}.json'}
             for s in summaries},
         'spec': spec, 'commit': commit(),
-        'command': f'python benchmarks/{name}.py --jobs 2',
+        'command': command_line(),
     }
     with open(out + '.json', 'w') as f:
         json.dump(report, f, indent=1)
@@ -168,6 +175,8 @@ def parser(doc: str, spec: str) -> argparse.ArgumentParser:
                    help='runs in parallel (one process and thread each)')
     p.add_argument('--no-train', action='store_true',
                    help='only collect finished runs and write the tables')
+    p.add_argument('--name', help='name of the results (default: the '
+                   'script\'s; use another with another --spec)')
     return p
 
 
@@ -175,11 +184,13 @@ def main() -> None:
     args = parser(__doc__, 'ablation.json').parse_args()
     with open(args.spec) as f:
         spec = json.load(f)
-    summaries = run_arms(spec, args, 'ablation')
+    name = args.name or 'ablation'
+    summaries = run_arms(spec, args, name)
     if not summaries:
         raise SystemExit('no finished run yet')
-    write(summaries, spec, 'ablation', 'ETH-UCY leave-one-scene-out '
-          'ablation of MGTP at equal training CPU time', label)
+    write(summaries, spec, name, 'ETH-UCY leave-one-scene-out ablation of '
+          f'MGTP at equal training CPU time ({spec["budget_cpu_seconds"]} s '
+          'per run)', label)
 
 
 if __name__ == '__main__':

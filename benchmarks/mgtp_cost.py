@@ -9,7 +9,12 @@ CPU seconds (:func:`metatra_pyg.train.cpu_seconds`) of
   each, task sampling included), first- and second-order, with MetaMix off
   and with the paper's MetaMix;
 
-each repeated ``--repeats`` times after a warm-up (median reported). An
+each repeated ``--repeats`` times after a warm-up (median reported). It
+also measures how much the second-order term changes the meta-gradient:
+``|g_2 - g_1| / |g_1|`` and the cosine of first- and second-order
+meta-gradients over ``--repeats`` tasks, at the random initialisation and
+at the trained ablation ERM checkpoint of the fold (when committed), for
+the benchmarks' look-ahead step lambda and larger ones. An
 outer step of C paths of J serial updates costs C x J serial updates; the
 benchmarks' equal-compute budgets are in these same CPU seconds. Writes
 ``benchmarks/results/mgtp_cost.{json,md}``.
@@ -25,9 +30,11 @@ import torch
 from eth_ucy import HERE, arm_config, commit, default_root
 from torch_geometric.loader import DataLoader
 
+from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.experiment import build_model
-from metatra_pyg.meta.mgtp import MGTPConfig, MetaOptimizer, serial_update
+from metatra_pyg.meta.mgtp import (MGTPConfig, MetaOptimizer, meta_gradient,
+                                   serial_update)
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.train import cpu_seconds
 
@@ -40,6 +47,32 @@ def median_seconds(fn, repeats: int) -> float:
         fn()
         times.append(cpu_seconds() - start)
     return statistics.median(times)
+
+
+def second_order_share(model, sampler, tasks: int,
+                       lrs=(0.0015, 0.015, 0.15)) -> dict:
+    r"""Median relative change and cosine between the first- and
+    second-order meta-gradients over :obj:`tasks` tasks, per look-ahead
+    step size."""
+    params = dict(model.named_parameters())
+    out = {}
+    for lam in lrs:
+        changes, cosines = [], []
+        for i in range(tasks):
+            task = sampler.sample(i, torch.Generator().manual_seed(i))
+            flat = []
+            for first_order in (True, False):
+                torch.manual_seed(i)  # the same latent noise in both
+                grads = meta_gradient(model, params, task, lam,
+                                      first_order)[0]
+                flat.append(torch.cat([g.flatten() for g in grads.values()]))
+            g1, g2 = flat
+            changes.append(float((g2 - g1).norm() / g1.norm()))
+            cosines.append(float(torch.nn.functional.cosine_similarity(
+                g1, g2, dim=0)))
+        out[str(lam)] = {'relative_change': statistics.median(changes),
+                         'cosine': statistics.median(cosines)}
+    return out
 
 
 def main() -> None:
@@ -84,6 +117,14 @@ def main() -> None:
                     f'_order_metamix_{metamix}')
             figures[name] = median_seconds(update, args.repeats)
     erm = figures['erm_step']
+    second_order = {'random_init': second_order_share(
+        model, sampler, args.repeats)}
+    ckpt = osp.join(HERE, 'checkpoints', 'eth_ucy_ablation_erm', 'hotel_s0.pt')
+    if osp.isfile(ckpt):
+        trained = build_model(config, train_set)
+        trained.load_state_dict(load_checkpoint(ckpt)['state_dict'])
+        second_order['ablation_erm_hotel_s0'] = second_order_share(
+            trained, sampler, args.repeats)
     report = {
         'benchmark': 'CPU seconds of an MGTP serial update vs an ERM step',
         'fold': 'hotel', 'batch_size': batch_size, 'threads': 1,
@@ -91,6 +132,7 @@ def main() -> None:
         'relative_to_erm_step': {k: v / erm for k, v in figures.items()},
         'outer_step_c4_j4_relative_to_erm_step': {
             k: 16 * v / erm for k, v in figures.items() if k != 'erm_step'},
+        'second_order_term': second_order,
         'commit': commit(), 'command': 'python benchmarks/mgtp_cost.py'}
     out = osp.join(HERE, 'results', 'mgtp_cost')
     with open(out + '.json', 'w') as f:
@@ -100,6 +142,12 @@ def main() -> None:
     for k, v in figures.items():
         outer = f'{16 * v / erm:.0f}' if k != 'erm_step' else ''
         rows.append(f'| {k} | {v:.3f} | {v / erm:.2f} | {outer} |')
+    rows += ['', '| weights | lambda | \\|g2 - g1\\| / \\|g1\\| | cos(g1, g2) |',
+             '| --- | --- | --- | --- |']
+    for weights, by_lr in second_order.items():
+        for lam, e in by_lr.items():
+            rows.append(f'| {weights} | {lam} | {e["relative_change"]:.4f} '
+                        f'| {e["cosine"]:.4f} |')
     with open(out + '.md', 'w') as f:
         f.write('\n'.join(rows) + '\n')
     print('\n'.join(rows))

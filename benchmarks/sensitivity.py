@@ -30,10 +30,11 @@ def main() -> None:
     with open(args.spec) as f:
         spec = json.load(f)
     args.folds = args.folds or spec['folds']
-    summaries = run_arms(spec, args, 'sensitivity')
+    name = args.name or 'sensitivity'
+    summaries = run_arms(spec, args, name)
     if not summaries:
         raise SystemExit('no finished run yet')
-    write(summaries, spec, 'sensitivity', 'Sensitivity of MGTP to C and J '
+    write(summaries, spec, name, 'Sensitivity of MGTP to C and J '
           'at equal training CPU time, ETH-UCY hotel fold', label)
 
 

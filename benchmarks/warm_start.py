@@ -30,10 +30,11 @@ def main() -> None:
     args = parser(__doc__, 'warm_start.json').parse_args()
     with open(args.spec) as f:
         spec = json.load(f)
-    summaries = run_arms(spec, args, 'warm_start')
+    name = args.name or 'warm_start'
+    summaries = run_arms(spec, args, name)
     if not summaries:
         raise SystemExit('no finished run yet')
-    write(summaries, spec, 'warm_start', 'MGTP after ERM at equal training '
+    write(summaries, spec, name, 'MGTP after ERM at equal training '
           'CPU time, ETH-UCY leave-one-scene-out', label)
 
 

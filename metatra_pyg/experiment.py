@@ -38,7 +38,11 @@ DEFAULT_CONFIG: Dict = {
               'variety_k': 0, 'scale': 1.0},
     'train': {'epochs': 30, 'batch_size': 32, 'lr': 1e-3, 'lr_step': 10,
               'lr_gamma': 0.5},
-    'mgtp': {'outer_optimizer': 'adam'},
+    # Serial Adam with the outer step averaging the paths: the paper's
+    # literal rule barely trains at affordable budgets (see
+    # metatra_pyg.meta.mgtp and benchmarks/mgtp_variants.py).
+    'mgtp': {'serial_optimizer': 'adam', 'outer_optimizer': 'plain',
+             'outer_lr': 1.0},
     'augment': {'rotate': True},
 }
 

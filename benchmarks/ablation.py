@@ -43,8 +43,10 @@ COMPONENTS = ('ML', 'SPT', 'MM')
 
 
 def command_line() -> str:
-    r"""The command that ran this benchmark (it regenerates the results)."""
-    return ' '.join(['python', osp.relpath(sys.argv[0])] + sys.argv[1:])
+    r"""The command that regenerates this benchmark's results: the one
+    that ran it, without ``--no-train``."""
+    return ' '.join(['python', osp.relpath(sys.argv[0])]
+                    + [a for a in sys.argv[1:] if a != '--no-train'])
 
 
 def arms(spec: dict, args, prefix: str) -> list:
@@ -104,13 +106,16 @@ def cpu_seconds(summary: dict) -> dict:
 
 def table(summaries: list, spec: dict, label) -> str:
     r"""The comparison table: one row per arm, mean ± std over seeds per
-    fold and for the average over folds, and the change against ERM."""
+    fold and (with several folds) for the average over folds, the change
+    against the ``erm`` arm (when there is one) and the CPU seconds used."""
     folds = list(summaries[0]['folds'])
-    rows = [' | '.join(['| arm'] + [f'{f} ADE/FDE' for f in folds]
-                       + ['average ADE/FDE', 'vs ERM (ADE)',
-                          'train CPU s']) + ' |',
-            '|' + ' --- |' * (len(folds) + 4)]
+    several = len(folds) > 1
     erm = next((s for s in summaries if s['arm'] == 'erm'), None)
+    header = (['arm'] + [f'{f} ADE/FDE' for f in folds]
+              + (['average ADE/FDE'] if several else [])
+              + (['vs ERM (ADE)'] if erm else []) + ['train CPU s'])
+    rows = ['| ' + ' | '.join(header) + ' |',
+            '|' + ' --- |' * len(header)]
     for s in summaries:
         cells = [label(s['arm'])]
         for f in folds:
@@ -119,14 +124,17 @@ def table(summaries: list, spec: dict, label) -> str:
                          f'{e["minFDE"]:.3f}±{e["minFDE_std"]:.3f}'
                          if e else '')
         a = s['average']
-        cells.append(f'**{a["minADE"]:.3f}±{a["minADE_std"]:.3f} / '
-                     f'{a["minFDE"]:.3f}±{a["minFDE_std"]:.3f}**'
-                     if 'minADE' in a else '')
-        if erm is not None and 'minADE' in a and 'minADE' in erm['average']:
-            change = a['minADE'] / erm['average']['minADE'] - 1
-            cells.append(f'{100 * change:+.1f} %')
-        else:
-            cells.append('')
+        if several:
+            cells.append(f'**{a["minADE"]:.3f}±{a["minADE_std"]:.3f} / '
+                         f'{a["minFDE"]:.3f}±{a["minFDE_std"]:.3f}**'
+                         if 'minADE' in a else '')
+        if erm:
+            ours, base = ((a.get('minADE'), erm['average'].get('minADE'))
+                          if several else
+                          (s['folds'][folds[0]]['minADE'],
+                           erm['folds'][folds[0]]['minADE']))
+            cells.append(f'{100 * (ours / base - 1):+.1f} %'
+                         if ours is not None and base is not None else '')
         cells.append(f'{cpu_seconds(s)["mean"]:.0f}')
         rows.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(rows) + '\n'

@@ -9,7 +9,8 @@ CPU seconds (:func:`metatra_pyg.train.cpu_seconds`) of
   each, task sampling included), first- and second-order, with MetaMix off
   and with the paper's MetaMix;
 
-each repeated ``--repeats`` times after a warm-up (median reported). It
+each on the same ``--repeats`` tasks after a warm-up (median reported; the
+ERM step trains on each task's meta-train batch). It
 also measures how much the second-order term changes the meta-gradient:
 ``|g_2 - g_1| / |g_1|`` and the cosine of first- and second-order
 meta-gradients over ``--repeats`` tasks, at the random initialisation and
@@ -22,13 +23,13 @@ benchmarks' equal-compute budgets are in these same CPU seconds. Writes
     python benchmarks/mgtp_cost.py
 """
 import argparse
+import copy
 import json
 import os.path as osp
 import statistics
 
 import torch
 from eth_ucy import HERE, arm_config, commit, default_root
-from torch_geometric.loader import DataLoader
 
 from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.datasets.eth_ucy import ETHUCY
@@ -39,12 +40,14 @@ from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.train import cpu_seconds
 
 
-def median_seconds(fn, repeats: int) -> float:
-    fn()  # warm-up
+def median_seconds(fn, tasks: list) -> float:
+    r"""Median CPU seconds of :obj:`fn(task)` over :obj:`tasks` (after a
+    warm-up call on the first)."""
+    fn(tasks[0])
     times = []
-    for _ in range(repeats):
+    for task in tasks:
         start = cpu_seconds()
-        fn()
+        fn(task)
         times.append(cpu_seconds() - start)
     return statistics.median(times)
 
@@ -89,18 +92,20 @@ def main() -> None:
     model = build_model(config, train_set)
     batch_size = config['train']['batch_size']
 
-    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    batches = iter(DataLoader(train_set, batch_size=batch_size, shuffle=True,
-                              generator=torch.Generator().manual_seed(0)))
-
-    def erm_step():
-        optimizer.zero_grad()
-        model.loss(next(batches)).backward()
-        optimizer.step()
-
+    # The same tasks for every variant; an ERM step trains on the meta-train
+    # batch of each (B scenes; a serial update reads 2B).
     sampler = DomainTaskSampler(train_set, batch_size)
     generator = torch.Generator().manual_seed(0)
-    figures = {'erm_step': median_seconds(erm_step, args.repeats)}
+    tasks = [sampler.sample(i, generator) for i in range(args.repeats)]
+    erm_model = copy.deepcopy(model)  # keeps `model` at its initialisation
+    optimizer = torch.optim.Adam(erm_model.parameters(), lr=1e-3)
+
+    def erm_step(task):
+        optimizer.zero_grad()
+        erm_model.loss(task.meta_train).backward()
+        optimizer.step()
+
+    figures = {'erm_step': median_seconds(erm_step, tasks)}
     for first_order in (True, False):
         for metamix in ('off', 'paper'):
             mgtp = MGTPConfig(**{**config['mgtp'], 'first_order': first_order,
@@ -109,13 +114,12 @@ def main() -> None:
             params = {n: p.detach().clone().requires_grad_()
                       for n, p in model.named_parameters()}
 
-            def update():
-                task = sampler.sample(0, generator)
+            def update(task):
                 serial_update(model, params, task, mgtp, state.moments, 1)
 
             name = (f'serial_update_{"first" if first_order else "second"}'
                     f'_order_metamix_{metamix}')
-            figures[name] = median_seconds(update, args.repeats)
+            figures[name] = median_seconds(update, tasks)
     erm = figures['erm_step']
     second_order = {'random_init': second_order_share(
         model, sampler, args.repeats)}

@@ -15,8 +15,8 @@ used. Model selection: best source-validation minADE20; the held-out scene
 is only scored at the end (K=20 independent samples, per-agent minimum,
 meters, 8 observed + 12 predicted steps at 0.4 s).
 
-Every arm is an :mod:`eth_ucy` benchmark named ``ablation_<arm>`` (``<name>_<arm>``
-with ``--name``; ``--spec`` picks another arm file): its runs
+Every arm is an :mod:`eth_ucy` benchmark named ``ablation_<arm>``
+(``<name>_<arm>`` with ``--name``; ``--spec`` picks another arm file): its runs
 go to ``runs/eth_ucy_ablation_<arm>``, per-run JSON and checkpoints are
 committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 ``benchmarks/checkpoints/eth_ucy_ablation_<arm>`` (so
@@ -24,6 +24,8 @@ committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 ``benchmarks/results/ablation.{json,md}``. Killed runs resume.
 
     python benchmarks/ablation.py --jobs 2
+    python benchmarks/ablation.py --spec benchmarks/configs/long_budget.json \
+        --name long_budget --folds eth hotel --jobs 2
 """
 import argparse
 import json

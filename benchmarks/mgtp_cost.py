@@ -146,8 +146,8 @@ def main() -> None:
     for k, v in figures.items():
         outer = f'{16 * v / erm:.0f}' if k != 'erm_step' else ''
         rows.append(f'| {k} | {v:.3f} | {v / erm:.2f} | {outer} |')
-    rows += ['', '| weights | lambda | \\|g2 - g1\\| / \\|g1\\| | cos(g1, g2) |',
-             '| --- | --- | --- | --- |']
+    rows += ['', '| weights | lambda | \\|g2 - g1\\| / \\|g1\\| | '
+             'cos(g1, g2) |', '| --- | --- | --- | --- |']
     for weights, by_lr in second_order.items():
         for lam, e in by_lr.items():
             rows.append(f'| {weights} | {lam} | {e["relative_change"]:.4f} '

@@ -87,8 +87,9 @@ def main() -> None:
     out = osp.join(HERE, 'results', 'mgtp_variants')
     with open(out + '.json', 'w') as f:
         json.dump(summary, f, indent=1)
-    rows = ['| variant | steps | train CPU s | best source-val minADE20 / '
-            'minFDE20 (m) |', '| --- | --- | --- | --- |']
+    rows = ['| variant | outer steps (ERM: epochs) | train CPU s | best '
+            'source-val minADE20 / minFDE20 (m) |',
+            '| --- | --- | --- | --- |']
     rows += [f'| {r["variant"]} | {r["steps"]} | '
              f'{r["train_cpu_seconds"]:.0f} | {r["best_val_minADE"]:.3f} / '
              f'{r["best_val_minFDE"]:.3f} |' for r in results]

@@ -107,7 +107,8 @@ def run_one(job) -> Optional[dict]:
     torch.set_num_threads(args.threads)
     init = getattr(args, 'init', None)  # a committed benchmark to continue
     if init is not None:
-        init = committed(SimpleNamespace(name=init), fold, seed)[1]
+        init = osp.relpath(committed(SimpleNamespace(name=init), fold,
+                                     seed)[1])  # no machine paths
     start = time.perf_counter()
     history = train_fold('eth_ucy', args.root, fold, run_dir, args.run_config,
                          method=args.method, seed=seed, threads=args.threads,

@@ -176,32 +176,31 @@ def label(arm: str) -> str:
         c + ('✓' if c in have else '✗') for c in COMPONENTS) + ')'
 
 
-def parser(doc: str, spec: str) -> argparse.ArgumentParser:
+def run_benchmark(doc: str, name: str, description: str, label) -> None:
+    r"""The command line of an arms benchmark: runs (or with ``--no-train``
+    collects) every arm of ``benchmarks/configs/<name>.json`` (or
+    ``--spec``) on the spec's ``folds`` (default: all five, or ``--folds``)
+    and writes ``benchmarks/results/<name>.{json,md}``."""
     p = argparse.ArgumentParser(description=doc.split('\n')[0])
     p.add_argument('--root', default=default_root())
-    p.add_argument('--spec', default=osp.join(HERE, 'configs', spec))
-    p.add_argument('--folds', nargs='+', default=list(FOLDS))
+    p.add_argument('--spec', default=osp.join(HERE, 'configs', name + '.json'))
+    p.add_argument('--folds', nargs='+')
     p.add_argument('--jobs', type=int, default=2,
                    help='runs in parallel (one process and thread each)')
     p.add_argument('--no-train', action='store_true',
                    help='only collect finished runs and write the tables')
-    p.add_argument('--name', help='name of the results (default: the '
-                   'script\'s; use another with another --spec)')
-    return p
-
-
-def main() -> None:
-    args = parser(__doc__, 'ablation.json').parse_args()
+    p.add_argument('--name', default=name, help='name of the results (use '
+                   'another with another --spec)')
+    args = p.parse_args()
     with open(args.spec) as f:
         spec = json.load(f)
-    name = args.name or 'ablation'
-    summaries = run_arms(spec, args, name)
+    args.folds = args.folds or spec.get('folds', list(FOLDS))
+    summaries = run_arms(spec, args, args.name)
     if not summaries:
         raise SystemExit('no finished run yet')
-    write(summaries, spec, name, 'ETH-UCY leave-one-scene-out ablation of '
-          f'MGTP at equal training CPU time ({spec["budget_cpu_seconds"]} s '
-          'per run)', label)
+    write(summaries, spec, args.name, description, label)
 
 
 if __name__ == '__main__':
-    main()
+    run_benchmark(__doc__, 'ablation', 'ETH-UCY leave-one-scene-out '
+                  'ablation of MGTP at equal training CPU time', label)

@@ -13,9 +13,7 @@ comparison goes to ``benchmarks/results/sensitivity.{json,md}``.
 
     python benchmarks/sensitivity.py --jobs 2
 """
-import json
-
-from ablation import parser, run_arms, write
+from ablation import run_benchmark
 
 
 def label(arm: str) -> str:
@@ -23,20 +21,6 @@ def label(arm: str) -> str:
     return f'C={c}, J={j}' + (', first order' if rest else '')
 
 
-def main() -> None:
-    p = parser(__doc__, 'sensitivity.json')
-    p.set_defaults(folds=None)
-    args = p.parse_args()
-    with open(args.spec) as f:
-        spec = json.load(f)
-    args.folds = args.folds or spec['folds']
-    name = args.name or 'sensitivity'
-    summaries = run_arms(spec, args, name)
-    if not summaries:
-        raise SystemExit('no finished run yet')
-    write(summaries, spec, name, 'Sensitivity of MGTP to C and J '
-          'at equal training CPU time, ETH-UCY hotel fold', label)
-
-
 if __name__ == '__main__':
-    main()
+    run_benchmark(__doc__, 'sensitivity', 'Sensitivity of MGTP to C and J at '
+                  'equal training CPU time, ETH-UCY hotel fold', label)

@@ -16,9 +16,7 @@ ablation first.
 
     python benchmarks/warm_start.py --jobs 2
 """
-import json
-
-from ablation import parser, run_arms, write
+from ablation import run_benchmark
 
 
 def label(arm: str) -> str:
@@ -26,17 +24,6 @@ def label(arm: str) -> str:
             'ml_spt_mm': 'ERM then ML+SPT+MM'}[arm]
 
 
-def main() -> None:
-    args = parser(__doc__, 'warm_start.json').parse_args()
-    with open(args.spec) as f:
-        spec = json.load(f)
-    name = args.name or 'warm_start'
-    summaries = run_arms(spec, args, name)
-    if not summaries:
-        raise SystemExit('no finished run yet')
-    write(summaries, spec, name, 'MGTP after ERM at equal training '
-          'CPU time, ETH-UCY leave-one-scene-out', label)
-
-
 if __name__ == '__main__':
-    main()
+    run_benchmark(__doc__, 'warm_start', 'MGTP after ERM at equal training '
+                  'CPU time, ETH-UCY leave-one-scene-out', label)

@@ -19,6 +19,7 @@ for ``benchmarks/reproduce.py``.
     python benchmarks/eth_ucy.py --method mgtp --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
 """
 import argparse
+import copy
 import json
 import multiprocessing as mp
 import os
@@ -61,11 +62,11 @@ def arm_config(spec: dict, name: str) -> tuple:
     arm = dict(spec['arms'][name])
     method = arm.pop('method')
     arm.pop('init', None)  # see ablation.arms
-    config = merge_config(spec['base'])
+    override = copy.deepcopy(spec['base'])
     for section, values in arm.items():
-        config[section].update(values)
-    merge_config(config)  # validates the arm's keys
-    return method, with_budget(config, method, spec['budget_cpu_seconds'])
+        override.setdefault(section, {}).update(values)
+    return method, with_budget(merge_config(override), method,
+                               spec['budget_cpu_seconds'])
 
 
 def committed(args, fold: str, seed: int):
@@ -105,7 +106,7 @@ def run_one(job) -> Optional[dict]:
     if args.no_train:
         return None
     torch.set_num_threads(args.threads)
-    init = getattr(args, 'init', None)  # a committed benchmark to continue
+    init = args.init  # a committed benchmark to continue, or None
     if init is not None:
         init = osp.relpath(committed(SimpleNamespace(name=init), fold,
                                      seed)[1])  # no machine paths
@@ -220,6 +221,7 @@ def main() -> None:
     args = p.parse_args()
     args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
     args.run_config = load_config(args.config)
+    args.init = None  # fresh runs (ablation.py's arms may continue others)
     args.command = (f'python benchmarks/eth_ucy.py --method {args.method} '
                     f'--config {osp.relpath(args.config)} --name {args.name} '
                     f'--seeds {" ".join(map(str, args.seeds))}')

@@ -10,7 +10,8 @@ A run config is a JSON-able dict with the sections
 * ``train``: fields of :class:`~metatra_pyg.train.TrainConfig` (ERM);
 * ``mgtp``: fields of :class:`~metatra_pyg.meta.MGTPConfig` (meta-learning);
 * ``augment``: ``rotate`` (random rotation of training scenes, on by
-  default).
+  default), ``flip`` and ``scale`` (see
+  :func:`metatra_pyg.data.transforms.augmentation`).
 
 The method (``erm`` or ``mgtp``) picks which of ``train`` / ``mgtp`` is used.
 """
@@ -21,7 +22,7 @@ from typing import Dict, Optional
 import torch
 
 from metatra_pyg.checkpoint import load_checkpoint, model_entry
-from metatra_pyg.data.transforms import RandomRotation
+from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
@@ -64,6 +65,7 @@ def merge_config(override: Optional[Dict] = None) -> Dict:
         config[section].update(values)
     TrainConfig(**config['train'])  # validates the keys
     MGTPConfig(**config['mgtp'])
+    augmentation(config['augment'])
     return config
 
 
@@ -154,8 +156,7 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
     options = dict(options or {})
     cls = registry.dataset_class(dataset)
     train_set, val_set, _ = cls.leave_one_domain_out(fold, root, **options)
-    if config['augment'].get('rotate'):
-        train_set.transform = RandomRotation()
+    train_set.transform = augmentation(config['augment'])
     seed_everything(seed)
     model = build_model(config, train_set)
     if init is not None:

@@ -18,6 +18,7 @@ one, continues from it. Shuffling uses a generator re-seeded per epoch from
 any epoch and resumed ends with the same weights as an uninterrupted run.
 """
 import json
+import math
 import os
 import random
 import time
@@ -42,8 +43,14 @@ class TrainConfig:
         batch_size (int): Scenes per batch.
         lr (float): Adam learning rate.
         weight_decay (float): Adam weight decay.
-        lr_step (int): Epochs between learning-rate decays (0: none).
-        lr_gamma (float): Decay factor.
+        lr_step (int): Epochs between learning-rate decays (0: none) of the
+            ``"step"`` schedule.
+        lr_gamma (float): Decay factor of the ``"step"`` schedule.
+        lr_schedule (str): ``"step"`` (multiply by :obj:`lr_gamma` every
+            :obj:`lr_step` epochs) or ``"cosine"`` (linear warm-up over
+            :obj:`warmup_epochs`, then a cosine decay to 0 at
+            :obj:`epochs`), applied per epoch.
+        warmup_epochs (int): Warm-up epochs of the cosine schedule.
         grad_clip (float): Max gradient norm (0: none).
         max_seconds (float): Budget of training CPU seconds (0: none); the
             epoch in which it runs out ends early and is the last (see
@@ -60,6 +67,8 @@ class TrainConfig:
     weight_decay: float = 0.0
     lr_step: int = 0
     lr_gamma: float = 0.5
+    lr_schedule: str = 'step'
+    warmup_epochs: int = 0
     grad_clip: float = 1.0
     max_seconds: float = 0.0
     val_k: int = 20
@@ -67,6 +76,32 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f'lr_schedule must be one of {LR_SCHEDULES} '
+                             f'(got {self.lr_schedule!r})')
+
+
+LR_SCHEDULES = ('step', 'cosine')
+
+
+def lr_scheduler(optimizer: torch.optim.Optimizer, config: TrainConfig):
+    r"""The per-epoch learning-rate scheduler of :obj:`config`
+    (:obj:`None` for a constant rate)."""
+    if config.lr_schedule == 'cosine':
+        warmup, total = config.warmup_epochs, config.epochs
+
+        def factor(epoch: int) -> float:
+            if epoch < warmup:
+                return (epoch + 1) / (warmup + 1)
+            progress = (epoch - warmup) / max(total - warmup, 1)
+            return 0.5 * (1.0 + math.cos(math.pi * progress))
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+    if config.lr_step > 0:
+        return torch.optim.lr_scheduler.StepLR(optimizer, config.lr_step,
+                                               config.lr_gamma)
+    return None
 
 
 def cpu_seconds() -> float:
@@ -137,9 +172,7 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
     os.makedirs(out_dir, exist_ok=True)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
-    scheduler = (torch.optim.lr_scheduler.StepLR(
-        optimizer, config.lr_step, config.lr_gamma)
-                 if config.lr_step > 0 else None)
+    scheduler = lr_scheduler(optimizer, config)
     run = ResumableRun(out_dir, model, optimizer, 'train_config',
                        asdict(config), 'epoch', 'epoch', extra, scheduler)
     start_epoch = run.resume()

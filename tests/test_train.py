@@ -99,3 +99,22 @@ def test_a_cpu_budget_ends_the_epoch_early_and_validates(tmp_path):
     assert train(again, train_set, val_set, config,
                  str(tmp_path / 'r'))['epochs'] == history['epochs']
     assert again.calls == 0
+
+
+def test_cosine_schedule_warms_up_then_decays_to_zero():
+    from metatra_pyg.train import lr_scheduler
+    param = torch.nn.Parameter(torch.zeros(1))
+    opt = torch.optim.Adam([param], lr=1.0)
+    sched = lr_scheduler(opt, TrainConfig(epochs=10, lr_schedule='cosine',
+                                          warmup_epochs=2))
+    rates = []
+    for _ in range(10):
+        rates.append(opt.param_groups[0]['lr'])
+        opt.step()
+        sched.step()
+    assert rates[0] < rates[1] < rates[2] == 1.0
+    assert all(a > b for a, b in zip(rates[2:], rates[3:]))
+    assert opt.param_groups[0]['lr'] == pytest.approx(0.0, abs=1e-12)
+    assert lr_scheduler(opt, TrainConfig(lr_step=0)) is None
+    with pytest.raises(ValueError, match='lr_schedule'):
+        TrainConfig(lr_schedule='linear')

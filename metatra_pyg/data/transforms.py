@@ -1,18 +1,63 @@
-r"""Scene transforms (PyG ``transform`` callables)."""
+r"""Scene transforms (PyG :class:`~torch_geometric.transforms.BaseTransform`
+subclasses): training-time augmentations of scene graphs.
+
+Each one maps the positions and displacements in :obj:`x` (columns 0-3) and
+the future :obj:`y` of every node type by the same linear map about the
+scene origin; :obj:`origin` stays, so only the training view changes. The
+relations were computed from the unmapped positions: rotations and flips keep
+all distances, :class:`RandomScale` changes them (a neighbourhood radius then
+holds in the unscaled scene).
+
+* :class:`RandomRotation`: a uniform angle;
+* :class:`RandomFlip`: a mirror image about the x axis with probability
+  :obj:`p` (turns left-hand into right-hand traffic);
+* :class:`RandomScale`: a factor drawn log-uniformly from :obj:`[low,
+  high]`; at a fixed step length it scales speeds too, so it stands in for
+  domains whose agents walk faster or slower (ETH-UCY's eth scene: 2.3 m/s
+  on average against 0.6-1.4 m/s in the other scenes).
+
+:class:`Compose` them with :func:`augmentation` from a config dict.
+"""
 import math
-from typing import Optional
+from typing import Dict, List, Optional
 
 import torch
+from torch import Tensor
 from torch_geometric.data import HeteroData
+from torch_geometric.transforms import BaseTransform, Compose
 
 
-class RandomRotation:
+class LinearSceneMap(BaseTransform):
+    r"""Base class: applies the :obj:`[2, 2]` matrix of :meth:`matrix`
+    (acting on row vectors) to every node type's positions, displacements
+    and future."""
+    def __init__(self, generator: Optional[torch.Generator] = None) -> None:
+        self.generator = generator
+
+    def uniform(self) -> float:
+        r"""A draw from :obj:`U(0, 1)` of the transform's generator."""
+        return torch.rand(1, generator=self.generator).item()
+
+    def matrix(self) -> Optional[Tensor]:
+        r"""The map of one scene; :obj:`None` leaves it unchanged."""
+        raise NotImplementedError
+
+    def forward(self, data: HeteroData) -> HeteroData:
+        mat = self.matrix()
+        if mat is None:
+            return data
+        data = data.clone()
+        for nt in data.node_types:
+            store = data[nt]
+            x = store.x
+            store.x = torch.cat([x[..., :2] @ mat, x[..., 2:4] @ mat,
+                                 x[..., 4:]], dim=-1)
+            store.y = store.y @ mat
+        return data
+
+
+class RandomRotation(LinearSceneMap):
     r"""Rotates a scene about its origin by a uniformly drawn angle.
-
-    Positions and displacements in :obj:`x` and the future :obj:`y` of every
-    node type turn together; distances, and so the relations, are unchanged,
-    and :obj:`origin` stays, so only the training view changes. Meant as a
-    training-time augmentation.
 
     Args:
         max_degrees (float): Angles are drawn from
@@ -22,22 +67,89 @@ class RandomRotation:
     """
     def __init__(self, max_degrees: float = 180.0,
                  generator: Optional[torch.Generator] = None) -> None:
+        super().__init__(generator)
         self.max_degrees = max_degrees
-        self.generator = generator
 
-    def __call__(self, data: HeteroData) -> HeteroData:
-        data = data.clone()
-        u = torch.rand(1, generator=self.generator).item() * 2 - 1
-        angle = math.radians(self.max_degrees) * u
+    def matrix(self) -> Tensor:
+        angle = math.radians(self.max_degrees) * (self.uniform() * 2 - 1)
         c, s = math.cos(angle), math.sin(angle)
-        rot = torch.tensor([[c, s], [-s, c]])  # row vectors: v @ rot
-        for nt in data.node_types:
-            store = data[nt]
-            x = store.x
-            store.x = torch.cat([x[..., :2] @ rot, x[..., 2:4] @ rot,
-                                 x[..., 4:]], dim=-1)
-            store.y = store.y @ rot
-        return data
+        return torch.tensor([[c, s], [-s, c]])
 
     def __repr__(self) -> str:
         return f'{self.__class__.__name__}(max_degrees={self.max_degrees})'
+
+
+class RandomFlip(LinearSceneMap):
+    r"""Mirrors a scene about its x axis (:obj:`y -> -y`) with probability
+    :obj:`p`.
+
+    Args:
+        p (float): Probability of a flip. (default: :obj:`0.5`)
+        generator (torch.Generator, optional): Source of the draws.
+    """
+    def __init__(self, p: float = 0.5,
+                 generator: Optional[torch.Generator] = None) -> None:
+        super().__init__(generator)
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f'p must be in [0, 1] (got {p})')
+        self.p = p
+
+    def matrix(self) -> Optional[Tensor]:
+        if self.uniform() >= self.p:
+            return None
+        return torch.tensor([[1.0, 0.0], [0.0, -1.0]])
+
+    def __repr__(self) -> str:
+        return f'{self.__class__.__name__}(p={self.p})'
+
+
+class RandomScale(LinearSceneMap):
+    r"""Scales a scene about its origin by a factor drawn log-uniformly from
+    :obj:`[low, high]`.
+
+    Args:
+        low (float): Smallest factor (> 0).
+        high (float): Largest factor (>= :obj:`low`).
+        generator (torch.Generator, optional): Source of the draws.
+    """
+    def __init__(self, low: float, high: float,
+                 generator: Optional[torch.Generator] = None) -> None:
+        super().__init__(generator)
+        if not 0.0 < low <= high:
+            raise ValueError(f'need 0 < low <= high (got {low}, {high})')
+        self.low, self.high = low, high
+
+    def matrix(self) -> Tensor:
+        lo, hi = math.log(self.low), math.log(self.high)
+        factor = math.exp(lo + (hi - lo) * self.uniform())
+        return torch.eye(2) * factor
+
+    def __repr__(self) -> str:
+        return f'{self.__class__.__name__}({self.low}, {self.high})'
+
+
+def augmentation(config: Dict) -> Optional[BaseTransform]:
+    r"""The training transform of an ``augment`` config section.
+
+    Args:
+        config (Dict): Keys ``rotate`` (bool), ``flip`` (bool) and ``scale``
+            (``[low, high]`` or ``None``); missing keys are off.
+
+    Returns:
+        The transforms composed in the order scale, flip, rotation, or
+        :obj:`None` when all are off.
+    """
+    unknown = set(config) - {'rotate', 'flip', 'scale'}
+    if unknown:
+        raise KeyError(f'unknown augment keys {sorted(unknown)}; expected '
+                       f'rotate, flip, scale')
+    transforms: List[BaseTransform] = []
+    if config.get('scale'):
+        transforms.append(RandomScale(*config['scale']))
+    if config.get('flip'):
+        transforms.append(RandomFlip())
+    if config.get('rotate'):
+        transforms.append(RandomRotation())
+    if not transforms:
+        return None
+    return transforms[0] if len(transforms) == 1 else Compose(transforms)

@@ -26,13 +26,27 @@ All node types share the CVAE and the decoder (they are concatenated into
 one agent axis); node-type specific weights live in the Dual-TT relation
 attention. Inputs are divided by :obj:`scale` (e.g. 1 for meters, 50 for
 pixels) and outputs multiplied back.
+
+Input frame (:obj:`input_frame`, see :mod:`metatra_pyg.data.frames`): the
+encoders see each agent's positions relative to the scene origin
+(:obj:`"scene"`, the paper's and the first recipe's), relative to its own
+last observed position (:obj:`"agent"`), or also rotated so that its last
+displacement points along :obj:`+x` (:obj:`"heading"`). In the heading
+frame the decoder works in the agent's frame too and its outputs are rotated
+back exactly, so a rotated or translated scene gives rotated or translated
+predictions for the same latent samples. With :obj:`edge_features` the
+relation attention also reads the relative position and displacement of
+every neighbour at every frame, in the frame of the receiving agent (its
+rotation; translations cancel).
 """
-from typing import Sequence, Tuple
+from typing import Dict, Sequence, Tuple
 
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
 
+from metatra_pyg.data.frames import (INPUT_FRAMES, agent_frames, rotate,
+                                     from_frame, to_frame)
 from metatra_pyg.data.scene import NUM_FEATURES, step_features
 from metatra_pyg.models.latent import LatentTrajectoryModel
 from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
@@ -60,14 +74,23 @@ class MetaTra(LatentTrajectoryModel):
         variety_k (int): Prior samples of the optional best-of-K loss term
             (0: off).
         scale (float): Coordinates are divided by it on input.
+        input_frame (str): :obj:`"scene"`, :obj:`"agent"` or
+            :obj:`"heading"` (see the module docstring).
+        edge_features (bool): Relative positions and displacements as edge
+            features of the relation attention.
     """
     def __init__(self, node_types: Sequence[str],
                  edge_types: Sequence[Sequence[str]], obs_len: int = 8,
                  pred_len: int = 12, hidden_channels: int = 64,
                  latent_dim: int = 16, heads: int = 4, num_layers: int = 2,
                  dropout: float = 0.0, zeta: float = 1.0, eta: float = 1.0,
-                 variety_k: int = 0, scale: float = 1.0) -> None:
+                 variety_k: int = 0, scale: float = 1.0,
+                 input_frame: str = 'scene',
+                 edge_features: bool = False) -> None:
         super().__init__()
+        if input_frame not in INPUT_FRAMES:
+            raise ValueError(f'input_frame must be one of {INPUT_FRAMES} '
+                             f'(got {input_frame!r})')
         node_types = [str(nt) for nt in node_types]
         edge_types = [tuple(str(e) for e in et) for et in edge_types]
         self.config = dict(
@@ -75,16 +98,20 @@ class MetaTra(LatentTrajectoryModel):
             obs_len=obs_len, pred_len=pred_len,
             hidden_channels=hidden_channels, latent_dim=latent_dim,
             heads=heads, num_layers=num_layers, dropout=dropout, zeta=zeta,
-            eta=eta, variety_k=variety_k, scale=scale)
+            eta=eta, variety_k=variety_k, scale=scale,
+            input_frame=input_frame, edge_features=edge_features)
         self.node_types = node_types
         self.obs_len, self.pred_len = obs_len, pred_len
         self.zeta, self.eta = zeta, eta
         self.variety_k = variety_k
         self.scale = scale
+        self.input_frame = input_frame
+        self.edge_features = edge_features
         self.encoder = DualTT(NUM_FEATURES, hidden_channels,
                               (node_types, edge_types), heads=heads,
                               num_layers=num_layers, dropout=dropout,
-                              max_len=max(obs_len, pred_len))
+                              max_len=max(obs_len, pred_len),
+                              edge_dim=NUM_FEATURES if edge_features else None)
         self.future_encoder = TemporalMining(NUM_FEATURES, hidden_channels,
                                              heads=heads,
                                              num_layers=num_layers,
@@ -102,30 +129,58 @@ class MetaTra(LatentTrajectoryModel):
             module.reset_parameters()
 
     # -- pieces the meta-learner reuses ------------------------------------
-    def _scaled(self, batch: HeteroData) -> Tuple:
-        self.check_node_types(batch)
-        x_dict = {nt: batch[nt].x / self.scale for nt in self.node_types}
-        return (x_dict, batch.edge_index_dict,
-                batch.collect('frame_edge_index'),
-                batch.collect('frame_edge_time'),
-                batch.collect('batch', allow_empty=True) or None)
+    def frames(self, past: Tensor) -> Tuple[Tensor, Tensor]:
+        r"""Origins :obj:`[N, 2]` and rotations :obj:`[N, 2, 2]` of the
+        agents' input frames, from their observed positions
+        :obj:`[N, T_obs, 2]` (scaled, scene frame)."""
+        return agent_frames(past, self.input_frame)
 
     def encode(self, batch: HeteroData) -> Tuple[Tensor, Tensor]:
         r"""Fused past features :obj:`[N, 2H]` and observed positions
-        :obj:`[N, T_obs, 2]` (scaled), all node types concatenated in
-        :obj:`node_types` order."""
-        x_dict, *rest = self._scaled(batch)
-        h_dict = self.encoder(x_dict, *rest)
-        h = torch.cat([h_dict[nt] for nt in self.node_types])
+        :obj:`[N, T_obs, 2]` (scaled, scene frame), all node types
+        concatenated in :obj:`node_types` order."""
+        self.check_node_types(batch)
+        x_dict = {nt: batch[nt].x / self.scale for nt in self.node_types}
+        sizes = [x_dict[nt].size(0) for nt in self.node_types]
         past = torch.cat([x_dict[nt][..., :2] for nt in self.node_types])
+        origin, rotation = self.frames(past)
+        origin_dict = dict(zip(self.node_types, origin.split(sizes)))
+        rotation_dict = dict(zip(self.node_types, rotation.split(sizes)))
+        if self.input_frame != 'scene':
+            x_dict = {nt: torch.cat([
+                to_frame(x[..., :2], origin_dict[nt], rotation_dict[nt]),
+                rotate(x[..., 2:4], rotation_dict[nt])], dim=-1)
+                for nt, x in x_dict.items()}
+        edge_index_dict = batch.edge_index_dict
+        frame_index_dict = batch.collect('frame_edge_index')
+        frame_time_dict = batch.collect('frame_edge_time')
+        edge_attrs = {}
+        if self.edge_features:
+            scene_x = {nt: batch[nt].x / self.scale for nt in self.node_types}
+            last = self.obs_len - 1
+            edge_attrs = dict(
+                edge_attr_dict={et: relative_features(
+                    scene_x, rotation_dict, et, index,
+                    torch.full_like(index[0], last))
+                    for et, index in edge_index_dict.items()},
+                frame_edge_attr_dict={et: relative_features(
+                    scene_x, rotation_dict, et, index, frame_time_dict[et])
+                    for et, index in frame_index_dict.items()})
+        h_dict = self.encoder(
+            x_dict, edge_index_dict, frame_index_dict, frame_time_dict,
+            batch.collect('batch', allow_empty=True) or None, **edge_attrs)
+        h = torch.cat([h_dict[nt] for nt in self.node_types])
         return h, past
 
     def future_features(self, batch: HeteroData) -> Tensor:
-        r"""Encoded true futures :obj:`[N, H]` (scaled inputs)."""
-        y = self.agents(batch, 'y')
-        last = self.agents(batch, 'x')[:, -1:, :2]
-        feats = step_features(torch.cat([last, y], dim=1))[:, 1:]
-        return self.future_encoder(feats / self.scale)[1]
+        r"""Encoded true futures :obj:`[N, H]` (scaled inputs, in the input
+        frame)."""
+        y = self.agents(batch, 'y') / self.scale
+        past = self.agents(batch, 'x')[..., :2] / self.scale
+        track = torch.cat([past[:, -1:], y], dim=1)
+        if self.input_frame != 'scene':
+            track = to_frame(track, *self.frames(past))
+        return self.future_encoder(step_features(track)[:, 1:])[1]
 
     def posterior(self, batch: HeteroData) -> Tuple[Tensor, Tensor,
                                                     LatentStats]:
@@ -135,8 +190,15 @@ class MetaTra(LatentTrajectoryModel):
         return h, past, self.cvae(h, self.future_features(batch))
 
     def decode(self, h: Tensor, z: Tensor, past: Tensor) -> DecodedTrajectory:
-        r"""Decodes latents :obj:`z [K, N, d]` (scaled outputs)."""
-        return self.decoder(h, z, past)
+        r"""Decodes latents :obj:`z [K, N, d]` (scaled outputs, scene frame;
+        in the heading frame the decoder runs in each agent's frame and its
+        outputs are rotated back)."""
+        if self.input_frame != 'heading':
+            return self.decoder(h, z, past)
+        origin, rotation = self.frames(past)
+        out = self.decoder(h, z, to_frame(past, origin, rotation))
+        return DecodedTrajectory(from_frame(out.future, origin, rotation),
+                                 from_frame(out.past, origin, rotation))
 
     def reconstruction_loss(self, decoded: DecodedTrajectory, past: Tensor,
                             target: Tensor, kl: Tensor) -> Tensor:
@@ -165,3 +227,27 @@ class MetaTra(LatentTrajectoryModel):
         c = self.config
         return (f'{self.__class__.__name__}(hidden={c["hidden_channels"]}, '
                 f'latent={c["latent_dim"]}, relations={len(c["edge_types"])})')
+
+
+def relative_features(x_dict: Dict[str, Tensor], rotation_dict: Dict[str,
+                      Tensor], edge_type: Tuple[str, str, str],
+                      edge_index: Tensor, time: Tensor) -> Tensor:
+    r"""Position and displacement of each edge's source relative to its
+    target at frame :obj:`time`, rotated into the target's frame.
+
+    Args:
+        x_dict (Dict[str, Tensor]): Step features per node type (scene
+            frame), shape :obj:`[N_nt, T, 4]`.
+        rotation_dict (Dict[str, Tensor]): Rotations per node type, shape
+            :obj:`[N_nt, 2, 2]`.
+        edge_type (Tuple[str, str, str]): :obj:`(src, relation, dst)`.
+        edge_index (Tensor): Agent pairs, shape :obj:`[2, E]`.
+        time (Tensor): Frame of each pair, shape :obj:`[E]`.
+
+    Returns:
+        Tensor: Shape :obj:`[E, 4]`.
+    """
+    src, _, dst = edge_type
+    diff = (x_dict[src][edge_index[0], time, :4] -
+            x_dict[dst][edge_index[1], time, :4]).view(-1, 2, 2)
+    return (diff @ rotation_dict[dst][edge_index[1]]).view(-1, 4)

@@ -70,14 +70,20 @@ class DualTT(nn.Module):
             (default: :obj:`"graph"`)
         add_self_loops (bool): Self-loops in same-type relations.
             (default: :obj:`True`)
+        edge_dim (int, optional): Size of the edge features of both relation
+            attention layers (e.g. relative positions and velocities, see
+            :class:`~metatra_pyg.nn.RelationAttention`); :obj:`None` for
+            none. (default: :obj:`None`)
     """
     def __init__(self, in_channels: int, hidden_channels: int,
                  metadata: Metadata, heads: int = 4, num_layers: int = 2,
                  dropout: float = 0.0, max_len: int = 64, pool: str = 'last',
                  semantic_pooling: str = 'graph',
-                 add_self_loops: bool = True):
+                 add_self_loops: bool = True,
+                 edge_dim: Optional[int] = None):
         super().__init__()
         self.in_channels = in_channels
+        self.edge_dim = edge_dim
         self.hidden_channels = hidden_channels
         self.node_types = list(metadata[0])
         self.edge_types = [tuple(et) for et in metadata[1]]
@@ -90,7 +96,8 @@ class DualTT(nn.Module):
             return RelationAttention(hidden_channels, hidden_channels,
                                      metadata, heads, dropout,
                                      semantic_pooling=semantic_pooling,
-                                     add_self_loops=add_self_loops)
+                                     add_self_loops=add_self_loops,
+                                     edge_dim=edge_dim)
 
         self.step_embed = Linear(in_channels, hidden_channels)
         self.it_relation = relational()
@@ -123,6 +130,8 @@ class DualTT(nn.Module):
         frame_edge_time_dict: EdgeTensorDict,
         batch_dict: Optional[TensorDict] = None,
         return_step_features: bool = False,
+        edge_attr_dict: Optional[EdgeTensorDict] = None,
+        frame_edge_attr_dict: Optional[EdgeTensorDict] = None,
     ) -> Union[TensorDict, Tuple[TensorDict, TensorDict]]:
         r"""
         Args:
@@ -138,6 +147,12 @@ class DualTT(nn.Module):
                 shape :obj:`[N_nt]`; one scene if :obj:`None`.
             return_step_features (bool): Also return per-step features
                 :obj:`[N_nt, T, 2H]`. (default: :obj:`False`)
+            edge_attr_dict (Dict[Tuple[str, str, str], Tensor], optional):
+                Features of the last-frame edges, shape
+                :obj:`[E_r, edge_dim]`; required with :obj:`edge_dim`.
+            frame_edge_attr_dict (Dict[Tuple[str, str, str], Tensor],
+                optional): Features of the per-frame edges, shape
+                :obj:`[E'_r, edge_dim]`; required with :obj:`edge_dim`.
 
         Returns:
             Fused agent features per node type, shape :obj:`[N_nt, 2H]`, and
@@ -159,7 +174,8 @@ class DualTT(nn.Module):
         }
         step_batch = None if batch_dict is None else {
             nt: b.repeat_interleave(t) for nt, b in batch_dict.items()}
-        inter_dict = self.it_relation(step_dict, frame_edge_dict, step_batch)
+        inter_dict = self.it_relation(step_dict, frame_edge_dict, step_batch,
+                                      frame_edge_attr_dict)
 
         it_dict, ti_dict, steps_dict = {}, {}, {}
         for nt, x in x_dict.items():
@@ -169,7 +185,8 @@ class DualTT(nn.Module):
             steps_dict[nt] = torch.cat([it_steps, ti_steps], dim=-1)
 
         # Temporal-interacted path: time, then relations at the last frame.
-        ti_dict = self.ti_relation(ti_dict, edge_index_dict, batch_dict)
+        ti_dict = self.ti_relation(ti_dict, edge_index_dict, batch_dict,
+                                   edge_attr_dict)
         out_dict = {nt: torch.cat([it_dict[nt], ti_dict[nt]], dim=-1)
                     for nt in x_dict}
         if return_step_features:

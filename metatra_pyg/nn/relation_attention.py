@@ -31,6 +31,14 @@ Choices where the paper is silent:
   same type also lets each node attend to itself, so an agent that is alone
   still keeps its own features; relations between different node types get
   no self-loops. A node type that no relation points to gets zeros.
+* **Edge features.** With :obj:`edge_dim` set, every relation :obj:`r` also
+  projects an edge feature :obj:`e_ij` (e.g. the relative position and
+  velocity of :obj:`j` seen from :obj:`i`) to :obj:`W_r e_ij`, split into
+  heads like the nodes; it enters the logits,
+  :obj:`a_r^T [h_i || h_j] + b_r^T W_r e_ij`, and the message,
+  :obj:`beta_ij^r (h_j + W_r e_ij)` (as
+  :class:`~torch_geometric.nn.TransformerConv` does), so a neighbour's
+  message says where it is. Added self-loops get zero edge features.
 * **Missing relations.** Every edge type of :obj:`metadata` must be in
   :obj:`edge_index_dict` (an empty :obj:`[2, 0]` tensor when no pair is
   related); scene graphs of :mod:`metatra_pyg.data.scene` always declare
@@ -85,11 +93,14 @@ class RelationAttention(nn.Module):
             (default: :obj:`"graph"`)
         add_self_loops (bool): Add self-loops to relations between nodes of
             one type. (default: :obj:`True`)
+        edge_dim (int, optional): Size of the edge features of every
+            relation; :obj:`None` for none. (default: :obj:`None`)
     """
     def __init__(self, in_channels: Union[int, Dict[NodeType, int]],
                  out_channels: int, metadata: Metadata, heads: int = 4,
                  dropout: float = 0.0, negative_slope: float = 0.2,
-                 semantic_pooling: str = 'graph', add_self_loops: bool = True):
+                 semantic_pooling: str = 'graph', add_self_loops: bool = True,
+                 edge_dim: Optional[int] = None):
         super().__init__()
         if out_channels % heads != 0:
             raise ValueError(f'out_channels ({out_channels}) must be '
@@ -109,6 +120,7 @@ class RelationAttention(nn.Module):
         self.negative_slope = negative_slope
         self.semantic_pooling = semantic_pooling
         self.add_self_loops = add_self_loops
+        self.edge_dim = edge_dim
 
         self.proj = nn.ModuleDict(
             {nt: Linear(in_channels[nt], out_channels) for nt in node_types})
@@ -119,6 +131,14 @@ class RelationAttention(nn.Module):
             key = '__'.join(et)
             self.lin_src[key] = nn.Parameter(torch.empty(1, heads, dim))
             self.lin_dst[key] = nn.Parameter(torch.empty(1, heads, dim))
+        self.lin_edge = nn.ModuleDict()
+        self.att_edge = nn.ParameterDict()
+        if edge_dim is not None:
+            for et in self.edge_types:
+                key = '__'.join(et)
+                self.lin_edge[key] = Linear(edge_dim, out_channels,
+                                            bias=False)
+                self.att_edge[key] = nn.Parameter(torch.empty(1, heads, dim))
         self.k_lin = nn.Linear(out_channels, out_channels)
         self.q = nn.Parameter(torch.empty(1, out_channels))
         self.reset_parameters()
@@ -128,6 +148,9 @@ class RelationAttention(nn.Module):
             lin.reset_parameters()
         glorot(self.lin_src)
         glorot(self.lin_dst)
+        for lin in self.lin_edge.values():
+            lin.reset_parameters()
+        glorot(self.att_edge)
         self.k_lin.reset_parameters()
         glorot(self.q)
 
@@ -141,6 +164,7 @@ class RelationAttention(nn.Module):
         x_dict: Dict[NodeType, Tensor],
         edge_index_dict: Dict[EdgeType, Tensor],
         batch_dict: Optional[Dict[NodeType, Tensor]] = None,
+        edge_attr_dict: Optional[Dict[EdgeType, Tensor]] = None,
         return_semantic_attention_weights: bool = False,
         return_attention_weights: bool = False,
     ) -> Union[Dict[NodeType, Tensor], Tuple]:
@@ -154,6 +178,9 @@ class RelationAttention(nn.Module):
             batch_dict (Dict[str, Tensor], optional): Graph of each node per
                 node type, shape :obj:`[N_nt]`; one graph if :obj:`None`.
                 Unused with :obj:`semantic_pooling="batch"`.
+            edge_attr_dict (Dict[Tuple[str, str, str], Tensor], optional):
+                Edge features per edge type, shape :obj:`[E_r, edge_dim]`;
+                required when the layer has an :obj:`edge_dim`.
             return_semantic_attention_weights (bool): Also return
                 :obj:`gamma` per node type, shape :obj:`[B, R_nt]` (graphs
                 by relations of :meth:`relations_into`; :obj:`B = 1` with
@@ -172,6 +199,9 @@ class RelationAttention(nn.Module):
         if missing:
             raise KeyError(f'edge_index_dict lacks the edge types {missing}; '
                            f'declare them with empty [2, 0] tensors')
+        if (self.edge_dim is None) != (edge_attr_dict is None):
+            raise ValueError(f'edge_attr_dict must be given exactly when '
+                             f'edge_dim is set (edge_dim={self.edge_dim})')
         heads, dim = self.heads, self.out_channels // self.heads
         h_dict = {nt: self.proj[nt](x_dict[nt]).view(-1, heads, dim)
                   for nt in self.node_types}
@@ -183,14 +213,22 @@ class RelationAttention(nn.Module):
             key = '__'.join(et)
             h_src, h_dst = h_dict[src], h_dict[dst]
             edge_index = edge_index_dict[et]
+            edge_attr = (None if edge_attr_dict is None else
+                         self._edge_attr(et, edge_index, edge_attr_dict))
             if self.add_self_loops and src == dst:
-                edge_index, _ = remove_self_loops(edge_index)
-                edge_index, _ = add_self_loops(edge_index,
-                                               num_nodes=h_dst.size(0))
+                edge_index, edge_attr = remove_self_loops(edge_index,
+                                                          edge_attr)
+                edge_index, edge_attr = add_self_loops(
+                    edge_index, edge_attr, fill_value=0.0,
+                    num_nodes=h_dst.size(0))
             alpha_src = (h_src * self.lin_src[key]).sum(dim=-1)
             alpha_dst = (h_dst * self.lin_dst[key]).sum(dim=-1)
+            h_edge = None if edge_attr is None else self.lin_edge[key](
+                edge_attr).view(-1, heads, dim)
             out, beta = self._attend(h_src, h_dst.size(0), edge_index,
-                                     alpha_src, alpha_dst)
+                                     alpha_src, alpha_dst, h_edge,
+                                     None if h_edge is None else
+                                     self.att_edge[key])
             rel_dict[et] = F.relu(out)
             alpha_dict[et] = (edge_index, beta)
 
@@ -242,25 +280,41 @@ class RelationAttention(nn.Module):
                              f'{list(batch.shape)}, expected [{x.size(0)}]')
         return batch
 
+    def _edge_attr(self, edge_type: EdgeType, edge_index: Tensor,
+                   edge_attr_dict: Dict[EdgeType, Tensor]) -> Tensor:
+        edge_attr = edge_attr_dict[edge_type]
+        if edge_attr.shape != (edge_index.size(1), self.edge_dim):
+            raise ValueError(f'edge_attr_dict[{edge_type}] has shape '
+                             f'{list(edge_attr.shape)}, expected '
+                             f'[{edge_index.size(1)}, {self.edge_dim}]')
+        return edge_attr
+
     def _attend(self, h_src: Tensor, num_dst: int, edge_index: Tensor,
-                alpha_src: Tensor, alpha_dst: Tensor) -> Tuple[Tensor, Tensor]:
+                alpha_src: Tensor, alpha_dst: Tensor,
+                h_edge: Optional[Tensor] = None,
+                att_edge: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
         # Node-level attention of one relation (Eqs. 1-2 before the ReLU):
-        # h_src [N_src, K, D], alpha_* [N_*, K], edge_index [2, E]; returns
-        # sum_j beta_ij h_j [N_dst, K * D] and beta [E, K].
+        # h_src [N_src, K, D], alpha_* [N_*, K], edge_index [2, E], h_edge
+        # [E, K, D] or None; returns sum_j beta_ij (h_j + h_edge_ij)
+        # [N_dst, K * D] and beta [E, K].
         src, dst = edge_index
-        beta = F.leaky_relu(alpha_src.index_select(0, src) +
-                            alpha_dst.index_select(0, dst),
-                            self.negative_slope)
+        logit = alpha_src.index_select(0, src) + alpha_dst.index_select(0, dst)
+        if h_edge is not None:
+            logit = logit + (h_edge * att_edge).sum(dim=-1)
+        beta = F.leaky_relu(logit, self.negative_slope)
         beta = softmax(beta, dst, num_nodes=num_dst)
         weight = F.dropout(beta, p=self.dropout, training=self.training)
         out = h_src.new_zeros((num_dst, ) + h_src.shape[1:])
         for lo in range(0, src.numel(), EDGE_CHUNK):
             part = slice(lo, lo + EDGE_CHUNK)
-            out.index_add_(0, dst[part], h_src.index_select(0, src[part]) *
-                           weight[part].unsqueeze(-1))
+            message = h_src.index_select(0, src[part])
+            if h_edge is not None:
+                message = message + h_edge[part]
+            out.index_add_(0, dst[part], message * weight[part].unsqueeze(-1))
         return out.view(num_dst, self.out_channels), beta
 
     def __repr__(self) -> str:
+        edge = '' if self.edge_dim is None else f', edge_dim={self.edge_dim}'
         return (f'{self.__class__.__name__}({self.out_channels}, '
                 f'heads={self.heads}, relations={len(self.edge_types)}, '
-                f'semantic_pooling={self.semantic_pooling!r})')
+                f'semantic_pooling={self.semantic_pooling!r}{edge})')

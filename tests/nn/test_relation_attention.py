@@ -194,3 +194,64 @@ def test_edge_chunks_do_not_change_the_output(monkeypatch):
     out = conv(data.x_dict, data.edge_index_dict)
     for nt in NODE_TYPES:
         assert torch.allclose(out[nt], expected[nt], atol=1e-6)
+
+
+def edge_features(data, dim=3, seed=0):
+    gen = torch.Generator().manual_seed(seed)
+    return {et: torch.randn(data[et].edge_index.size(1), dim, generator=gen)
+            for et in EDGE_TYPES}
+
+
+def test_edge_features_enter_logits_and_messages():
+    torch.manual_seed(0)
+    data = random_graph(5, 3, 6, seed=2)
+    conv = RelationAttention(6, 8, METADATA, heads=2, edge_dim=3)
+    assert 'edge_dim=3' in repr(conv)
+    attr = edge_features(data)
+    out, alpha = conv(data.x_dict, data.edge_index_dict,
+                      edge_attr_dict=attr, return_attention_weights=True)
+    assert out['ped'].shape == (5, 8)
+    # Other edge features change both the weights and the output.
+    other, alpha2 = conv(data.x_dict, data.edge_index_dict,
+                         edge_attr_dict=edge_features(data, seed=1),
+                         return_attention_weights=True)
+    et = ('ped', 'near', 'ped')
+    assert not torch.allclose(alpha[et][1], alpha2[et][1])
+    assert not torch.allclose(other['ped'], out['ped'])
+    # With zero edge weights the layer is the one without edge features.
+    plain = RelationAttention(6, 8, METADATA, heads=2)
+    plain.load_state_dict(conv.state_dict(), strict=False)
+    with torch.no_grad():
+        for lin in conv.lin_edge.values():
+            lin.weight.zero_()
+    assert torch.allclose(conv(data.x_dict, data.edge_index_dict,
+                               edge_attr_dict=attr)['ped'],
+                          plain(data.x_dict, data.edge_index_dict)['ped'],
+                          atol=1e-6)
+
+
+def test_edge_features_are_checked():
+    data = random_graph(5, 3, 6, seed=2)
+    conv = RelationAttention(6, 8, METADATA, heads=2, edge_dim=3)
+    with pytest.raises(ValueError, match='edge_attr_dict must be given'):
+        conv(data.x_dict, data.edge_index_dict)
+    bad = edge_features(data, dim=2)
+    with pytest.raises(ValueError, match='expected'):
+        conv(data.x_dict, data.edge_index_dict, edge_attr_dict=bad)
+
+
+def test_gradgradcheck_with_edge_features():
+    torch.manual_seed(0)
+    conv = RelationAttention(3, 4, METADATA, heads=2, edge_dim=2).double()
+    data = random_graph(3, 2, 3, seed=7, channels=3)
+    attr = {et: a.double() for et, a in edge_features(data, 2).items()}
+    x_ped = data['ped'].x.double().requires_grad_()
+    x_bike = data['bike'].x.double().requires_grad_()
+    e = attr[('ped', 'near', 'ped')].requires_grad_()
+
+    def run(x_ped, x_bike, e):
+        out = conv({'ped': x_ped, 'bike': x_bike}, data.edge_index_dict,
+                   edge_attr_dict={**attr, ('ped', 'near', 'ped'): e})
+        return out['ped'], out['bike']
+
+    assert torch.autograd.gradgradcheck(run, (x_ped, x_bike, e))

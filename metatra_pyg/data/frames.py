@@ -1,0 +1,78 @@
+r"""Per-agent coordinate frames: the input frames of MetaTra's recipe.
+
+A scene graph stores positions relative to the scene origin
+(:mod:`metatra_pyg.data.scene`). A predictor may instead look at each agent
+in a frame of its own:
+
+* :obj:`"scene"`: the stored frame (no change);
+* :obj:`"agent"`: translated to the agent's last observed position;
+* :obj:`"heading"`: translated likewise and rotated so that the agent's last
+  observed displacement points along :obj:`+x` (agents slower than
+  :obj:`min_speed` per step keep the scene's orientation).
+
+A frame is an origin :obj:`[N, 2]` and a rotation :obj:`[N, 2, 2]` acting on
+row vectors, :obj:`local = (p - origin) @ rotation`; :func:`from_frame`
+inverts :func:`to_frame` exactly up to floating point, so predictions made in
+a local frame go back to the scene frame without loss. Displacements
+(velocities) are rotated but not translated (:func:`rotate`).
+"""
+from typing import Tuple
+
+import torch
+from torch import Tensor
+
+INPUT_FRAMES = ('scene', 'agent', 'heading')
+
+
+def agent_frames(past: Tensor, frame: str,
+                 min_speed: float = 1e-4) -> Tuple[Tensor, Tensor]:
+    r"""The frame of every agent from its observed positions.
+
+    Args:
+        past (Tensor): Observed positions, shape :obj:`[N, T, 2]`, :obj:`T >= 2`.
+        frame (str): One of :obj:`INPUT_FRAMES`.
+        min_speed (float): Displacements per step shorter than this keep the
+            identity rotation. (default: :obj:`1e-4`)
+
+    Returns:
+        Tuple[Tensor, Tensor]: Origins :obj:`[N, 2]` and rotations
+        :obj:`[N, 2, 2]`.
+    """
+    if frame not in INPUT_FRAMES:
+        raise ValueError(f'frame must be one of {INPUT_FRAMES} (got '
+                         f'{frame!r})')
+    n = past.size(0)
+    eye = torch.eye(2, dtype=past.dtype, device=past.device).expand(n, 2, 2)
+    if frame == 'scene':
+        return past.new_zeros(n, 2), eye
+    origin = past[:, -1]
+    if frame == 'agent':
+        return origin, eye
+    step = past[:, -1] - past[:, -2]
+    length = step.norm(dim=-1, keepdim=True)
+    moving = length > min_speed
+    unit = torch.where(moving, step / length.clamp_min(min_speed),
+                       step.new_tensor([1.0, 0.0]))
+    c, s = unit[:, 0], unit[:, 1]
+    # Row vectors: [c, s] @ [[c, -s], [s, c]] = [1, 0].
+    rotation = torch.stack([torch.stack([c, -s], -1),
+                            torch.stack([s, c], -1)], dim=-2)
+    return origin, rotation
+
+
+def rotate(vec: Tensor, rotation: Tensor) -> Tensor:
+    r"""Rotates vectors :obj:`[..., N, S, 2]` by per-agent rotations
+    :obj:`[N, 2, 2]`."""
+    return vec @ rotation
+
+
+def to_frame(pos: Tensor, origin: Tensor, rotation: Tensor) -> Tensor:
+    r"""Positions :obj:`[..., N, S, 2]` in the frames :obj:`(origin [N, 2],
+    rotation [N, 2, 2])`."""
+    return (pos - origin.unsqueeze(-2)) @ rotation
+
+
+def from_frame(local: Tensor, origin: Tensor, rotation: Tensor) -> Tensor:
+    r"""The inverse of :func:`to_frame`: positions :obj:`[..., N, S, 2]`
+    back in the scene frame."""
+    return local @ rotation.transpose(-1, -2) + origin.unsqueeze(-2)

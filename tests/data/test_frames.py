@@ -1,0 +1,68 @@
+import math
+
+import pytest
+import torch
+
+from metatra_pyg.data.frames import (agent_frames, from_frame, rotate,
+                                     to_frame)
+
+
+def tracks(n=5, t=6, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.cumsum(torch.randn(n, t, 2, generator=g), dim=1)
+
+
+def test_scene_frame_is_the_identity():
+    past = tracks()
+    origin, rot = agent_frames(past, 'scene')
+    assert torch.equal(to_frame(past, origin, rot), past)
+
+
+def test_agent_frame_puts_the_last_position_at_zero():
+    past = tracks()
+    local = to_frame(past, *agent_frames(past, 'agent'))
+    assert torch.allclose(local[:, -1], torch.zeros(5, 2))
+    assert torch.allclose(local - local[:, -1:], past - past[:, -1:])
+
+
+def test_heading_frame_points_the_last_step_along_x():
+    past = tracks()
+    origin, rot = agent_frames(past, 'heading')
+    local = to_frame(past, origin, rot)
+    step = local[:, -1] - local[:, -2]
+    assert torch.allclose(step[:, 1], torch.zeros(5), atol=1e-5)
+    assert (step[:, 0] > 0).all()
+    assert torch.allclose(rot @ rot.transpose(-1, -2),
+                          torch.eye(2).expand(5, 2, 2), atol=1e-6)
+    # Exactly undone, also with a sample dimension in front.
+    future = torch.randn(3, 5, 4, 2)
+    back = from_frame(to_frame(future, origin, rot), origin, rot)
+    assert torch.allclose(back, future, atol=1e-5)
+    vel = torch.randn(5, 4, 2)
+    assert torch.allclose(rotate(rotate(vel, rot), rot.transpose(-1, -2)),
+                          vel, atol=1e-6)
+
+
+def test_standing_agents_keep_the_scene_orientation():
+    past = torch.zeros(2, 4, 2)
+    past[1, :, 0] = torch.arange(4.0)
+    _, rot = agent_frames(past, 'heading')
+    assert torch.equal(rot[0], torch.eye(2))
+    assert torch.allclose(rot[1], torch.eye(2))
+    assert torch.isfinite(rot).all()
+
+
+def test_heading_frame_is_rotation_invariant():
+    past = tracks()
+    a = math.radians(37)
+    turn = torch.tensor([[math.cos(a), math.sin(a)],
+                         [-math.sin(a), math.cos(a)]])
+    local = to_frame(past, *agent_frames(past, 'heading'))
+    turned = past @ turn + torch.tensor([3.0, -1.0])
+    assert torch.allclose(to_frame(turned, *agent_frames(turned, 'heading')),
+                          local, atol=1e-4)
+
+
+def test_unknown_frame():
+    with pytest.raises(ValueError, match='frame must be one of'):
+        agent_frames(tracks(), 'world')

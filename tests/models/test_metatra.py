@@ -1,0 +1,111 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch_geometric.data import Batch
+
+from metatra_pyg.data import (NeighborRelation, SceneBuilder, SceneSchema,
+                              Tracks, scenes_from_tracks)
+from metatra_pyg.models.metatra import MetaTra
+
+SCHEMA = SceneSchema(('pedestrian', 'cyclist'), (NeighborRelation(3.0), ))
+OBS, PRED = 6, 4
+
+
+def scenes():
+    rng = np.random.default_rng(0)
+    rows = []
+    for a in range(4):
+        pos = np.array([0.0, 0.7 * a])
+        for f in range(12):
+            pos = pos + np.array([0.4, 0.1 * a]) + rng.normal(0, 0.05, 2)
+            rows.append((f, a, *pos))
+    r = np.array(rows)
+    tracks = Tracks(r[:, 0], r[:, 1], r[:, 2:], 0.4, 'm', 'toy.txt',
+                    agent_type={0: 'cyclist'})
+    return Batch.from_data_list(scenes_from_tracks(
+        tracks, SceneBuilder(SCHEMA, OBS, PRED), 'toy')[:3])
+
+
+def model(**kwargs):
+    torch.manual_seed(0)
+    return MetaTra(*SCHEMA.metadata(), obs_len=OBS, pred_len=PRED,
+                   hidden_channels=16, latent_dim=4, heads=2, num_layers=1,
+                   variety_k=3, **kwargs).eval()
+
+
+def moved(batch, turn, shift):
+    # The whole scene rotated by `turn` and translated by `shift`.
+    batch = batch.clone()
+    for nt in SCHEMA.node_types:
+        x = batch[nt].x
+        batch[nt].x = torch.cat([x[..., :2] @ turn + shift,
+                                 x[..., 2:4] @ turn], dim=-1)
+        batch[nt].y = batch[nt].y @ turn + shift
+    return batch
+
+
+def sample(net, batch):
+    return net.sample(batch, k=5, generator=torch.Generator().manual_seed(1))
+
+
+@pytest.mark.parametrize('edge_features', [False, True])
+def test_heading_frame_is_rotation_and_translation_equivariant(
+        edge_features):
+    net = model(input_frame='heading', edge_features=edge_features)
+    batch = scenes()
+    a = math.radians(71)
+    turn = torch.tensor([[math.cos(a), math.sin(a)],
+                         [-math.sin(a), math.cos(a)]])
+    shift = torch.tensor([2.5, -4.0])
+    base = sample(net, batch)
+    other = sample(net, moved(batch, turn, shift))
+    for nt in SCHEMA.node_types:
+        assert torch.allclose(other[nt], base[nt] @ turn + shift, atol=1e-4)
+    # The training loss does not change either.
+    torch.manual_seed(2)
+    loss = net.loss(batch)
+    torch.manual_seed(2)
+    assert torch.allclose(net.loss(moved(batch, turn, shift)), loss,
+                          atol=1e-4)
+
+
+def test_agent_frame_is_translation_equivariant_but_scene_frame_is_not():
+    batch = scenes()
+    shift = torch.tensor([5.0, 3.0])
+    eye = torch.eye(2)
+    for frame, equivariant in (('agent', True), ('scene', False)):
+        net = model(input_frame=frame, edge_features=True)
+        base, other = sample(net, batch), sample(net,
+                                                 moved(batch, eye, shift))
+        same = torch.allclose(other['pedestrian'], base['pedestrian'] + shift,
+                              atol=1e-4)
+        assert same == equivariant
+
+
+def test_edge_features_change_the_encoding():
+    batch = scenes()
+    with_edges = model(input_frame='agent', edge_features=True)
+    h, _ = with_edges.encode(batch)
+    assert h.shape == (batch['pedestrian'].num_nodes +
+                       batch['cyclist'].num_nodes, 32)
+    with torch.no_grad():
+        for layer in (with_edges.encoder.it_relation,
+                      with_edges.encoder.ti_relation):
+            for lin in layer.lin_edge.values():
+                lin.weight.zero_()
+    assert not torch.allclose(with_edges.encode(batch)[0], h)
+
+
+def test_train_step_and_config_round_trip():
+    net = model(input_frame='heading', edge_features=True).train()
+    loss = net.loss(scenes())
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert net.config['input_frame'] == 'heading'
+    assert net.config['edge_features'] is True
+    clone = MetaTra(**net.config)
+    assert clone.input_frame == 'heading' and clone.edge_features
+    with pytest.raises(ValueError, match='input_frame'):
+        model(input_frame='world')

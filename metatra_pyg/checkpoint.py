@@ -3,13 +3,15 @@ r"""Checkpoints that survive a killed job and load with
 
 A checkpoint is a plain dict of tensors, numbers, strings, lists and dicts:
 ``model`` (class name + constructor config), ``state_dict``, and whatever
-training state the caller adds. Writes go to a temporary file that is renamed
-into place, so a kill never leaves a truncated checkpoint.
+training state the caller adds. Writes go to a temporary file in the same
+folder that is renamed into place (:func:`atomic_save`), so a kill never
+leaves a truncated checkpoint; the temporary files a kill leaves behind are
+removed when the run resumes (:func:`remove_temp_files`).
 """
 import importlib
 import json
 import os
-from typing import Any, Dict, Optional
+from typing import Any, Callable, Dict, List, Optional
 
 import torch
 
@@ -17,12 +19,103 @@ import torch
 MODEL_MODULES = ('metatra_pyg.models', )
 
 
+def temp_path(path: str) -> str:
+    r"""The temporary file that :func:`atomic_write` fills before renaming
+    it to :obj:`path`: :obj:`<path>.tmp<pid>`, in the same folder (so that
+    the rename is atomic)."""
+    return f'{path}.tmp{os.getpid()}'
+
+
+def atomic_write(path: str, write: Callable[[Any], None]) -> None:
+    r"""Creates or replaces :obj:`path` so that it is either the old file or
+    the complete new one, never a partial file, even if the process is
+    killed: :obj:`write` fills a new temporary file (:func:`temp_path`)
+    that is then renamed to :obj:`path`; on an error, the temporary file is
+    removed.
+
+    Args:
+        path (str): The file to write.
+        write (Callable): Called with the binary file object to write to.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = temp_path(path)
+    try:  # a leftover (or planted symlink) is removed, never written through
+        os.remove(tmp)
+    except FileNotFoundError:
+        pass
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
+                 | getattr(os, 'O_BINARY', 0), 0o644)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def atomic_save(obj: Any, path: str) -> None:
+    r"""Writes :obj:`obj` with :func:`torch.save` to :obj:`path`
+    atomically (see :func:`atomic_write`)."""
+    atomic_write(path, lambda f: torch.save(obj, f))
+
+
+def _is_running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    if os.name != 'posix':  # os.kill(pid, 0) would end the process there
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_temp_files(path: str, all_writers: bool = False) -> List[str]:
+    r"""Removes the temporary files (:func:`temp_path`) that writes of
+    :obj:`path` left behind when they were killed.
+
+    Args:
+        path (str): The file whose temporary files to remove.
+        all_writers (bool): Also remove those of processes that are still
+            running (when the caller holds a lock that every writer takes);
+            by default only those of processes that have ended.
+
+    Returns:
+        List[str]: The removed files.
+    """
+    folder, name = os.path.split(os.path.abspath(path))
+    try:
+        entries = os.listdir(folder)
+    except FileNotFoundError:
+        return []
+    prefix = f'{name}.tmp'
+    removed = []
+    for entry in sorted(entries):
+        pid = entry[len(prefix):]
+        if not entry.startswith(prefix) or not pid.isdigit():
+            continue
+        if not all_writers and _is_running(int(pid)):
+            continue
+        try:
+            os.remove(os.path.join(folder, entry))
+            removed.append(os.path.join(folder, entry))
+        except OSError:
+            pass
+    return removed
+
+
 def save_checkpoint(obj: Dict[str, Any], path: str) -> None:
-    r"""Atomically writes :obj:`obj` to :obj:`path`."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f'{path}.tmp{os.getpid()}'
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    r"""Atomically writes :obj:`obj` to :obj:`path` (see
+    :func:`atomic_save`)."""
+    atomic_save(obj, path)
 
 
 def load_checkpoint(path: str) -> Dict[str, Any]:
@@ -99,7 +192,11 @@ class ResumableRun:
 
     def resume(self) -> int:
         r"""Loads :obj:`last.pt` when there is one and returns the index of
-        the next step (0 for a new run)."""
+        the next step (0 for a new run). The temporary files of checkpoint
+        writes that a kill interrupted are removed first."""
+        if self.is_main:
+            for path in (self.last_path, self.best_path):
+                remove_temp_files(path)
         if not os.path.isfile(self.last_path):
             return 0
         ckpt = load_checkpoint(self.last_path)
@@ -147,6 +244,7 @@ class ResumableRun:
     def finish(self) -> Dict[str, Any]:
         r"""Writes :obj:`history.json` and returns the history."""
         if self.is_main:
-            with open(os.path.join(self.out_dir, 'history.json'), 'w') as f:
-                json.dump(self.history, f, indent=1)
+            text = json.dumps(self.history, indent=1).encode()
+            atomic_write(os.path.join(self.out_dir, 'history.json'),
+                         lambda f: f.write(text))
         return self.history

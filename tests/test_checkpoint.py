@@ -1,11 +1,13 @@
 import glob
+import os
 import os.path as osp
 
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import (build_model, load_checkpoint, load_model,
-                                    model_entry, save_checkpoint)
+from metatra_pyg.checkpoint import (ResumableRun, build_model,
+                                    load_checkpoint, load_model, model_entry,
+                                    save_checkpoint)
 from metatra_pyg.models import MetaTra
 from metatra_pyg.predict import checkpoint_protocol
 
@@ -42,3 +44,30 @@ def test_committed_checkpoints_load_and_carry_their_protocol():
         assert protocol.schema.metadata()[0] == model.config['node_types']
         assert [list(et) for et in protocol.schema.edge_types] == \
             model.config['edge_types']
+
+
+def test_resume_removes_leftovers_of_killed_checkpoint_writes(tmp_path):
+    model = torch.nn.Linear(2, 2)
+    model.config = {}
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.1)
+    run = ResumableRun(str(tmp_path), model, optimizer, 'config', {},
+                       'epoch', 'epoch')
+    dead = tmp_path / 'last.pt.tmp999999999'  # no such process
+    dead.write_bytes(b'half')
+    (tmp_path / 'best.pt.tmp999999998').write_bytes(b'half')
+    live = tmp_path / f'last.pt.tmp{os.getppid()}'  # still running
+    live.write_bytes(b'being written')
+    other = tmp_path / 'notes.tmp1'
+    other.write_bytes(b'not ours')
+    assert run.resume() == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [live.name,
+                                                          other.name]
+
+
+def test_failed_write_keeps_the_old_checkpoint(tmp_path):
+    path = str(tmp_path / 'last.pt')
+    save_checkpoint({'step': 1}, path)
+    with pytest.raises(Exception):
+        save_checkpoint({'step': 2, 'bad': lambda: None}, path)  # unpicklable
+    assert load_checkpoint(path) == {'step': 1}
+    assert glob.glob(path + '*') == [path]

@@ -1,21 +1,43 @@
-"""The base class of every trajectory dataset of the library."""
+r"""The base class of every trajectory dataset of the library.
+
+Processed scenes are cached in one file per dataset and split (see
+:meth:`TrajectoryDataset.save`). Unlike PyG's
+:class:`~torch_geometric.data.InMemoryDataset`, a cache is only ever read
+with :obj:`torch.load(weights_only=True)`, so a planted file cannot run
+code, and it is only reused when it records the options
+(:attr:`TrajectoryDataset.config`) and the sha256 of the raw files it was
+built from; any other file (stale, truncated, empty, refused) is rebuilt
+with a one-line notice on stderr. Caches are written atomically.
+"""
+import dataclasses
 import fcntl
 import hashlib
+import json
 import os
 import os.path as osp
+import pickle
+import re
+import sys
 import tempfile
+import warnings
 from collections import defaultdict
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
+                    Tuple)
 
+import numpy as np
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
 
+from metatra_pyg.checkpoint import atomic_save, remove_temp_files
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, scenes_from_tracks)
 
 #: Bump when the processed scene layout changes, so old caches are rebuilt.
 PROCESSED_VERSION = 2
+#: Marks the cache files of :meth:`TrajectoryDataset.save`; bump when what
+#: they hold besides the scenes changes.
+CACHE_FORMAT = 'metatra-pyg processed scenes 1'
 
 
 def sha256_of(path: str) -> str:
@@ -25,6 +47,80 @@ def sha256_of(path: str) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b''):
             digest.update(chunk)
     return digest.hexdigest()
+
+
+_SHA256_MEMO: Dict[Tuple, str] = {}
+
+
+def file_sha256(path: str) -> str:
+    r"""The hex sha256 of a file, remembered for as long as the file's
+    inode, size and modification time stay the same (a dataset's three
+    splits hash the same raw files)."""
+    st = os.stat(path)
+    key = (osp.abspath(path), st.st_dev, st.st_ino, st.st_size,
+           st.st_mtime_ns)
+    if key not in _SHA256_MEMO:
+        _SHA256_MEMO[key] = sha256_of(path)
+    return _SHA256_MEMO[key]
+
+
+def _jsonable(obj: Any) -> Any:
+    # The non-JSON types that dataset options hold.
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: getattr(obj, f.name)
+                for f in dataclasses.fields(obj)}
+    if hasattr(obj, 'to_dict'):
+        return obj.to_dict()
+    if isinstance(obj, Mapping):
+        return dict(obj)
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    raise TypeError(f'dataset option {obj!r} of type {type(obj).__name__} '
+                    'is not JSON-able')
+
+
+def options_json(options: Mapping[str, Any]) -> str:
+    r"""The canonical JSON text of processing options
+    (:obj:`json.dumps(..., sort_keys=True)`; dataclasses, relation rules,
+    mappings and numpy scalars are converted)."""
+    return json.dumps(options, sort_keys=True, default=_jsonable)
+
+
+def _callable_repr(obj: Optional[Callable]) -> str:
+    # PyG's key of a pre_transform / pre_filter: its repr without addresses.
+    if obj is None:
+        return 'None'
+    return re.sub('(<.*?)\\s.*(>)', r'\1\2', str(obj))
+
+
+def _one_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    text = text[0] if text else ''
+    if len(text) > 120:
+        text = text[:117] + '...'
+    return f'{type(error).__name__}: {text}' if text else \
+        type(error).__name__
+
+
+def _unpickler_error(error: BaseException) -> str:
+    # The gist of torch's long weights-only message, e.g. "Unsupported
+    # operand 149".
+    text = str(error)
+    if 'WeightsUnpickler error:' in text:
+        rest = text.split('WeightsUnpickler error:', 1)[1].split('\n')
+        rest = [line.strip() for line in rest if line.strip()]
+        if rest:
+            return rest[0][:120]
+    return _one_line(error)
+
+
+class StaleCacheError(Exception):
+    r"""A processed file that must not be used: unreadable, refused by
+    :obj:`torch.load(weights_only=True)`, not a cache of this library, or
+    built from other options or raw files. The message says which, in a
+    few words."""
 
 
 def verify_checksums(folder: str, checksums: Dict[str, str]) -> None:
@@ -72,8 +168,14 @@ class TrajectoryDataset(InMemoryDataset):
 
     Subclasses define :obj:`raw_file_names`, :obj:`download`,
     :obj:`checksums` (sha256 per raw file, verified before processing),
-    :obj:`schema`, :obj:`config` (everything that changes the processed
-    scenes), :meth:`read_tracks` and the classmethod :meth:`domain_tables`.
+    :obj:`schema`, :meth:`processing_options` (everything else that changes
+    the processed scenes), :meth:`read_tracks` and the classmethod
+    :meth:`domain_tables`.
+
+    The processed file is named after a hash of :attr:`config` and also
+    records :attr:`config` and the sha256 of every raw file; it is read with
+    :obj:`torch.load(weights_only=True)` only, and rebuilt (with a one-line
+    notice on stderr) when it is unreadable, refused or stale.
 
     Args:
         root (str): Dataset folder holding :obj:`raw/` (and, if writable,
@@ -86,7 +188,9 @@ class TrajectoryDataset(InMemoryDataset):
             defaults to :obj:`root/processed`, or to a folder under
             :func:`default_cache_dir` when :obj:`root` is not writable.
         transform, pre_transform, pre_filter, force_reload: As in
-            :class:`torch_geometric.data.InMemoryDataset`.
+            :class:`torch_geometric.data.InMemoryDataset`; the repr (without
+            addresses) of :obj:`pre_transform` and :obj:`pre_filter` is part
+            of :attr:`config`, so changing them rebuilds the cache.
         even_spacing (bool): Drop windows whose frames are not evenly spaced
             (see :func:`~metatra_pyg.data.sliding_windows`); :obj:`False`
             keeps the Social-GAN rule.
@@ -118,9 +222,15 @@ class TrajectoryDataset(InMemoryDataset):
             processed_dir = osp.join(default_cache_dir(),
                                      type(self).__name__.lower(), key)
         self._processed_dir = processed_dir
+        self._cache_record: Optional[Dict[str, Any]] = None
+        self._cache_entry: Optional[Dict[str, Any]] = None
         super().__init__(root, transform, pre_transform, pre_filter,
                          force_reload=force_reload)
-        self.load(self.processed_paths[0], data_cls=HeteroData)
+        if self._cache_entry is None:  # _process did not run
+            self.load(self.processed_paths[0], data_cls=HeteroData)
+        else:
+            self._use(self._cache_entry, HeteroData)
+            self._cache_entry = None
 
     # -- what subclasses define -------------------------------------------
     @property
@@ -131,15 +241,25 @@ class TrajectoryDataset(InMemoryDataset):
     def checksums(self) -> Dict[str, str]:
         raise NotImplementedError
 
+    def processing_options(self) -> Dict[str, Any]:
+        r"""Every option that changes the processed scenes, as a JSON-able
+        dict (see :func:`options_json`); subclasses add theirs to
+        :obj:`super().processing_options()`. The raw files are not options:
+        their sha256 are recorded and checked separately."""
+        return {'dataset': type(self).__name__,
+                'version': PROCESSED_VERSION, 'split': self.split,
+                'obs_len': self.obs_len, 'pred_len': self.pred_len,
+                'min_agents': self.min_agents,
+                'even_spacing': self.even_spacing,
+                'schema': self.schema.to_dict(),
+                'pre_transform': _callable_repr(self.pre_transform),
+                'pre_filter': _callable_repr(self.pre_filter)}
+
     @property
     def config(self) -> str:
-        r"""A string naming every option that changes the processed
-        scenes; subclasses extend it."""
-        # Even spacing is named only when on, so Social-GAN caches keep
-        # their keys.
-        return (f'v{PROCESSED_VERSION}-{self.split}-{self.obs_len}-'
-                f'{self.pred_len}-{self.min_agents}-{self.schema.relations}'
-                + ('-even' if self.even_spacing else ''))
+        r"""The canonical JSON text of :meth:`processing_options`: it keys
+        the processed file name and is recorded in the file."""
+        return options_json(self.processing_options())
 
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
         r"""The :obj:`(domain, tracks)` tables of this split."""
@@ -183,13 +303,136 @@ class TrajectoryDataset(InMemoryDataset):
     def builder(self) -> SceneBuilder:
         return SceneBuilder(self.schema, self.obs_len, self.pred_len)
 
+    def raw_sha256(self) -> Dict[str, Optional[str]]:
+        r"""The sha256 of every raw file (:obj:`None` for a missing one),
+        by its name in :obj:`raw_file_names`."""
+        out: Dict[str, Optional[str]] = {}
+        for name in self.raw_file_names:
+            path = osp.join(self.raw_dir, name)
+            out[name] = file_sha256(path) if osp.isfile(path) else None
+        return out
+
+    def cache_record(self) -> Dict[str, Any]:
+        r"""What a processed file records besides the scenes: the
+        :data:`CACHE_FORMAT`, :attr:`config` and :meth:`raw_sha256`."""
+        return {'format': CACHE_FORMAT, 'config': self.config,
+                'raw_sha256': self.raw_sha256()}
+
     def _process(self) -> None:
+        # Replaces PyG's Dataset._process, which unpickles pre_transform.pt
+        # and pre_filter.pt with weights_only=False; these files are
+        # neither read nor written here (the transforms are in the config).
         # Several processes (parallel benchmark runs) may open the same
         # dataset at once: one processes, the others wait and then load.
         os.makedirs(self.processed_dir, exist_ok=True)
-        with open(osp.join(self.processed_dir, '.lock'), 'w') as lock:
+        path = self.processed_paths[0]
+        # 'a' never truncates (nor writes through a planted link).
+        with open(osp.join(self.processed_dir, '.lock'), 'a') as lock:
             fcntl.flock(lock, fcntl.LOCK_EX)
-            super()._process()
+            # Every writer holds the lock: leftovers are of killed writes.
+            remove_temp_files(path, all_writers=True)
+            self._cache_record = record = self.cache_record()
+            if not self.force_reload and osp.lexists(path):
+                try:
+                    self._cache_entry = self._read_cache(path, record)
+                    return
+                except StaleCacheError as e:
+                    print(f'{path}: {e}; rebuilding it', file=sys.stderr)
+            log = self.log and 'PYTEST_CURRENT_TEST' not in os.environ
+            if log:
+                print('Processing...', file=sys.stderr)
+            self.process()
+            try:
+                self._cache_entry = self._read_cache(path, record)
+            except StaleCacheError as e:  # pragma: no cover
+                raise RuntimeError(f'{path}: the file just written does not '
+                                   f'read back: {e}') from e
+            if log:
+                print('Done!', file=sys.stderr)
+
+    def save(self, data_list: Sequence[HeteroData], path: str) -> None:
+        r"""Writes :obj:`data_list` to :obj:`path` atomically (a temporary
+        file in the same folder, then :func:`os.replace`), with
+        :meth:`cache_record`: a dict of plain types and tensors that
+        :obj:`torch.load(weights_only=True)` reads."""
+        data, slices = self.collate(data_list)
+        record = self._cache_record or self.cache_record()
+        atomic_save({**record, 'data': data.to_dict(), 'slices': slices},
+                    path)
+
+    @staticmethod
+    def _read_payload(path: str) -> Dict[str, Any]:
+        # The file's dict, loaded with weights_only=True only.
+        if osp.isfile(path) and osp.getsize(path) == 0:
+            raise StaleCacheError('the file is empty')
+        try:
+            with warnings.catch_warnings():  # e.g. on the pickle protocol
+                warnings.simplefilter('ignore')
+                payload = torch.load(path, map_location='cpu',
+                                     weights_only=True)
+        except pickle.UnpicklingError as e:
+            gist = _unpickler_error(e)
+            if 'global' in gist.lower():  # e.g. "Unsupported global: ..."
+                raise StaleCacheError(
+                    'torch.load(weights_only=True) refused it (it holds '
+                    'objects other than tensors and plain data)') from None
+            raise StaleCacheError(f'the file is unreadable, e.g. truncated '
+                                  f'(torch.load(weights_only=True): '
+                                  f'{gist})') from None
+        except Exception as e:
+            raise StaleCacheError(f'the file is unreadable, e.g. truncated '
+                                  f'({_one_line(e)})') from None
+        if not isinstance(payload, dict) or payload.get(
+                'format') != CACHE_FORMAT:
+            raise StaleCacheError(f'it is not a cache of the format '
+                                  f'{CACHE_FORMAT!r}')
+        if not isinstance(payload.get('data'), dict) or not isinstance(
+                payload.get('slices'), (dict, type(None))):
+            raise StaleCacheError('it lacks the scenes')
+        return payload
+
+    def _read_cache(self, path: str,
+                    record: Mapping[str, Any]) -> Dict[str, Any]:
+        # The file's dict if it is a valid cache of `record`, else raises
+        # StaleCacheError.
+        payload = self._read_payload(path)
+        if payload.get('config') != record['config']:
+            raise StaleCacheError('it was built with other options')
+        raw = payload.get('raw_sha256')
+        expected = record['raw_sha256']
+        if raw != expected:
+            raw = raw if isinstance(raw, dict) else {}
+            changed = sorted(n for n in set(raw) | set(expected)
+                             if raw.get(n) != expected.get(n))
+            raise StaleCacheError(f'it was built from other raw files '
+                                  f'({", ".join(map(str, changed[:3]))})')
+        try:  # a well-formed header over malformed scenes
+            return {**payload, 'data': HeteroData.from_dict(payload['data'])}
+        except Exception as e:
+            raise StaleCacheError(f'its scenes are malformed '
+                                  f'({_one_line(e)})') from None
+
+    def _use(self, payload: Mapping[str, Any], data_cls) -> None:
+        data = payload['data']
+        self.data = data if isinstance(data, data_cls) else \
+            data_cls.from_dict(data)
+        self.slices = payload['slices']
+
+    def load(self, path: str, data_cls=HeteroData) -> None:
+        r"""Loads the scenes of a processed file (see :meth:`save`) with
+        :obj:`torch.load(weights_only=True)` only; unlike PyG, it never
+        falls back to unpickling arbitrary objects. The recorded options and
+        raw files are not checked (the constructor does that).
+
+        Raises:
+            ValueError: In one line naming the file, when it is unreadable,
+                refused or not a cache of :data:`CACHE_FORMAT`.
+        """
+        try:
+            payload = self._read_payload(path)
+        except StaleCacheError as e:
+            raise ValueError(f'{path}: {e}') from None
+        self._use(payload, data_cls)
 
     def process(self) -> None:
         verify_checksums(self.raw_dir, self.checksums)

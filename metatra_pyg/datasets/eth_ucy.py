@@ -273,9 +273,8 @@ class ETHUCY(TrajectoryDataset):
     def checksums(self) -> Dict[str, str]:
         return {name: SHA256[name] for name in self.raw_file_names}
 
-    @property
-    def config(self) -> str:
-        return f'{super().config}-{self.fold}'
+    def processing_options(self) -> Dict[str, Any]:
+        return {**super().processing_options(), 'fold': self.fold}
 
     @property
     def raw_file_names(self) -> List[str]:

@@ -42,7 +42,8 @@ import re
 import zipfile
 from collections import defaultdict
 from dataclasses import dataclass, replace
-from typing import (Callable, Dict, List, Optional, Sequence, Tuple, Union)
+from typing import (Any, Callable, Dict, List, Optional, Sequence, Tuple,
+                    Union)
 
 import numpy as np
 from torch_geometric.data import download_url
@@ -584,9 +585,8 @@ class NBAArrays(TrajectoryDataset):
     def schema(self) -> SceneSchema:
         return SPORTS_SCHEMA
 
-    @property
-    def config(self) -> str:
-        return f'{super().config}-{self.fmt}'
+    def processing_options(self) -> Dict[str, Any]:
+        return {**super().processing_options(), 'fmt': self.fmt}
 
     def download(self) -> None:
         raise FileNotFoundError(

@@ -11,7 +11,7 @@ import os
 import os.path as osp
 import struct
 import zlib
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from torch_geometric.data import download_url
@@ -554,10 +554,10 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
     def checksums(self) -> Dict[str, str]:
         return {name: SHA256[name] for name in self.raw_file_names}
 
-    @property
-    def config(self) -> str:
-        return (f'{super().config}-{self.unit}-{self.target}-'
-                f'{self.val_fraction}-{self.subset}')
+    def processing_options(self) -> Dict[str, Any]:
+        return {**super().processing_options(), 'unit': self.unit,
+                'target': self.target, 'val_fraction': self.val_fraction,
+                'subset': self.subset}
 
     @property
     def processed_file_names(self) -> List[str]:

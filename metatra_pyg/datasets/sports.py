@@ -13,7 +13,7 @@
   protocol.
 """
 import math
-from typing import Callable, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple, Union
 
 from metatra_pyg.data import NeighborRelation, SceneSchema, TeamRelation
 from metatra_pyg.datasets.base import TrajectoryDataset
@@ -120,7 +120,7 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
     def schema(self) -> SceneSchema:
         return SPORTS_SCHEMA
 
-    @property
-    def config(self) -> str:
-        return (f'{super().config}-dt{self.dt}-{self.selected_domains}-'
-                f'target{self.target}-{self.split_fractions}')
+    def processing_options(self) -> Dict[str, Any]:
+        return {**super().processing_options(), 'dt': self.dt,
+                'domains': self.selected_domains, 'target': self.target,
+                'split_fractions': self.split_fractions}

@@ -17,8 +17,8 @@ import math
 import zlib
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import (Callable, Dict, List, Mapping, Optional, Sequence, Tuple,
-                    Union)
+from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
+                    Tuple, Union)
 
 import numpy as np
 
@@ -420,11 +420,11 @@ class SyntheticCrowds(TrajectoryDataset):
     def schema(self) -> SceneSchema:
         return SCHEMA
 
-    @property
-    def config(self) -> str:
-        return (f'{super().config}-synthetic{GENERATOR_VERSION}-seed'
-                f'{self.seed}-{self.frames_per_split[self.split]}-'
-                f'{self.domain_params}')
+    def processing_options(self) -> Dict[str, Any]:
+        return {**super().processing_options(),
+                'generator_version': GENERATOR_VERSION, 'seed': self.seed,
+                'num_frames': self.frames_per_split[self.split],
+                'domains': list(self.domain_params)}
 
     def read_tracks(self) -> List[Tuple[str, Tracks]]:
         seed = len(self.splits) * self.seed + self.splits.index(self.split)

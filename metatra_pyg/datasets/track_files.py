@@ -12,14 +12,14 @@ graph per window.
 import os
 import os.path as osp
 from dataclasses import dataclass, field
-from typing import (Callable, Dict, List, Mapping, Optional, Sequence, Tuple,
-                    Union)
+from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
+                    Tuple, Union)
 
 import numpy as np
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
                               SceneSchema, TrackFormatError, Tracks)
-from metatra_pyg.datasets.base import TrajectoryDataset, sha256_of
+from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.tables import (DomainTables, LeaveOneDomainOut,
                                          integer_ids, parse_table, read_lines,
                                          resample_tracks, split_by_time)
@@ -295,8 +295,6 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         self.check_target(target, list(self.file_domains.values()))
         self.target = target
         self._root = osp.expanduser(root)
-        self.sha256 = {f: sha256_of(self._path(f)) if osp.isfile(
-            self._path(f)) else None for f in self.files}
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload, even_spacing)
@@ -340,11 +338,11 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     def schema(self) -> SceneSchema:
         return SceneSchema(self.format.node_types, self.relations)
 
-    @property
-    def config(self) -> str:
-        return (f'{super().config}-{self.format}-{self.target}-'
-                f'{self.val_fraction}-{sorted(self.file_domains.items())}-'
-                f'{sorted(self.sha256.items())}')
+    def processing_options(self) -> Dict[str, Any]:
+        # The files' sha256 are checked as those of raw files.
+        return {**super().processing_options(), 'format': self.format,
+                'target': self.target, 'val_fraction': self.val_fraction,
+                'files': self.files, 'domains': self.file_domains}
 
     @property
     def processed_file_names(self) -> List[str]:

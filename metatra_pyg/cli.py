@@ -4,7 +4,7 @@ import json
 import os
 import os.path as osp
 import sys
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, NoReturn, Optional, Tuple
 
 import torch
 
@@ -25,6 +25,13 @@ def _add_dataset_args(p: argparse.ArgumentParser) -> None:
 def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--threads', type=int, default=torch.get_num_threads())
+
+
+def _usage_error(message: str) -> NoReturn:
+    r"""Ends the command with a one-line error on stderr and exit code 2
+    (a bad command line), without a traceback."""
+    print(f'error: {message}', file=sys.stderr)
+    raise SystemExit(2)
 
 
 def _dataset_options(args) -> Dict:
@@ -169,10 +176,22 @@ def cmd_demo(args) -> None:
 
 
 def cmd_predict(args) -> None:
-    from metatra_pyg.predict import predict_tracks, write_prediction_csv
+    from metatra_pyg.predict import (check_output_path, predict_tracks,
+                                     write_prediction_csv)
+
+    def check_output():
+        try:  # never the input or the checkpoint; others with --overwrite
+            check_output_path(args.output, {'--input': args.input,
+                                            '--checkpoint': args.checkpoint},
+                              overwrite=args.overwrite)
+        except ValueError as e:
+            _usage_error(str(e))
+
+    check_output()
     torch.set_num_threads(args.threads)
     result = predict_tracks(args.checkpoint, args.input, k=args.k,
                             all_windows=args.all_windows, seed=args.seed)
+    check_output()  # again: the files may have changed meanwhile
     write_prediction_csv(result, args.output)
     print(f'wrote {args.output}: {len(result.scenes)} window(s), '
           f'{result.prediction.num_agents} agent prediction(s), K={args.k}',
@@ -282,7 +301,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='a trained model (best.pt)')
     p.add_argument('--input', required=True, help='tracks CSV with header')
     p.add_argument('--output', required=True,
-                   help='CSV of window_start,agent,sample,step,frame,x,y')
+                   help='CSV of window_start,agent,sample,step,frame,x,y '
+                   '(never the input or the checkpoint)')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace the output file if it exists')
     p.add_argument('--k', type=int, default=20, help='samples per agent')
     p.add_argument('--all-windows', action='store_true',
                    help='predict from every window, not only the last '

@@ -31,7 +31,7 @@ import torch
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.checkpoint import load_checkpoint, load_model
+from metatra_pyg.checkpoint import atomic_write, load_checkpoint, load_model
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
 from metatra_pyg.datasets.tables import read_lines
@@ -288,12 +288,66 @@ class TrackPrediction:
         return rows[np.lexsort(rows[:, 3::-1].T)]
 
 
-def write_prediction_csv(result: TrackPrediction, path: str) -> None:
-    r"""Writes :meth:`TrackPrediction.table` as CSV with a header."""
-    os.makedirs(osp.dirname(osp.abspath(path)), exist_ok=True)
-    np.savetxt(path, result.table(), delimiter=',',
-               fmt=['%.12g', '%d', '%d', '%d', '%.12g', '%.7g', '%.7g'],
-               header=','.join(PREDICTION_COLUMNS), comments='')
+def _same_file(a: str, b: str) -> bool:
+    # Same resolved real path (symlinks, "..") or same inode (hard links).
+    if osp.realpath(a) == osp.realpath(b):
+        return True
+    try:
+        return osp.samefile(a, b)
+    except OSError:  # one of them does not exist
+        return False
+
+
+def check_output_path(output: str,
+                      protected: Optional[Mapping[str, str]] = None,
+                      overwrite: bool = False) -> None:
+    r"""Checks that writing :obj:`output` destroys nothing it must not.
+
+    Args:
+        output (str): The file to be written.
+        protected (Mapping[str, str], optional): Files that must never be
+            replaced (e.g. the input and the checkpoint), by the name to
+            report them by; compared by resolved real path and by inode, so
+            a symlink or hard link to one of them is caught too.
+        overwrite (bool): Whether an existing :obj:`output` (that is not
+            protected) may be replaced.
+
+    Raises:
+        ValueError: In one line, when :obj:`output` is one of the protected
+            files, a folder, or exists and :obj:`overwrite` is off.
+    """
+    for name, path in (protected or {}).items():
+        if path is not None and _same_file(output, path):
+            raise ValueError(f'the output {output} is the same file as '
+                             f'{name} {path}; refusing to overwrite it')
+    if osp.isdir(output):
+        raise ValueError(f'the output {output} is a folder')
+    if osp.lexists(output) and not overwrite:
+        raise ValueError(f'the output {output} exists; pass --overwrite '
+                         f'to replace it')
+
+
+def write_prediction_csv(result: TrackPrediction, path: str,
+                         overwrite: bool = True) -> None:
+    r"""Writes :meth:`TrackPrediction.table` as CSV with a header.
+
+    The file is written atomically (a temporary file beside it, then
+    renamed), so an error or a kill never leaves a partial output; when
+    :obj:`path` is a symlink, its target is replaced.
+
+    Args:
+        result (TrackPrediction): The predictions.
+        path (str): The CSV file.
+        overwrite (bool): Whether an existing file may be replaced
+            (otherwise :class:`FileExistsError` is raised).
+    """
+    if not overwrite and osp.lexists(path):
+        raise FileExistsError(f'{path}: the output exists')
+    table = result.table()
+    atomic_write(osp.realpath(path), lambda f: np.savetxt(
+        f, table, delimiter=',',
+        fmt=['%.12g', '%d', '%d', '%d', '%.12g', '%.7g', '%.7g'],
+        header=','.join(PREDICTION_COLUMNS), comments=''))
 
 
 def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],

@@ -64,7 +64,8 @@ def test_predict_command(tmp_path, checkpoint, tracks_csv):
     assert np.isfinite(table).all()
 
     main(['predict', '--checkpoint', checkpoint, '--input', tracks_csv,
-          '--output', out, '--k', '1', '--all-windows', '--threads', '1'])
+          '--output', out, '--k', '1', '--all-windows', '--threads', '1',
+          '--overwrite'])
     table = np.loadtxt(out, delimiter=',', skiprows=1)
     assert sorted(set(table[:, 0])) == [0.0, 5.0, 10.0, 15.0]
 

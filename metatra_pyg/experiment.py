@@ -17,7 +17,7 @@ The method (``erm`` or ``mgtp``) picks which of ``train`` / ``mgtp`` is used.
 """
 import copy
 import json
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 import torch
 
@@ -104,6 +104,19 @@ def build_model(config: Dict, dataset) -> torch.nn.Module:
                      f'"MetaTra" or "LSTMCVAE"')
 
 
+def hold_out_source(train_set, val_set, domain: str) -> Tuple:
+    r"""The training scenes of every source domain but :obj:`domain`, and
+    the validation scenes of :obj:`domain` alone (leave-one-source-domain-out
+    model selection)."""
+    train_parts = train_set.domain_indices()
+    val_parts = val_set.domain_indices()
+    if domain not in train_parts or domain not in val_parts:
+        raise ValueError(f'{domain!r} is not a source domain of this fold '
+                         f'(sources: {sorted(train_parts)})')
+    keep = torch.cat([idx for d, idx in train_parts.items() if d != domain])
+    return train_set[keep.sort().values], val_set[val_parts[domain]]
+
+
 def load_initial_weights(model: torch.nn.Module, path: str,
                          fold: str) -> None:
     r"""Loads the weights of checkpoint :obj:`path` into :obj:`model`,
@@ -125,7 +138,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
                config: Dict, method: str = 'erm', seed: int = 0,
                threads: int = 2, options: Optional[Dict] = None,
                progress: bool = True, device: str = 'cpu',
-               paths=None, init: Optional[str] = None) -> Dict:
+               paths=None, init: Optional[str] = None,
+               validation_domain: Optional[str] = None) -> Dict:
     r"""Trains the configured backbone on the source domains of
     :obj:`fold` with ERM or MGTP (selecting on the source validation split)
     and returns the training history. Resumes when :obj:`out_dir` holds a
@@ -150,12 +164,20 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
             initialisation (e.g. an ERM run to continue with MGTP); it must
             hold the same model class and config, and it must come from a
             run on the same fold (its held-out domain is checked).
+        validation_domain (str, optional): Leave-one-source-domain-out
+            selection (DomainBed's "leave-one-domain-out"): this source
+            domain is removed from the training scenes, and only its
+            validation scenes validate; :obj:`None` validates on every
+            source domain's validation split.
     """
     if method not in METHODS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
     options = dict(options or {})
     cls = registry.dataset_class(dataset)
     train_set, val_set, _ = cls.leave_one_domain_out(fold, root, **options)
+    if validation_domain is not None:
+        train_set, val_set = hold_out_source(train_set, val_set,
+                                             validation_domain)
     train_set.transform = augmentation(config['augment'])
     seed_everything(seed)
     model = build_model(config, train_set)
@@ -166,6 +188,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
              'method': method, 'config': json.dumps(config),
              'source_domains': train_set.domains,
              'protocol': TrainingProtocol.of(train_set).to_dict(),
+             **({'validation_domain': validation_domain}
+                if validation_domain is not None else {}),
              **({'init': init} if init is not None else {})}
     if method == 'erm':
         train_config = TrainConfig(**{**config['train'], 'seed': seed,

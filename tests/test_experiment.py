@@ -5,7 +5,8 @@ import torch
 
 from metatra_pyg.checkpoint import load_checkpoint, load_model
 from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
-                                    merge_config, train_fold, with_budget)
+                                    hold_out_source, merge_config,
+                                    train_fold, with_budget)
 from metatra_pyg.models import LSTMCVAE, MetaTra
 from metatra_pyg.predict import checkpoint_protocol
 
@@ -98,3 +99,34 @@ def test_train_fold_starts_from_a_checkpoint_of_the_same_fold(
     with pytest.raises(ValueError, match='another config'):
         train_fold('synthetic', crowds_root, 'plaza', str(tmp_path / 'y'),
                    other, 'mgtp', init=erm + '/last.pt', **kwargs)
+
+
+def test_hold_out_source_splits_by_domain(crowds):
+    train, val, _ = crowds
+    held = train.domains[0]
+    rest, check = hold_out_source(train, val, held)
+    assert held not in rest.domains
+    assert sorted(rest.domains + [held]) == train.domains
+    assert check.domains == [held]
+    assert len(rest) + sum(d == held for d in train.domain_of_scene) == \
+        len(train)
+    with pytest.raises(ValueError, match='not a source domain'):
+        hold_out_source(train, val, 'plaza')
+
+
+def test_train_fold_with_a_validation_domain(crowds, crowds_root,
+                                             crowds_kwargs, tmp_path):
+    config = merge_config({
+        'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2,
+                  'input_frame': 'heading', 'edge_features': True},
+        'train': {'epochs': 1, 'batch_size': 16, 'val_k': 2},
+        'augment': {'rotate': True, 'flip': True, 'scale': [0.8, 1.5]}})
+    held = crowds[0].domains[0]
+    out = str(tmp_path / 'losdo')
+    train_fold('synthetic', crowds_root, 'plaza', out, config, threads=1,
+               options=crowds_kwargs, progress=False,
+               validation_domain=held)
+    extra = load_checkpoint(out + '/best.pt')['extra']
+    assert extra['validation_domain'] == held
+    assert held not in extra['source_domains']
+    assert load_model(out + '/best.pt').input_frame == 'heading'

@@ -10,7 +10,6 @@ built from; any other file (stale, truncated, empty, refused) is rebuilt
 with a one-line notice on stderr. Caches are written atomically.
 """
 import dataclasses
-import fcntl
 import hashlib
 import json
 import os
@@ -26,6 +25,7 @@ from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
 
 import numpy as np
 import torch
+from filelock import FileLock
 from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
 
@@ -326,9 +326,11 @@ class TrajectoryDataset(InMemoryDataset):
         # dataset at once: one processes, the others wait and then load.
         os.makedirs(self.processed_dir, exist_ok=True)
         path = self.processed_paths[0]
-        # 'a' never truncates (nor writes through a planted link).
-        with open(osp.join(self.processed_dir, '.lock'), 'a') as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
+        lock_path = osp.join(self.processed_dir, '.lock')
+        if osp.islink(lock_path):  # never open a planted link (older
+            os.remove(lock_path)   # filelock versions truncate the file)
+        # A portable (also on Windows) exclusive lock, waited for.
+        with FileLock(lock_path):
             # Every writer holds the lock: leftovers are of killed writes.
             remove_temp_files(path, all_writers=True)
             self._cache_record = record = self.cache_record()

@@ -11,6 +11,8 @@ removed when the run resumes (:func:`remove_temp_files`).
 import importlib
 import json
 import os
+import pickle
+import warnings
 from typing import Any, Callable, Dict, List, Optional
 
 import torch
@@ -118,14 +120,55 @@ def save_checkpoint(obj: Dict[str, Any], path: str) -> None:
     atomic_save(obj, path)
 
 
+def _gist(error: BaseException) -> str:
+    # One short line of an error of torch.load: the reason after torch's
+    # long "WeightsUnpickler error:" preamble, else the first line.
+    text = str(error)
+    if 'WeightsUnpickler error:' in text:
+        text = text.split('WeightsUnpickler error:', 1)[1]
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    text = lines[0] if lines else type(error).__name__
+    text = text.split('. Please ')[0]  # torch's advice to allow globals
+    return text if len(text) <= 120 else text[:117] + '...'
+
+
 def load_checkpoint(path: str) -> Dict[str, Any]:
-    r"""Reads a checkpoint with :obj:`weights_only=True`."""
+    r"""Reads a checkpoint with :obj:`weights_only=True`.
+
+    Raises:
+        FileNotFoundError: If :obj:`path` does not exist.
+        IsADirectoryError: If :obj:`path` is a folder.
+        ValueError: In one line naming :obj:`path`, if the file is empty,
+            unreadable (e.g. truncated, or not a torch file), holds objects
+            that :obj:`weights_only=True` refuses, or is not a dict.
+    """
+    if os.path.isdir(path):
+        raise IsADirectoryError(f'{path}: is a folder, not a checkpoint '
+                                f'file')
     if not os.path.isfile(path):
         raise FileNotFoundError(f'{path}: no such checkpoint')
+    if os.path.getsize(path) == 0:
+        raise ValueError(f'{path}: not a readable checkpoint (the file is '
+                         f'empty)')
     try:
-        return torch.load(path, map_location='cpu', weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            ckpt = torch.load(path, map_location='cpu', weights_only=True)
+    except pickle.UnpicklingError as e:  # one line, not torch's advice to
+        gist = _gist(e)                   # load with weights_only=False
+        if 'global' in gist.lower():
+            raise ValueError(f'{path}: refused by torch.load(weights_only='
+                             f'True): it holds objects other than tensors '
+                             f'and plain data ({gist})') from e
+        raise ValueError(f'{path}: not a readable checkpoint (truncated, '
+                         f'or not a torch file: {gist})') from e
     except Exception as e:  # a clear message instead of a pickle trace
-        raise ValueError(f'{path}: not a readable checkpoint ({e})') from e
+        raise ValueError(f'{path}: not a readable checkpoint (truncated, or '
+                         f'not a torch file: {_gist(e)})') from e
+    if not isinstance(ckpt, dict):
+        raise ValueError(f'{path}: not a readable checkpoint (it holds a '
+                         f'{type(ckpt).__name__}, not a dict)')
+    return ckpt
 
 
 def model_entry(model: torch.nn.Module) -> Dict[str, Any]:
@@ -144,10 +187,35 @@ def build_model(entry: Dict[str, Any]) -> torch.nn.Module:
 
 
 def load_model(path: str) -> torch.nn.Module:
-    r"""The model stored in a checkpoint, with its weights, in eval mode."""
+    r"""The model stored in a checkpoint, with its weights, in eval mode.
+
+    Raises:
+        ValueError: In one line naming :obj:`path`, besides the errors of
+            :func:`load_checkpoint`, when the file is not a model checkpoint
+            of this library (no :obj:`model` or :obj:`state_dict` entry), or
+            its config or weights do not build the model.
+    """
     ckpt = load_checkpoint(path)
-    model = build_model(ckpt['model'])
-    model.load_state_dict(ckpt['state_dict'])
+    entry = ckpt.get('model')
+    if not isinstance(entry, dict) or not isinstance(
+            entry.get('class'), str) or not isinstance(
+                entry.get('config'), dict) or not isinstance(
+                    ckpt.get('state_dict'), dict):
+        raise ValueError(f'{path}: not a model checkpoint of metatra-pyg '
+                         f'(it needs the entries "model" with "class" and '
+                         f'"config", and "state_dict")')
+    try:
+        model = build_model(entry)
+    except TypeError as e:
+        raise ValueError(f'{path}: the stored config does not build '
+                         f'{entry["class"]} ({_gist(e)})') from e
+    except ValueError as e:
+        raise ValueError(f'{path}: {e}') from e
+    try:
+        model.load_state_dict(ckpt['state_dict'])
+    except (RuntimeError, TypeError, KeyError) as e:
+        raise ValueError(f'{path}: the stored weights do not fit '
+                         f'{entry["class"]} ({_gist(e)})') from e
     return model.eval()
 
 

@@ -71,3 +71,26 @@ def test_failed_write_keeps_the_old_checkpoint(tmp_path):
         save_checkpoint({'step': 2, 'bad': lambda: None}, path)  # unpicklable
     assert load_checkpoint(path) == {'step': 1}
     assert glob.glob(path + '*') == [path]
+
+
+@pytest.mark.parametrize('content, match', [
+    (b'', 'the file is empty'),
+    (b'\x80\x02random bytes', 'not a readable checkpoint'),
+    (b'{"model": 1}', 'not a readable checkpoint'),
+    ('tensor', 'holds a Tensor, not a dict'),
+    ({'a': 1}, 'not a model checkpoint of metatra-pyg'),
+    ({'model': {'class': 'MetaTra', 'config': {'bogus': 1}},
+      'state_dict': {}}, 'stored config does not build MetaTra'),
+])
+def test_bad_checkpoints_are_one_line_errors(tmp_path, content, match):
+    path = tmp_path / 'bad.pt'
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        torch.save(torch.zeros(2) if content == 'tensor' else content,
+                   str(path))
+    with pytest.raises(ValueError, match=match) as e:
+        load_model(str(path))
+    assert str(e.value).startswith(str(path)) and '\n' not in str(e.value)
+    with pytest.raises(IsADirectoryError, match='is a folder'):
+        load_model(str(tmp_path))

@@ -50,6 +50,8 @@ def read_lines(path: str) -> List[Tuple[int, str]]:
             or corrupt, or a line is not UTF-8; the error names the line
             where reading stopped.
     """
+    if osp.isdir(path):
+        raise TrackFormatError('is a folder, not a file', path)
     if not osp.isfile(path):
         raise TrackFormatError('file is missing', path)
     opener = gzip.open if path.endswith('.gz') else open

@@ -29,7 +29,8 @@ def agent_frames(past: Tensor, frame: str,
     r"""The frame of every agent from its observed positions.
 
     Args:
-        past (Tensor): Observed positions, shape :obj:`[N, T, 2]`, :obj:`T >= 2`.
+        past (Tensor): Observed positions, shape :obj:`[N, T, 2]`,
+            :obj:`T >= 2`.
         frame (str): One of :obj:`INPUT_FRAMES`.
         min_speed (float): Displacements per step shorter than this keep the
             identity rotation. (default: :obj:`1e-4`)

@@ -76,8 +76,7 @@ def test_augmentation_from_config():
     composed = augmentation({'rotate': True, 'flip': True,
                              'scale': [0.7, 2.0]})
     assert isinstance(composed, Compose)
-    assert [type(t) for t in composed.transforms] == [RandomScale,
-                                                       RandomFlip,
-                                                       RandomRotation]
+    kinds = [type(t) for t in composed.transforms]
+    assert kinds == [RandomScale, RandomFlip, RandomRotation]
     with pytest.raises(KeyError, match='unknown augment keys'):
         augmentation({'shear': True})

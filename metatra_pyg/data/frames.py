@@ -8,24 +8,28 @@ in a frame of its own:
 * :obj:`"agent"`: translated to the agent's last observed position;
 * :obj:`"heading"`: translated likewise and rotated so that the agent's last
   observed displacement points along :obj:`+x` (agents slower than
-  :obj:`min_speed` per step keep the scene's orientation).
+  :obj:`min_speed` per step keep the scene's orientation);
+* :obj:`"heading_speed"`: the heading frame divided by the agent's mean
+  observed step length (at least :obj:`min_step`), so that fast and slow
+  walkers look alike (a frame against speed shifts between domains).
 
-A frame is an origin :obj:`[N, 2]` and a rotation :obj:`[N, 2, 2]` acting on
-row vectors, :obj:`local = (p - origin) @ rotation`; :func:`from_frame`
-inverts :func:`to_frame` exactly up to floating point, so predictions made in
-a local frame go back to the scene frame without loss. Displacements
-(velocities) are rotated but not translated (:func:`rotate`).
+A frame is an origin :obj:`[N, 2]` and a basis :obj:`[N, 2, 2]` (a rotation,
+scaled in the speed frame) acting on row vectors,
+:obj:`local = (p - origin) @ basis`; :func:`from_frame` inverts
+:func:`to_frame` exactly up to floating point, so predictions made in a local
+frame go back to the scene frame without loss. Displacements (velocities) are
+mapped by the basis but not translated (:func:`rotate`).
 """
 from typing import Tuple
 
 import torch
 from torch import Tensor
 
-INPUT_FRAMES = ('scene', 'agent', 'heading')
+INPUT_FRAMES = ('scene', 'agent', 'heading', 'heading_speed')
 
 
-def agent_frames(past: Tensor, frame: str,
-                 min_speed: float = 1e-4) -> Tuple[Tensor, Tensor]:
+def agent_frames(past: Tensor, frame: str, min_speed: float = 1e-4,
+                 min_step: float = 0.2) -> Tuple[Tensor, Tensor]:
     r"""The frame of every agent from its observed positions.
 
     Args:
@@ -34,9 +38,12 @@ def agent_frames(past: Tensor, frame: str,
         frame (str): One of :obj:`INPUT_FRAMES`.
         min_speed (float): Displacements per step shorter than this keep the
             identity rotation. (default: :obj:`1e-4`)
+        min_step (float): Smallest step length the speed frame divides by
+            (in the input's unit; 0.2 m per 0.4 s step is 0.5 m/s).
+            (default: :obj:`0.2`)
 
     Returns:
-        Tuple[Tensor, Tensor]: Origins :obj:`[N, 2]` and rotations
+        Tuple[Tensor, Tensor]: Origins :obj:`[N, 2]` and bases
         :obj:`[N, 2, 2]`.
     """
     if frame not in INPUT_FRAMES:
@@ -58,22 +65,27 @@ def agent_frames(past: Tensor, frame: str,
     # Row vectors: [c, s] @ [[c, -s], [s, c]] = [1, 0].
     rotation = torch.stack([torch.stack([c, -s], -1),
                             torch.stack([s, c], -1)], dim=-2)
+    if frame == 'heading_speed':
+        step_length = (past[:, 1:] - past[:, :-1]).norm(dim=-1).mean(dim=1)
+        rotation = rotation / step_length.clamp_min(min_step).view(-1, 1, 1)
     return origin, rotation
 
 
-def rotate(vec: Tensor, rotation: Tensor) -> Tensor:
-    r"""Rotates vectors :obj:`[..., N, S, 2]` by per-agent rotations
-    :obj:`[N, 2, 2]`."""
-    return vec @ rotation
+def rotate(vec: Tensor, basis: Tensor) -> Tensor:
+    r"""Maps vectors :obj:`[..., N, S, 2]` by per-agent bases
+    :obj:`[N, 2, 2]` (no translation)."""
+    return vec @ basis
 
 
-def to_frame(pos: Tensor, origin: Tensor, rotation: Tensor) -> Tensor:
+def to_frame(pos: Tensor, origin: Tensor, basis: Tensor) -> Tensor:
     r"""Positions :obj:`[..., N, S, 2]` in the frames :obj:`(origin [N, 2],
-    rotation [N, 2, 2])`."""
-    return (pos - origin.unsqueeze(-2)) @ rotation
+    basis [N, 2, 2])`."""
+    return (pos - origin.unsqueeze(-2)) @ basis
 
 
-def from_frame(local: Tensor, origin: Tensor, rotation: Tensor) -> Tensor:
+def from_frame(local: Tensor, origin: Tensor, basis: Tensor) -> Tensor:
     r"""The inverse of :func:`to_frame`: positions :obj:`[..., N, S, 2]`
-    back in the scene frame."""
-    return local @ rotation.transpose(-1, -2) + origin.unsqueeze(-2)
+    back in the scene frame. A basis is a rotation times a positive scale
+    :obj:`1 / s`, so its inverse is :obj:`s^2` times its transpose."""
+    scale2 = basis[:, 0].pow(2).sum(dim=-1).view(-1, 1, 1)
+    return local @ (basis.transpose(-1, -2) / scale2) + origin.unsqueeze(-2)

@@ -30,11 +30,14 @@ pixels) and outputs multiplied back.
 Input frame (:obj:`input_frame`, see :mod:`metatra_pyg.data.frames`): the
 encoders see each agent's positions relative to the scene origin
 (:obj:`"scene"`, the paper's and the first recipe's), relative to its own
-last observed position (:obj:`"agent"`), or also rotated so that its last
-displacement points along :obj:`+x` (:obj:`"heading"`). In the heading
-frame the decoder works in the agent's frame too and its outputs are rotated
+last observed position (:obj:`"agent"`), also rotated so that its last
+displacement points along :obj:`+x` (:obj:`"heading"`), and also divided by
+its mean observed step length (:obj:`"heading_speed"`). In the heading
+frames the decoder works in the agent's frame too and its outputs are mapped
 back exactly, so a rotated or translated scene gives rotated or translated
-predictions for the same latent samples. With :obj:`edge_features` the
+predictions for the same latent samples (and, in the speed frame, a scene
+scaled by :obj:`c` gives predictions scaled by :obj:`c` while every agent
+walks faster than the frame's minimum step). With :obj:`edge_features` the
 relation attention also reads the relative position and displacement of
 every neighbour at every frame, in the frame of the receiving agent (its
 rotation; translations cancel).
@@ -53,6 +56,12 @@ from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
 from metatra_pyg.nn.dual_tt import DualTT
 from metatra_pyg.nn.residual_decoder import DecodedTrajectory, ResidualDecoder
 from metatra_pyg.nn.temporal_mining import TemporalMining
+
+
+#: Smallest step length the :obj:`"heading_speed"` frame divides by, in the
+#: model's coordinates (the unit divided by :obj:`scale`; for meters at
+#: 0.4 s per step, 0.5 m/s).
+MIN_STEP = 0.2
 
 
 class MetaTra(LatentTrajectoryModel):
@@ -74,8 +83,8 @@ class MetaTra(LatentTrajectoryModel):
         variety_k (int): Prior samples of the optional best-of-K loss term
             (0: off).
         scale (float): Coordinates are divided by it on input.
-        input_frame (str): :obj:`"scene"`, :obj:`"agent"` or
-            :obj:`"heading"` (see the module docstring).
+        input_frame (str): :obj:`"scene"`, :obj:`"agent"`, :obj:`"heading"`
+            or :obj:`"heading_speed"` (see the module docstring).
         edge_features (bool): Relative positions and displacements as edge
             features of the relation attention.
     """
@@ -133,7 +142,8 @@ class MetaTra(LatentTrajectoryModel):
         r"""Origins :obj:`[N, 2]` and rotations :obj:`[N, 2, 2]` of the
         agents' input frames, from their observed positions
         :obj:`[N, T_obs, 2]` (scaled, scene frame)."""
-        return agent_frames(past, self.input_frame)
+        return agent_frames(past, self.input_frame,
+                            min_step=MIN_STEP)
 
     def encode(self, batch: HeteroData) -> Tuple[Tensor, Tensor]:
         r"""Fused past features :obj:`[N, 2H]` and observed positions
@@ -193,7 +203,7 @@ class MetaTra(LatentTrajectoryModel):
         r"""Decodes latents :obj:`z [K, N, d]` (scaled outputs, scene frame;
         in the heading frame the decoder runs in each agent's frame and its
         outputs are rotated back)."""
-        if self.input_frame != 'heading':
+        if self.input_frame not in ('heading', 'heading_speed'):
             return self.decoder(h, z, past)
         origin, rotation = self.frames(past)
         out = self.decoder(h, z, to_frame(past, origin, rotation))

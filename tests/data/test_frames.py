@@ -66,3 +66,22 @@ def test_heading_frame_is_rotation_invariant():
 def test_unknown_frame():
     with pytest.raises(ValueError, match='frame must be one of'):
         agent_frames(tracks(), 'world')
+
+
+def test_speed_frame_divides_by_the_mean_step_and_is_undone():
+    past = tracks() * 3.0
+    origin, basis = agent_frames(past, 'heading_speed', min_step=0.2)
+    local = to_frame(past, origin, basis)
+    step = (local[:, 1:] - local[:, :-1]).norm(dim=-1).mean(dim=1)
+    assert torch.allclose(step, torch.ones(5), atol=1e-5)
+    future = torch.randn(3, 5, 4, 2)
+    back = from_frame(to_frame(future, origin, basis), origin, basis)
+    assert torch.allclose(back, future, atol=1e-4)
+    # Scaling the scene leaves the local view unchanged.
+    o2, b2 = agent_frames(past * 2.5, 'heading_speed', min_step=0.2)
+    assert torch.allclose(to_frame(past * 2.5, o2, b2), local, atol=1e-4)
+    # Slow agents are divided by the minimum step only.
+    slow = torch.zeros(1, 4, 2)
+    slow[0, :, 0] = 0.01 * torch.arange(4.0)
+    _, b = agent_frames(slow, 'heading_speed', min_step=0.2)
+    assert torch.allclose(b[0], torch.eye(2) / 0.2)

@@ -109,3 +109,12 @@ def test_train_step_and_config_round_trip():
     assert clone.input_frame == 'heading' and clone.edge_features
     with pytest.raises(ValueError, match='input_frame'):
         model(input_frame='world')
+
+
+def test_speed_frame_is_scale_equivariant_for_moving_agents():
+    net = model(input_frame='heading_speed', edge_features=True)
+    batch = scenes()
+    base = sample(net, batch)
+    bigger = sample(net, moved(batch, torch.eye(2) * 1.5, torch.zeros(2)))
+    for nt in SCHEMA.node_types:
+        assert torch.allclose(bigger[nt], base[nt] * 1.5, atol=1e-4)

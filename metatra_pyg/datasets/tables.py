@@ -67,9 +67,26 @@ def read_lines(path: str) -> List[Tuple[int, str]]:
         raise TrackFormatError(f'gzip stream is truncated or corrupt ({e})',
                                path, number + 1) from e
     except UnicodeDecodeError as e:
+        # Text mode decodes ahead of the line it returns: find the line.
         raise TrackFormatError(f'not UTF-8 text ({e.reason})', path,
-                               number + 1) from e
+                               _undecodable_line(path, opener)
+                               or number + 1) from e
     return lines
+
+
+def _undecodable_line(path: str, opener) -> Optional[int]:
+    # The 1-based number of the first line of the file that is not UTF-8.
+    try:
+        with opener(path, 'rb') as f:
+            data = f.read()
+    except (OSError, EOFError, zlib.error):
+        return None
+    for number, line in enumerate(data.splitlines(), start=1):
+        try:
+            line.decode('utf-8')
+        except UnicodeDecodeError:
+            return number
+    return None
 
 
 def parse_table(lines: Sequence[Tuple[int, str]], path: str,

@@ -1,37 +1,164 @@
-r"""The ``metatra-pyg`` command line: a thin layer over the library."""
+r"""The ``metatra-pyg`` command line: a thin layer over the library.
+
+Every error ends the command with one line on stderr, ``error: ...``,
+naming the file (and line), flag or config key it is about, and an exit
+code: 2 for a bad command line (a bad flag or value, flags that do not go
+together, an output that would replace an input or an existing file) and 1
+for bad data (a missing, unreadable or malformed track file, checkpoint or
+config; a failed download; non-finite results). ``--debug`` (before or
+after the subcommand) shows the traceback instead.
+"""
 import argparse
+import csv
+import importlib.metadata
+import inspect
+import io
 import json
+import math
 import os
 import os.path as osp
 import sys
-from typing import Dict, List, NoReturn, Optional, Tuple
+import urllib.error
+from typing import Any, Callable, Dict, List, NoReturn, Optional, Tuple
 
 import torch
 
 from metatra_pyg.datasets import registry
 
 
-def _add_dataset_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--dataset', default='eth_ucy',
-                   choices=sorted(registry.DATASETS))
-    p.add_argument('--root', help='dataset folder (default: '
-                   '$METATRA_DATA/<dataset> or datasets/<dataset>)')
-    p.add_argument('--obs-len', type=int)
-    p.add_argument('--pred-len', type=int)
-    p.add_argument('--unit', help='unit, where the dataset offers several')
-    p.add_argument('--dt', type=float, help='seconds per step')
-
-
-def _add_run_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--threads', type=int, default=torch.get_num_threads())
+class CommandLineError(Exception):
+    r"""A bad command line; :func:`main` prints it in one line and exits
+    with code 2."""
 
 
 def _usage_error(message: str) -> NoReturn:
     r"""Ends the command with a one-line error on stderr and exit code 2
-    (a bad command line), without a traceback."""
-    print(f'error: {message}', file=sys.stderr)
-    raise SystemExit(2)
+    (a bad command line), without a traceback (see :func:`main`)."""
+    raise CommandLineError(message)
+
+
+# -- argparse types: a bad value is argparse's one-line error naming the flag
+def _number(text: str, kind: type, what: str,
+            ok: Callable[[Any], bool], rule: str):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f'expected {what}, got {text!r}') from None
+    if (kind is float and not math.isfinite(value)) or not ok(value):
+        raise argparse.ArgumentTypeError(f'must be {rule} (got {text!r})')
+    return value
+
+
+def positive_int(text: str) -> int:
+    r"""An argparse type: an integer >= 1."""
+    return _number(text, int, 'an integer', lambda v: v >= 1,
+                   'an integer >= 1')
+
+
+def non_negative_int(text: str) -> int:
+    r"""An argparse type: an integer >= 0."""
+    return _number(text, int, 'an integer', lambda v: v >= 0,
+                   'an integer >= 0')
+
+
+def seed_int(text: str) -> int:
+    r"""An argparse type: a seed, an integer in [0, 2**32 - 1]."""
+    return _number(text, int, 'an integer', lambda v: 0 <= v < 2**32,
+                   'an integer from 0 to 4294967295')
+
+
+def positive_float(text: str) -> float:
+    r"""An argparse type: a finite number > 0."""
+    return _number(text, float, 'a number', lambda v: v > 0,
+                   'a finite number > 0')
+
+
+def non_negative_float(text: str) -> float:
+    r"""An argparse type: a finite number >= 0."""
+    return _number(text, float, 'a number', lambda v: v >= 0,
+                   'a finite number >= 0')
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    # Shows "(default: ...)" where there is a default worth showing.
+    def _get_help_string(self, action):
+        if action.default in (None, False, [], argparse.SUPPRESS):
+            return action.help
+        return super()._get_help_string(action)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    r"""An :class:`argparse.ArgumentParser` whose errors (an unknown flag, a
+    missing or bad value) are one line too: they raise
+    :class:`CommandLineError`, which :func:`main` prints."""
+    def error(self, message: str) -> NoReturn:
+        raise CommandLineError(f'{self.prog}: {message} (see {self.prog} '
+                               f'--help)')
+
+
+def package_version() -> str:
+    r"""The installed version of metatra-pyg (its
+    :obj:`importlib.metadata`), else :obj:`metatra_pyg.__version__`."""
+    try:
+        return importlib.metadata.version('metatra-pyg')
+    except importlib.metadata.PackageNotFoundError:
+        from metatra_pyg import __version__
+        return __version__
+
+
+def _fixed_folds(dataset: str) -> Optional[List[str]]:
+    # The fold names of a dataset that has fixed ones, else None.
+    try:
+        return registry.folds(dataset)
+    except ValueError:  # they depend on the data (your own files)
+        return None
+
+
+def _fold_help(with_all: bool) -> str:
+    names = []
+    for dataset in sorted(registry.DATASETS):
+        folds = _fixed_folds(dataset)
+        names.append(f'{dataset}: {", ".join(folds)}' if folds else
+                     f'{dataset}: the domains of your files')
+    return ('the held-out domain' + (', or "all"' if with_all else '')
+            + ' (' + '; '.join(names) + ')')
+
+
+def _datasets_taking(option: str) -> List[str]:
+    return [name for name in sorted(registry.DATASETS)
+            if registry.accepted_options(name, {option: 1})]
+
+
+def _add_dataset_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--dataset', default='eth_ucy',
+                   choices=sorted(registry.DATASETS), help='the dataset')
+    p.add_argument('--root', help='dataset folder (default: '
+                   '$METATRA_DATA/<dataset> or datasets/<dataset>)')
+    p.add_argument('--obs-len', type=positive_int,
+                   help='observed steps (default: the dataset\'s)')
+    p.add_argument('--pred-len', type=positive_int,
+                   help='predicted steps (default: the dataset\'s)')
+    p.add_argument('--unit', help='unit, for the datasets that offer '
+                   'several (' + ', '.join(_datasets_taking('unit')) + ')')
+    p.add_argument('--dt', type=positive_float,
+                   help='seconds per step, for the datasets without a '
+                   'fixed step (' + ', '.join(_datasets_taking('dt')) + ')')
+
+
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--seed', type=seed_int, default=0,
+                   help='seed of the sampling (and training)')
+    p.add_argument('--threads', type=positive_int,
+                   default=torch.get_num_threads(),
+                   help='torch CPU threads')
+
+
+def _add_debug_arg(p: argparse.ArgumentParser,
+                   default: Any = False) -> None:
+    p.add_argument('--debug', action='store_true', default=default,
+                   help='show the traceback of an error instead of one '
+                   'line')
 
 
 def _dataset_options(args) -> Dict:
@@ -41,13 +168,53 @@ def _dataset_options(args) -> Dict:
 
 
 def _stats_options(args) -> Dict:
-    # The options domain_tables takes (a subset of the dataset's).
-    return registry.accepted_options(args.dataset, {'unit': args.unit,
-                                                    'dt': args.dt})
+    # The options domain_tables takes (a subset of the dataset's); those
+    # not given are the dataset's defaults (domain_tables of your own files
+    # has none).
+    given = {'unit': args.unit, 'dt': args.dt}
+    taken = registry.accepted_options(args.dataset, dict.fromkeys(given, 0))
+    return {k: registry.default_option(args.dataset, k) if given[k] is None
+            else given[k] for k in taken}
 
 
 def _root(args) -> str:
     return args.root or registry.default_root(args.dataset)
+
+
+def _check_dataset_args(args) -> None:
+    r"""Usage errors of the dataset flags, found without reading data: a
+    flag the dataset does not take (e.g. :obj:`--dt` where the step is
+    fixed), a unit it does not offer, an unknown fold name."""
+    given = {'obs_len': args.obs_len, 'pred_len': args.pred_len,
+             'unit': args.unit, 'dt': args.dt}
+    taken = registry.accepted_options(args.dataset, given)
+    for option, value in given.items():
+        if value is not None and option not in taken:
+            flag = '--' + option.replace('_', '-')
+            what = {'dt': 'a fixed step', 'unit': 'a fixed unit'}.get(
+                option, f'no {flag}')
+            _usage_error(f'{flag}: the dataset {args.dataset} has {what}; '
+                         f'{flag} is for '
+                         f'{", ".join(_datasets_taking(option))}')
+    units = getattr(registry.dataset_class(args.dataset), 'units', None)
+    if args.unit is not None and units and args.unit not in units:
+        _usage_error(f'--unit {args.unit!r} is not a unit of '
+                     f'{args.dataset}; choose from {", ".join(units)}')
+    fold = getattr(args, 'fold', None)
+    if fold is None:
+        return
+    if fold == 'all' and args.command != 'evaluate':
+        _usage_error(f'{args.command} needs one --fold, not "all"')
+    folds = _fixed_folds(args.dataset)
+    if folds is not None and fold != 'all':
+        _check_fold(args, folds)
+
+
+def _check_fold(args, folds: List[str]) -> None:
+    if args.fold not in folds:
+        choices = folds + (['all'] if args.command == 'evaluate' else [])
+        _usage_error(f'--fold {args.fold!r} is not a domain of '
+                     f'{args.dataset}; choose from {", ".join(choices)}')
 
 
 def _folds(args) -> List[str]:
@@ -55,10 +222,64 @@ def _folds(args) -> List[str]:
                                _stats_options(args))
     if args.fold == 'all':
         return all_folds
-    if args.fold not in all_folds:
-        raise SystemExit(f'error: --fold {args.fold!r} is not one of '
-                         f'{all_folds + ["all"]}')
+    _check_fold(args, all_folds)
     return [args.fold]
+
+
+def _check_outputs(outputs: Dict[str, Optional[str]],
+                   protected: Dict[str, Optional[str]],
+                   overwrite: bool, root: Optional[str] = None) -> None:
+    r"""Usage errors of output files (by flag): two flags naming the same
+    file, an output that is a protected file (an input, the checkpoint),
+    a folder, a file under the dataset folder :obj:`root`, or an existing
+    file without :obj:`overwrite`."""
+    from metatra_pyg.predict import check_output_path
+    given = [(flag, path) for flag, path in outputs.items()
+             if path is not None]
+    for i, (flag, path) in enumerate(given):
+        for other, other_path in given[i + 1:]:
+            if osp.realpath(path) == osp.realpath(other_path):
+                _usage_error(f'{flag} and {other} name the same file '
+                             f'{path}')
+        if root is not None and osp.isfile(path):
+            real, data = osp.realpath(path), osp.realpath(root)
+            if real.startswith(data.rstrip(os.sep) + os.sep):
+                _usage_error(f'{flag}: the output {path} is a file in the '
+                             f'dataset folder {root}; refusing to '
+                             f'overwrite it')
+        try:
+            check_output_path(path, protected, overwrite=overwrite)
+        except ValueError as e:
+            _usage_error(f'{flag}: {e}')
+
+
+def _check_out_folder(flag: str, path: str) -> None:
+    if osp.exists(path) and not osp.isdir(path):
+        _usage_error(f'{flag} {path} is a file, not a folder')
+
+
+def _check_args(args) -> None:
+    r"""The usage errors that argparse cannot see: flags that do not go
+    together or that the dataset does not take, unknown folds, outputs
+    that would replace files."""
+    if hasattr(args, 'dataset'):
+        _check_dataset_args(args)
+    if args.command in ('evaluate', 'plot') and (
+            args.baseline is None) == (args.checkpoint is None):
+        _usage_error('give exactly one of --baseline, --checkpoint')
+    for flag in ('out', 'data_root'):
+        if args.command in ('train', 'plot', 'stats', 'demo') and \
+                getattr(args, flag, None) is not None:
+            _check_out_folder('--' + flag.replace('_', '-'),
+                              getattr(args, flag))
+    if args.command == 'evaluate':
+        _check_outputs({'--json': args.json, '--csv': args.csv},
+                       {'--checkpoint': args.checkpoint}, args.overwrite,
+                       _root(args))
+    if args.command == 'predict':
+        _check_outputs({'--output': args.output},
+                       {'--input': args.input,
+                        '--checkpoint': args.checkpoint}, args.overwrite)
 
 
 def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
@@ -66,21 +287,102 @@ def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
     dataset options to score it with: the command line's, on top of those
     the checkpoint was trained with when it names the same dataset."""
     if (args.baseline is None) == (args.checkpoint is None):
-        raise SystemExit('error: give exactly one of --baseline, '
-                         '--checkpoint')
+        _usage_error('give exactly one of --baseline, --checkpoint')
     options = _dataset_options(args)
     if args.checkpoint:
         from metatra_pyg.checkpoint import load_checkpoint, load_model
+        model = load_model(args.checkpoint)
         extra = load_checkpoint(args.checkpoint).get('extra', {})
-        if extra.get('dataset') == args.dataset:
+        if isinstance(extra, dict) and extra.get('dataset') == args.dataset:
             options = {**extra.get('options', {}), **options}
-        return load_model(args.checkpoint), options
+        return model, options
     from metatra_pyg.models.baselines import CVMS, ConstantVelocity
     pred_len = args.pred_len or registry.default_option(args.dataset,
                                                         'pred_len')
     if args.baseline == 'cv':
         return ConstantVelocity(pred_len), options
     return CVMS(pred_len, args.sigma), options
+
+
+def _load_config(path: Optional[str]) -> Dict:
+    r"""The run config of :obj:`--config` (:obj:`None`: the defaults),
+    with one-line errors naming the file and the line (bad JSON), section
+    or key (unknown, or a value of the wrong type)."""
+    import dataclasses
+
+    from metatra_pyg import models
+    from metatra_pyg.experiment import DEFAULT_CONFIG, merge_config
+    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.train import TrainConfig
+    if path is None:
+        return merge_config()
+    where = f'--config {path}'
+    if osp.isdir(path):
+        raise IsADirectoryError(f'{where}: is a folder, not a JSON file')
+    if not osp.isfile(path):
+        raise FileNotFoundError(f'{where}: no such file')
+    try:
+        with open(path, encoding='utf-8-sig') as f:
+            text = f.read()
+    except UnicodeDecodeError:
+        raise ValueError(f'{where}: not UTF-8 text') from None
+    try:
+        override = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f'{path}:{e.lineno}:{e.colno}: not valid JSON '
+                         f'({e.msg})') from None
+    sections = sorted(DEFAULT_CONFIG)
+    if not isinstance(override, dict):
+        raise ValueError(f'{where}: a run config is a JSON object of the '
+                         f'sections {", ".join(sections)}, not a '
+                         f'{type(override).__name__}')
+    backbone = override.get('backbone', DEFAULT_CONFIG['backbone'])
+    model_cls = getattr(models, backbone, None) if isinstance(
+        backbone, str) else None
+    if not isinstance(model_cls, type) or not issubclass(
+            model_cls, torch.nn.Module):
+        raise ValueError(f'{where}: unknown backbone {backbone!r}; '
+                         f'expected "MetaTra" or "LSTMCVAE"')
+    model_keys = {k: None if p.default is inspect.Parameter.empty
+                  else p.default
+                  for k, p in inspect.signature(model_cls).parameters.items()
+                  if k not in ('node_types', 'edge_types', 'obs_len',
+                               'pred_len')}
+    fields = {'train': TrainConfig, 'mgtp': MGTPConfig}
+    for section, values in override.items():
+        if section == 'backbone':
+            continue
+        if section not in DEFAULT_CONFIG:
+            raise ValueError(f'{where}: unknown section "{section}"; '
+                             f'expected one of {", ".join(sections)}')
+        if not isinstance(values, dict):
+            raise ValueError(f'{where}: section "{section}" must be a JSON '
+                             f'object, not {json.dumps(values)}')
+        if section == 'model':
+            known = model_keys
+        elif section in fields:
+            known = {f.name: f.default
+                     for f in dataclasses.fields(fields[section])}
+        else:
+            continue  # augment: merge_config names unknown keys
+        for key, value in values.items():
+            if key not in known:
+                raise ValueError(f'{where}: unknown key "{key}" in section '
+                                 f'"{section}"; expected one of '
+                                 f'{", ".join(sorted(known))}')
+            default = known[key]
+            ok = {bool: (bool, ), int: (int, ), float: (int, float),
+                  str: (str, )}.get(type(default))
+            if ok and (not isinstance(value, ok) or (
+                    type(default) is not bool and isinstance(value, bool))):
+                raise ValueError(f'{where}: "{section}.{key}" must be '
+                                 f'{type(default).__name__} (like '
+                                 f'{json.dumps(default)}), not '
+                                 f'{json.dumps(value)}')
+    try:
+        return merge_config(override)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f'{where}: {error_message(e)}') from e
 
 
 def cmd_stats(args) -> None:
@@ -97,11 +399,34 @@ def cmd_stats(args) -> None:
     print(f'wrote {png}', file=sys.stderr)
 
 
+def _non_finite(value: Any, key: str = '') -> Optional[Tuple[str, Any]]:
+    # The first (key, value) of a nested result whose number is not finite.
+    if isinstance(value, float) and not math.isfinite(value):
+        return key, value
+    if isinstance(value, dict):
+        for k, v in value.items():
+            found = _non_finite(v, f'{key}.{k}' if key else str(k))
+            if found:
+                return found
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            found = _non_finite(v, f'{key}[{i}]')
+            if found:
+                return found
+    return None
+
+
 def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
                    k: int, options: Dict, reduction: str = 'agent',
                    horizons_s=(), batch_size: int = 256, seed: int = 0,
-                   progress: bool = True) -> Dict:
-    r"""Scores :obj:`model` on the target test split of each fold."""
+                   progress: bool = True, check_finite: bool = False
+                   ) -> Dict:
+    r"""Scores :obj:`model` on the target test split of each fold.
+
+    With :obj:`check_finite`, a non-finite figure (e.g. a NaN minADE of a
+    model with NaN weights) raises :class:`FloatingPointError` naming the
+    fold and the figure, before anything is printed for that fold.
+    """
     from metatra_pyg.evaluation import evaluate
     cls = registry.dataset_class(dataset)
     out = {'dataset': dataset, 'k': k, 'folds': {}}
@@ -110,6 +435,11 @@ def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
         res = evaluate(model, test, k=k, batch_size=batch_size,
                        reduction=reduction, horizons_s=horizons_s,
                        seed=seed, progress=progress, desc=fold)
+        found = _non_finite(res) if check_finite else None
+        if found:
+            raise FloatingPointError(
+                f'fold {fold!r}: {found[0]} is {found[1]} (non-finite '
+                f'predictions or ground truth); nothing was written')
         out['folds'][fold] = res
         out['protocol'] = res['protocol']
         print(f'{fold:<14} windows {res["num_windows"]:>6}  agents '
@@ -125,28 +455,67 @@ def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
     return out
 
 
+#: The columns of ``evaluate --csv``.
+EVALUATE_CSV_COLUMNS = ('fold', 'windows', 'agents', 'minADE', 'minFDE',
+                        'k', 'unit', 'reduction')
+
+
+def evaluation_csv(result: Dict) -> str:
+    r"""The CSV text of an :func:`evaluate_folds` result: a header and one
+    row per fold (:data:`EVALUATE_CSV_COLUMNS`) and, with several folds, an
+    :obj:`average` row (the mean minADE and minFDE over the folds, the
+    total windows and agents)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator='\n')
+    writer.writerow(EVALUATE_CSV_COLUMNS)
+    rows = [(fold, res['num_windows'], res['num_agents'], res['minADE'],
+             res['minFDE'], res['k'], res['protocol']['unit'],
+             res['protocol']['reduction'])
+            for fold, res in result['folds'].items()]
+    if 'average' in result and rows:
+        rows.append(('average', sum(r[1] for r in rows),
+                     sum(r[2] for r in rows), result['average']['minADE'],
+                     result['average']['minFDE'], *rows[0][5:]))
+    for row in rows:
+        writer.writerow([format(v, '.10g') if isinstance(v, float) else v
+                         for v in row])
+    return buffer.getvalue()
+
+
 def cmd_evaluate(args) -> None:
+    from metatra_pyg.checkpoint import atomic_write
     torch.set_num_threads(args.threads)
     model, options = _predictor(args)
-    k = args.k or (1 if args.baseline == 'cv' else 20)
+    k = args.k if args.k is not None else (1 if args.baseline == 'cv'
+                                           else 20)
     result = evaluate_folds(args.dataset, _root(args), _folds(args), model,
                             k, options, args.reduction, args.horizons,
-                            args.batch_size, args.seed)
+                            args.batch_size, args.seed,
+                            progress=sys.stderr.isatty(), check_finite=True)
     result['model'] = repr(model)
     if args.checkpoint:
         result['checkpoint'] = args.checkpoint
-    if args.json:
-        os.makedirs(osp.dirname(osp.abspath(args.json)), exist_ok=True)
-        with open(args.json, 'w') as f:
-            json.dump(result, f, indent=1)
-        print(f'wrote {args.json}', file=sys.stderr)
-    else:
-        print(json.dumps(result, indent=1))
+    found = _non_finite(result)
+    if found:
+        raise FloatingPointError(f'{found[0]} is {found[1]}; nothing was '
+                                 f'written')
+    text = json.dumps(result, indent=1, allow_nan=False)
+    outputs = {'--json': (args.json, text + '\n'),
+               '--csv': (args.csv, evaluation_csv(result))}
+    if args.json is None and args.csv is None:
+        print(text)
+        return
+    _check_args(args)  # again: the files may have changed meanwhile
+    for flag, (path, content) in outputs.items():
+        if path is not None:
+            data = content.encode()
+            atomic_write(osp.realpath(path), lambda f: f.write(data))
+            print(f'wrote {path}', file=sys.stderr)
 
 
 def cmd_train(args) -> None:
-    from metatra_pyg.experiment import load_config, train_fold, with_budget
-    config = load_config(args.config)
+    from metatra_pyg.experiment import train_fold, with_budget
+    config = _load_config(args.config)
     if args.epochs is not None:
         config['train']['epochs'] = args.epochs
     mgtp = {'first_order': args.first_order, 'paths': args.C,
@@ -155,8 +524,6 @@ def cmd_train(args) -> None:
     config['mgtp'].update({k: v for k, v in mgtp.items() if v is not None})
     if args.max_seconds is not None:
         config = with_budget(config, args.method, args.max_seconds)
-    if args.fold == 'all':
-        raise SystemExit('error: train needs one --fold')
     (fold, ) = _folds(args)
     history = train_fold(args.dataset, _root(args), fold, args.out, config,
                          method=args.method, seed=args.seed,
@@ -176,22 +543,11 @@ def cmd_demo(args) -> None:
 
 
 def cmd_predict(args) -> None:
-    from metatra_pyg.predict import (check_output_path, predict_tracks,
-                                     write_prediction_csv)
-
-    def check_output():
-        try:  # never the input or the checkpoint; others with --overwrite
-            check_output_path(args.output, {'--input': args.input,
-                                            '--checkpoint': args.checkpoint},
-                              overwrite=args.overwrite)
-        except ValueError as e:
-            _usage_error(str(e))
-
-    check_output()
+    from metatra_pyg.predict import predict_tracks, write_prediction_csv
     torch.set_num_threads(args.threads)
     result = predict_tracks(args.checkpoint, args.input, k=args.k,
                             all_windows=args.all_windows, seed=args.seed)
-    check_output()  # again: the files may have changed meanwhile
+    _check_args(args)  # again: the files may have changed meanwhile
     write_prediction_csv(result, args.output)
     print(f'wrote {args.output}: {len(result.scenes)} window(s), '
           f'{result.prediction.num_agents} agent prediction(s), K={args.k}',
@@ -202,15 +558,13 @@ def cmd_plot(args) -> None:
     from metatra_pyg.predict import plot_predictions
     torch.set_num_threads(args.threads)
     model, options = _predictor(args)
-    if args.fold == 'all':
-        raise SystemExit('error: plot needs one --fold')
     (fold, ) = _folds(args)
     test = registry.dataset_class(args.dataset).leave_one_domain_out(
         fold, _root(args), **options)[2]
     if args.index is not None:
         if not 0 <= args.index < len(test):
-            raise SystemExit(f'error: --index {args.index} is outside the '
-                             f'{len(test)} test scenes of {fold}')
+            _usage_error(f'--index {args.index} is outside the {len(test)} '
+                         f'test scenes of {fold}')
         indices = [args.index]
     else:
         indices = torch.linspace(0, len(test) - 1, min(args.num, len(test))
@@ -222,61 +576,83 @@ def cmd_plot(args) -> None:
         print(f'wrote {path}', file=sys.stderr)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog='metatra-pyg', description='Domain-generalizing multi-agent '
-        'trajectory prediction on PyTorch Geometric.')
-    sub = parser.add_subparsers(dest='command', required=True)
+def _subcommand(sub, name: str, help: str) -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help, description=help,
+                       formatter_class=_HelpFormatter)
+    _add_debug_arg(p, default=argparse.SUPPRESS)  # the global one's value
+    return p
 
-    p = sub.add_parser('stats', help='density, speed and acceleration per '
-                       'domain (table + bar plot PNG)')
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = ArgumentParser(
+        prog='metatra-pyg', description='Domain-generalizing multi-agent '
+        'trajectory prediction on PyTorch Geometric. Errors are one line '
+        '(exit code 2: a bad command line, 1: bad data); --debug shows '
+        'the traceback.', formatter_class=_HelpFormatter)
+    parser.add_argument('--version', action='version',
+                        version=f'%(prog)s {package_version()}')
+    _add_debug_arg(parser)
+    sub = parser.add_subparsers(dest='command', required=True,
+                                metavar='command')
+
+    p = _subcommand(sub, 'stats', 'density, speed and acceleration per '
+                    'domain (table + bar plot PNG)')
     _add_dataset_args(p)
     p.add_argument('--out', default='reports/stats',
                    help='folder for the JSON and PNG')
     p.set_defaults(func=cmd_stats)
 
-    p = sub.add_parser('evaluate', help='best-of-K minADE/minFDE on the '
-                       'held-out domain(s) of the leave-one-out protocol')
+    p = _subcommand(sub, 'evaluate', 'best-of-K minADE/minFDE on the '
+                    'held-out domain(s) of the leave-one-out protocol')
     _add_dataset_args(p)
-    p.add_argument('--fold', default='all',
-                   help='target domain, or "all" (default)')
-    p.add_argument('--baseline', choices=['cv', 'cvm-s'])
+    p.add_argument('--fold', default='all', help=_fold_help(True))
+    p.add_argument('--baseline', choices=['cv', 'cvm-s'],
+                   help='score a baseline (constant velocity, CVM-S)')
     p.add_argument('--checkpoint', help='a trained model (best.pt)')
-    p.add_argument('--k', type=int,
+    p.add_argument('--k', type=positive_int,
                    help='samples per agent (default: 1 for cv, 20 otherwise)')
-    p.add_argument('--sigma', type=float, default=25.0,
+    p.add_argument('--sigma', type=non_negative_float, default=25.0,
                    help='CVM-S heading noise in degrees')
     p.add_argument('--reduction', default='agent',
                    choices=['agent', 'scene', 'fde'],
-                   help='minimum per agent (default), per scene, or the '
-                   'FDE-selected sample')
-    p.add_argument('--horizons', type=float, nargs='*', default=[],
+                   help='minimum per agent, per scene, or the FDE-selected '
+                   'sample')
+    p.add_argument('--horizons', type=positive_float, nargs='*', default=[],
                    help='also report these horizons (seconds)')
-    p.add_argument('--batch-size', type=int, default=256)
+    p.add_argument('--batch-size', type=positive_int, default=256,
+                   help='scenes per batch')
     _add_run_args(p)
-    p.add_argument('--json', help='write the results here')
+    p.add_argument('--json', help='write the results here (default: to '
+                   'stdout, unless --csv is given)')
+    p.add_argument('--csv', help='write one row per fold here ('
+                   + ','.join(EVALUATE_CSV_COLUMNS) + '; with several '
+                   'folds also an "average" row)')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace the --json and --csv files if they exist')
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser('train', help='train MetaTra on the source domains '
-                       'of one fold (resumes from --out)')
+    p = _subcommand(sub, 'train', 'train MetaTra on the source domains of '
+                    'one fold (resumes from --out)')
     _add_dataset_args(p)
-    p.add_argument('--fold', required=True, help='the held-out domain')
+    p.add_argument('--fold', required=True, help=_fold_help(False))
     p.add_argument('--out', required=True, help='run folder')
     p.add_argument('--config', help='JSON run config (see '
                    'metatra_pyg.experiment.DEFAULT_CONFIG)')
     p.add_argument('--method', default='erm', choices=['erm', 'mgtp'],
                    help='plain training on the union of the source domains, '
                    'or MGTP meta-learning')
-    p.add_argument('--epochs', type=int, help='override train.epochs (erm)')
-    p.add_argument('--outer-steps', type=int,
+    p.add_argument('--epochs', type=positive_int,
+                   help='override train.epochs (erm)')
+    p.add_argument('--outer-steps', type=positive_int,
                    help='override mgtp.outer_steps (mgtp)')
     p.add_argument('--first-order', action='store_true', default=None,
                    help='drop the second-order term (mgtp)')
-    p.add_argument('--C', type=int, help='parallel paths (mgtp)')
-    p.add_argument('--J', type=int, help='serial updates per path (mgtp)')
+    p.add_argument('--C', type=positive_int, help='parallel paths (mgtp)')
+    p.add_argument('--J', type=positive_int,
+                   help='serial updates per path (mgtp)')
     p.add_argument('--metamix', choices=['paper', 'convex', 'off'],
                    help='latent mixup of the meta-test batch (mgtp)')
-    p.add_argument('--max-seconds', type=float,
+    p.add_argument('--max-seconds', type=positive_float,
                    help='budget of training CPU seconds (compare methods '
                    'at equal compute)')
     p.add_argument('--init', help='start from the weights of this '
@@ -284,19 +660,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(p)
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser('demo', help='end to end on the built-in synthetic '
-                       'domains; writes a report folder')
-    p.add_argument('--out', default='reports/demo')
-    p.add_argument('--target', default='erratic',
+    from metatra_pyg.datasets.synthetic import DOMAINS
+    p = _subcommand(sub, 'demo', 'end to end on the built-in synthetic '
+                    'domains; writes a report folder')
+    p.add_argument('--out', default='reports/demo', help='report folder')
+    p.add_argument('--target', default='erratic', choices=list(DOMAINS),
                    help='the synthetic domain held out as unseen')
-    p.add_argument('--epochs', type=int, default=6)
+    p.add_argument('--epochs', type=positive_int, default=6,
+                   help='training epochs')
     p.add_argument('--data-root', default='datasets/synthetic',
                    help='cache of the generated scenes')
     _add_run_args(p)
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser('predict', help='K futures of the agents of a tracks '
-                       'CSV (frame,agent,x,y[,class]) with a trained model')
+    p = _subcommand(sub, 'predict', 'K futures of the agents of a tracks '
+                    'CSV (frame,agent,x,y[,class]) with a trained model')
     p.add_argument('--checkpoint', required=True,
                    help='a trained model (best.pt)')
     p.add_argument('--input', required=True, help='tracks CSV with header')
@@ -305,35 +683,96 @@ def build_parser() -> argparse.ArgumentParser:
                    '(never the input or the checkpoint)')
     p.add_argument('--overwrite', action='store_true',
                    help='replace the output file if it exists')
-    p.add_argument('--k', type=int, default=20, help='samples per agent')
+    p.add_argument('--k', type=positive_int, default=20,
+                   help='samples per agent')
     p.add_argument('--all-windows', action='store_true',
                    help='predict from every window, not only the last '
                    'obs_len frames')
     _add_run_args(p)
     p.set_defaults(func=cmd_predict)
 
-    p = sub.add_parser('plot', help='PNGs of test scenes of a fold: past, K '
-                       'predictions and ground truth')
+    p = _subcommand(sub, 'plot', 'PNGs of test scenes of a fold: past, K '
+                    'predictions and ground truth')
     _add_dataset_args(p)
-    p.add_argument('--fold', required=True, help='the held-out domain')
+    p.add_argument('--fold', required=True, help=_fold_help(False))
     p.add_argument('--checkpoint', help='a trained model (best.pt)')
-    p.add_argument('--baseline', choices=['cv', 'cvm-s'])
-    p.add_argument('--sigma', type=float, default=25.0,
+    p.add_argument('--baseline', choices=['cv', 'cvm-s'],
+                   help='plot a baseline (constant velocity, CVM-S)')
+    p.add_argument('--sigma', type=non_negative_float, default=25.0,
                    help='CVM-S heading noise in degrees')
     which = p.add_mutually_exclusive_group()
-    which.add_argument('--index', type=int, help='plot this test scene')
-    which.add_argument('--num', type=int, default=4,
+    which.add_argument('--index', type=non_negative_int,
+                       help='plot this test scene')
+    which.add_argument('--num', type=positive_int, default=4,
                        help='plot this many evenly spaced test scenes')
-    p.add_argument('--k', type=int, default=20, help='samples per agent')
+    p.add_argument('--k', type=positive_int, default=20,
+                   help='samples per agent')
     p.add_argument('--out', required=True, help='folder of the PNGs')
     _add_run_args(p)
     p.set_defaults(func=cmd_plot)
     return parser
 
 
+def error_message(error: BaseException) -> str:
+    r"""The one-line text of an error: the message of a :obj:`KeyError`
+    without the quotes of its repr, :obj:`<file>: <reason>` for an
+    :class:`OSError` of a file, the line and column of a JSON error; the
+    lines of a multi-line message joined."""
+    if isinstance(error, KeyError) and len(error.args) == 1 and \
+            isinstance(error.args[0], str):
+        text = error.args[0]
+    elif isinstance(error, json.JSONDecodeError):
+        text = (f'not valid JSON at line {error.lineno}, column '
+                f'{error.colno} ({error.msg})')
+    elif isinstance(error, urllib.error.URLError):
+        text = f'download failed ({error.reason})'
+    elif isinstance(error, OSError) and error.filename is not None and \
+            error.strerror:
+        text = f'{error.filename}: {error.strerror}'
+        if error.filename2 is not None:
+            text += f' ({error.filename2})'
+    else:
+        text = str(error)
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return ' '.join(lines) or type(error).__name__
+
+
+#: Errors of bad data, printed by their message alone; any other error
+#: also names its type.
+DATA_ERRORS = (ValueError, KeyError, OSError, FloatingPointError)
+
+
 def main(argv: Optional[List[str]] = None) -> None:
-    args = build_parser().parse_args(argv)
-    args.func(args)
+    r"""Runs the command line :obj:`argv` (default: :obj:`sys.argv[1:]`).
+
+    An error ends it with one line on stderr and :class:`SystemExit`: code
+    2 for a bad command line, 1 for bad data; with :obj:`--debug` the
+    error is raised instead (a traceback).
+    """
+    args = None
+    try:
+        args = build_parser().parse_args(argv)
+        _check_args(args)
+        args.func(args)
+    except KeyboardInterrupt:
+        if args is not None and args.debug:
+            raise
+        print('error: interrupted', file=sys.stderr)
+        raise SystemExit(130) from None
+    except Exception as e:
+        if args is not None and args.debug:
+            raise
+        text = error_message(e)
+        if isinstance(e, urllib.error.URLError) and args is not None and \
+                hasattr(args, 'dataset'):
+            text += (f'; without network, put the {args.dataset} files '
+                     f'under --root {_root(args)} (see its README)')
+        elif not isinstance(e, (CommandLineError, ) + DATA_ERRORS):
+            text = (f'{type(e).__name__}: {text} (unexpected; --debug shows '
+                    f'the traceback)')
+        print(f'error: {text}', file=sys.stderr)
+        raise SystemExit(2 if isinstance(e, CommandLineError) else 1) \
+            from None
 
 
 if __name__ == '__main__':

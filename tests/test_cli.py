@@ -70,12 +70,19 @@ def test_predict_command(tmp_path, checkpoint, tracks_csv):
     assert sorted(set(table[:, 0])) == [0.0, 5.0, 10.0, 15.0]
 
 
-def test_predict_command_bad_input(tmp_path, checkpoint):
+def test_predict_command_bad_input(tmp_path, checkpoint, capsys):
     bad = tmp_path / 'bad.csv'
     bad.write_text('frame,agent,x\n0,1,0.0\n')
+    argv = ['predict', '--checkpoint', checkpoint, '--input', str(bad),
+            '--output', str(tmp_path / 'p.csv')]
+    with pytest.raises(SystemExit) as e:  # one line, exit code 1
+        main(argv)
+    assert e.value.code == 1
+    assert capsys.readouterr().err == f'error: {bad}:1: header ' \
+        "'frame,agent,x' must name the columns frame,agent,x,y once each, " \
+        'plus optionally class\n'
     with pytest.raises(TrackFormatError, match='bad.csv:1: header'):
-        main(['predict', '--checkpoint', checkpoint, '--input', str(bad),
-              '--output', str(tmp_path / 'p.csv')])
+        main(argv + ['--debug'])  # the traceback
 
 
 def test_plot_command_checkpoint(tmp_path, checkpoint):
@@ -88,14 +95,17 @@ def test_plot_command_checkpoint(tmp_path, checkpoint):
     assert_pngs([str(out / n) for n in names])
 
 
-def test_plot_command_errors(tmp_path, checkpoint):
-    with pytest.raises(SystemExit, match='exactly one'):
+def test_plot_command_errors(tmp_path, checkpoint, capsys):
+    with pytest.raises(SystemExit) as e:
         main(['plot', '--checkpoint', checkpoint, '--baseline', 'cvm-s',
               '--fold', 'eth', '--out', str(tmp_path)])
-    with pytest.raises(SystemExit, match='--index 10000 is outside'):
+    assert e.value.code == 2 and 'exactly one' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
         main(['plot', '--checkpoint', checkpoint, '--dataset', 'synthetic',
               '--fold', 'plaza', '--root', str(tmp_path / 'syn'),
               '--index', '10000', '--out', str(tmp_path / 'png')])
+    assert e.value.code == 2
+    assert '--index 10000 is outside' in capsys.readouterr().err
 
 
 def test_plot_command_baseline(tmp_path, data_root):
@@ -131,3 +141,44 @@ def test_evaluate_and_stats_on_your_own_files(tmp_path):
           '--unit', 'm', '--out', str(tmp_path / 'stats')])
     stats = json.loads((tmp_path / 'stats' / 'files_stats.json').read_text())
     assert stats['station']['speed'] == pytest.approx(0.5 / 0.4, rel=1e-3)
+
+
+def test_evaluate_csv_beside_json(tmp_path, capsys):
+    root = tmp_path / 'mine'
+    root.mkdir()
+    write_track_files(root)
+    out_json, out_csv = tmp_path / 'cv.json', tmp_path / 'cv.csv'
+    argv = ['evaluate', '--dataset', 'files', '--root', str(root), '--dt',
+            '0.4', '--unit', 'm', '--baseline', 'cv', '--json',
+            str(out_json), '--csv', str(out_csv)]
+    main(argv)
+    result = json.loads(out_json.read_text())
+    lines = out_csv.read_text().splitlines()
+    assert lines[0] == 'fold,windows,agents,minADE,minFDE,k,unit,reduction'
+    rows = [line.split(',') for line in lines[1:]]
+    assert [r[0] for r in rows] == ['plaza', 'station', 'average']
+    for row in rows[:2]:
+        res = result['folds'][row[0]]
+        assert int(row[1]) == res['num_windows']
+        assert int(row[2]) == res['num_agents']
+        assert float(row[3]) == pytest.approx(res['minADE'], rel=1e-9)
+        assert row[5:] == ['1', 'm', 'agent']
+    assert int(rows[2][1]) == sum(int(r[1]) for r in rows[:2])
+    assert float(rows[2][4]) == pytest.approx(result['average']['minFDE'],
+                                              rel=1e-9)
+    # Both files exist now: refused without --overwrite, nothing changed.
+    before = out_json.read_bytes(), out_csv.read_bytes()
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    assert capsys.readouterr().err.startswith(
+        f'error: --json: the output {out_json} exists; pass --overwrite')
+    assert (out_json.read_bytes(), out_csv.read_bytes()) == before
+    main(argv[:-2] + ['--fold', 'plaza', '--overwrite'])
+    assert 'station' not in json.loads(out_json.read_text())['folds']
+    assert out_csv.read_bytes() == before[1]  # no --csv this time
+    # Neither --json nor --csv: the JSON goes to stdout.
+    capsys.readouterr()
+    main(argv[:-4] + ['--fold', 'station'])
+    assert json.loads(capsys.readouterr().out)['folds']['station']

@@ -1,0 +1,445 @@
+r"""A corpus of bad inputs through ``metatra-pyg`` (issue 12): each ends in
+one line on stderr, ``error: ...``, naming the file (and line), flag or key;
+exit code 2 for a bad command line, 1 for bad data; no traceback; and no
+file changes. Most cases run in-process (:func:`metatra_pyg.cli.main`), a
+few through a real ``python -m metatra_pyg.cli``."""
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import urllib.error
+
+import pytest
+import torch
+
+from metatra_pyg import cli
+from metatra_pyg.checkpoint import model_entry, save_checkpoint
+from metatra_pyg.data import TrackFormatError
+from metatra_pyg.datasets.synthetic import SCHEMA
+from metatra_pyg.models import MetaTra
+from metatra_pyg.predict import TrainingProtocol
+
+USAGE, DATA = 2, 1
+SMALL = {'train': 30, 'val': 30, 'test': 30}
+
+
+class Payload:
+    r"""Unpickling it runs code: it creates :obj:`marker`."""
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, 'w'))
+
+
+def tiny_checkpoint(path, nan=False):
+    torch.manual_seed(0)
+    model = MetaTra(*SCHEMA.metadata(), obs_len=8, pred_len=12,
+                    hidden_channels=8, latent_dim=4, heads=1, num_layers=1)
+    state = model.state_dict()
+    if nan:
+        state = {k: torch.full_like(v, float('nan'))
+                 if v.is_floating_point() else v for k, v in state.items()}
+    save_checkpoint({'model': model_entry(model), 'state_dict': state,
+                     'extra': {'dataset': 'synthetic',
+                               'options': {'frames_per_split': SMALL},
+                               'protocol': TrainingProtocol(
+                                   SCHEMA, 0.4, 'm').to_dict()}}, str(path))
+
+
+@pytest.fixture(scope='module')
+def base(tmp_path_factory):
+    r"""A folder of inputs (:obj:`in/`), good and bad, and an empty one for
+    outputs (:obj:`out/`)."""
+    base = tmp_path_factory.mktemp('bad_inputs')
+    d = base / 'in'
+    d.mkdir()
+    (base / 'out').mkdir()
+    tiny_checkpoint(d / 'best.pt')
+    tiny_checkpoint(d / 'nan_weights.pt', nan=True)
+    rows = [f'{5 * i},{a},{0.4 * i + a},{-0.2 * i}'
+            for i in range(11) for a in (1, 2)]
+    good = 'frame,agent,x,y\n' + '\n'.join(rows) + '\n'
+    head = 'frame,agent,x,y\n' + '\n'.join(rows[:5]) + '\n'
+    texts = {
+        'tracks.csv': good,
+        'existing.csv': 'keep me\n',
+        'empty.csv': '',
+        'header_only.csv': 'frame,agent,x,y\n',
+        'bad_header.csv': 'frame,agent,x\n0,1,0.0\n',
+        'bad_line.csv': head + 'foo,1,2\n',
+        'nan.csv': head + '25,1,nan,0\n',
+        'inf.csv': head + '25,1,0,-inf\n',
+        'duplicate.csv': good + rows[0] + '\n',
+        'ckpt.json': '{"model": "MetaTra"}\n',
+        'bad.json': '{"train": {"epochs": 1,}}\n',
+        'list.json': '[1, 2]\n',
+        'section.json': '{"trian": {"epochs": 1}}\n',
+        'key.json': '{"train": {"epochz": 1}}\n',
+        'type.json': '{"train": {"epochs": "ten"}}\n',
+        'model_key.json': '{"model": {"hidden": 8}}\n',
+        'backbone.json': '{"backbone": "Transformer"}\n',
+        'augment.json': '{"augment": {"mirror": true}}\n',
+    }
+    for name, text in texts.items():
+        (d / name).write_text(text)
+    (d / 'latin1.csv').write_bytes(b'frame,agent,x,y\n0,1,\xe9,0\n')
+    raw = (d / 'best.pt').read_bytes()
+    (d / 'truncated.pt').write_bytes(raw[:len(raw) // 2])
+    (d / 'random.pt').write_bytes(bytes(range(256)) * 8)
+    (d / 'empty.pt').write_bytes(b'')
+    torch.save(torch.zeros(3), str(d / 'tensor.pt'))
+    torch.save({'weights': torch.zeros(3)}, str(d / 'no_model.pt'))
+    torch.save({'model': Payload(base / 'marker')}, str(d / 'code.pt'))
+    (d / 'folder').mkdir()
+    mine = d / 'mine'  # your own track files, two domains
+    mine.mkdir()
+    for name, speed in (('plaza', 0.3), ('station', 0.5)):
+        rows = [f'{10 * f}\t{a}\t{speed * f:.3f}\t{a:.1f}'
+                for a in range(3) for f in range(40)]
+        (mine / f'{name}.txt').write_text('\n'.join(rows) + '\n')
+    (d / 'no_tracks').mkdir()
+    broken = d / 'broken'  # one track file with a NaN on line 3
+    broken.mkdir()
+    (broken / 'hall.txt').write_text('0\t1\t0.0\t0.0\n10\t1\t0.1\t0.0\n'
+                                     '20\t1\tnan\t0.0\n')
+    return base
+
+
+def snapshot(base):
+    r"""sha256 of every file under :obj:`base` but the dataset caches."""
+    out = {}
+    for folder, dirs, files in os.walk(base):
+        dirs[:] = [x for x in dirs if x != 'processed']
+        for name in files:
+            path = os.path.join(folder, name)
+            with open(path, 'rb') as f:
+                out[os.path.relpath(path, base)] = hashlib.sha256(
+                    f.read()).hexdigest()
+    return out
+
+
+def expand(base, argv):
+    return [a.format(d=base / 'in', o=base / 'out') for a in argv]
+
+
+def assert_one_line_error(base, argv, code, match, capsys):
+    before = snapshot(base)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        cli.main(expand(base, argv))
+    err = capsys.readouterr().err
+    assert e.value.code == code, err
+    assert err.startswith('error: ') and err.endswith('\n'), err
+    assert err.count('\n') == 1 and 'Traceback' not in err, err
+    assert match.format(d=base / 'in') in err, err
+    assert snapshot(base) == before  # no input changed, nothing written
+    return err
+
+
+PREDICT = ['predict', '--checkpoint', '{d}/best.pt', '--input',
+           '{d}/tracks.csv', '--output', '{o}/pred.csv']
+
+
+def predict(**replace):
+    argv = list(PREDICT)
+    for flag, value in replace.items():
+        argv[argv.index(f'--{flag}') + 1] = value
+    return argv
+
+
+CV = ['evaluate', '--baseline', 'cv']
+FILES = CV + ['--dataset', 'files', '--root', '{d}/mine']
+TRAIN = ['train', '--dataset', 'synthetic', '--root', '{o}/syn', '--fold',
+         'plaza', '--out', '{o}/run']
+PLOT = ['plot', '--baseline', 'cv', '--dataset', 'synthetic', '--root',
+        '{o}/syn', '--fold', 'plaza', '--out', '{o}/png']
+
+CASES = [
+    # -- the command line (exit code 2) ------------------------------------
+    ('no-command', [], USAGE, 'required: command'),
+    ('unknown-command', ['fly'], USAGE, "invalid choice: 'fly'"),
+    ('unknown-flag', PREDICT + ['--bogus'], USAGE,
+     'unrecognized arguments: --bogus'),
+    ('missing-flag', PREDICT[:3] + PREDICT[5:], USAGE,
+     'required: --input'),
+    ('k-zero', PREDICT + ['--k', '0'], USAGE, 'argument --k: must be'),
+    ('k-negative', PREDICT + ['--k', '-3'], USAGE, 'argument --k'),
+    ('k-not-int', PREDICT + ['--k', '1.5'], USAGE,
+     "argument --k: expected an integer, got '1.5'"),
+    ('threads-zero', PREDICT + ['--threads', '0'], USAGE,
+     'argument --threads'),
+    ('seed-negative', PREDICT + ['--seed', '-1'], USAGE, 'argument --seed'),
+    ('output-is-input', predict(output='{d}/tracks.csv'), USAGE,
+     'same file as --input'),
+    ('output-is-checkpoint', predict(output='{d}/best.pt') + ['--overwrite'],
+     USAGE, 'same file as --checkpoint'),
+    ('output-exists', predict(output='{d}/existing.csv'), USAGE,
+     'exists; pass --overwrite'),
+    ('output-is-folder', predict(output='{d}/folder') + ['--overwrite'],
+     USAGE, 'is a folder'),
+    ('evaluate-k-zero', FILES + ['--k', '0'], USAGE, 'argument --k'),
+    ('batch-size-zero', FILES + ['--batch-size', '0'], USAGE,
+     'argument --batch-size'),
+    ('horizon-negative', FILES + ['--horizons', '1', '-2'], USAGE,
+     'argument --horizons'),
+    ('sigma-negative', CV + ['--sigma', '-1'], USAGE, 'argument --sigma'),
+    ('dt-nan', FILES + ['--dt', 'nan'], USAGE, 'argument --dt'),
+    ('obs-len-zero', FILES + ['--obs-len', '0'], USAGE,
+     'argument --obs-len'),
+    ('dt-fixed-eth-ucy', CV + ['--dataset', 'eth_ucy', '--dt', '0.5'],
+     USAGE, '--dt: the dataset eth_ucy has a fixed step'),
+    ('dt-fixed-synthetic', ['stats', '--dataset', 'synthetic', '--dt', '1'],
+     USAGE, '--dt: the dataset synthetic has a fixed step'),
+    ('unit-fixed', CV + ['--unit', 'px'], USAGE,
+     '--unit: the dataset eth_ucy has a fixed unit'),
+    ('unit-unknown', CV + ['--dataset', 'sdd', '--unit', 'feet'], USAGE,
+     "--unit 'feet' is not a unit of sdd; choose from px, m"),
+    ('fold-unknown', CV + ['--fold', 'zara3'], USAGE,
+     "--fold 'zara3' is not a domain of eth_ucy; choose from eth, hotel, "
+     "univ, zara1, zara2, all"),
+    ('fold-unknown-files', FILES + ['--fold', 'hall'], USAGE,
+     "--fold 'hall' is not a domain of files; choose from plaza, station"),
+    ('baseline-and-checkpoint', CV + ['--checkpoint', '{d}/best.pt'], USAGE,
+     'exactly one of --baseline, --checkpoint'),
+    ('no-model', ['evaluate'], USAGE, 'exactly one of'),
+    ('json-is-csv', FILES + ['--json', '{o}/r', '--csv', '{o}/r'], USAGE,
+     '--json and --csv name the same file'),
+    ('json-is-checkpoint', ['evaluate', '--checkpoint', '{d}/best.pt',
+                            '--json', '{d}/best.pt', '--overwrite'], USAGE,
+     '--json: the output {d}/best.pt is the same file as --checkpoint'),
+    ('json-exists', FILES + ['--json', '{d}/existing.csv'], USAGE,
+     'exists; pass --overwrite'),
+    ('csv-in-data', FILES + ['--csv', '{d}/mine/plaza.txt', '--overwrite'],
+     USAGE, 'is a file in the dataset folder'),
+    ('epochs-zero', TRAIN + ['--epochs', '0'], USAGE, 'argument --epochs'),
+    ('max-seconds-zero', TRAIN + ['--max-seconds', '0'], USAGE,
+     'argument --max-seconds: must be a finite number > 0'),
+    ('max-seconds-negative', TRAIN + ['--max-seconds', '-5'], USAGE,
+     'argument --max-seconds'),
+    ('max-seconds-inf', TRAIN + ['--max-seconds', 'inf'], USAGE,
+     'argument --max-seconds'),
+    ('paths-zero', TRAIN + ['--C', '0'], USAGE, 'argument --C'),
+    ('train-fold-all', TRAIN[:5] + ['--fold', 'all', '--out', '{o}/run'],
+     USAGE, 'train needs one --fold'),
+    ('train-fold-unknown', TRAIN[:5] + ['--fold', 'mall', '--out', '{o}/r'],
+     USAGE, "--fold 'mall' is not a domain of synthetic"),
+    ('out-is-file', TRAIN[:7] + ['--out', '{d}/tracks.csv'], USAGE,
+     'is a file, not a folder'),
+    ('plot-num-zero', PLOT + ['--num', '0'], USAGE, 'argument --num'),
+    ('plot-index-negative', PLOT + ['--index', '-1'], USAGE,
+     'argument --index'),
+    ('plot-fold-all', PLOT[:7] + ['--fold', 'all', '--out', '{o}/png'],
+     USAGE, 'plot needs one --fold'),
+    ('demo-epochs-zero', ['demo', '--epochs', '0'], USAGE,
+     'argument --epochs'),
+    ('demo-target-unknown', ['demo', '--target', 'mall'], USAGE,
+     "argument --target: invalid choice: 'mall'"),
+    # -- bad data (exit code 1) --------------------------------------------
+    ('input-missing', predict(input='{d}/nope.csv'), DATA,
+     '{d}/nope.csv: file is missing'),
+    ('input-folder', predict(input='{d}/folder'), DATA,
+     '{d}/folder: is a folder, not a file'),
+    ('input-empty', predict(input='{d}/empty.csv'), DATA,
+     'empty.csv: file is empty'),
+    ('input-header-only', predict(input='{d}/header_only.csv'), DATA,
+     'header_only.csv: no rows after the header'),
+    ('input-bad-header', predict(input='{d}/bad_header.csv'), DATA,
+     'bad_header.csv:1: header'),
+    ('input-bad-line', predict(input='{d}/bad_line.csv'), DATA,
+     'bad_line.csv:7: expected 4 fields'),
+    ('input-nan', predict(input='{d}/nan.csv'), DATA,
+     'nan.csv:7: non-finite value'),
+    ('input-inf', predict(input='{d}/inf.csv'), DATA,
+     'inf.csv:7: non-finite value'),
+    ('input-duplicate', predict(input='{d}/duplicate.csv'), DATA,
+     'duplicate.csv:24: duplicate row'),
+    ('input-not-utf8', predict(input='{d}/latin1.csv'), DATA,
+     'latin1.csv:2: not UTF-8'),
+    ('checkpoint-missing', predict(checkpoint='{d}/nope.pt'), DATA,
+     '{d}/nope.pt: no such checkpoint'),
+    ('checkpoint-folder', predict(checkpoint='{d}/folder'), DATA,
+     'is a folder, not a checkpoint file'),
+    ('checkpoint-random', predict(checkpoint='{d}/random.pt'), DATA,
+     'random.pt: not a readable checkpoint'),
+    ('checkpoint-truncated', predict(checkpoint='{d}/truncated.pt'), DATA,
+     'truncated.pt: not a readable checkpoint'),
+    ('checkpoint-json', predict(checkpoint='{d}/ckpt.json'), DATA,
+     'ckpt.json: not a readable checkpoint'),
+    ('checkpoint-empty', predict(checkpoint='{d}/empty.pt'), DATA,
+     'empty.pt: not a readable checkpoint (the file is empty)'),
+    ('checkpoint-tensor', predict(checkpoint='{d}/tensor.pt'), DATA,
+     'holds a Tensor, not a dict'),
+    ('checkpoint-no-model', predict(checkpoint='{d}/no_model.pt'), DATA,
+     'no_model.pt: not a model checkpoint of metatra-pyg'),
+    ('checkpoint-runs-code', predict(checkpoint='{d}/code.pt'), DATA,
+     'code.pt: refused by torch.load(weights_only=True)'),
+    ('evaluate-checkpoint-bad', ['evaluate', '--checkpoint',
+                                 '{d}/random.pt'], DATA,
+     'random.pt: not a readable checkpoint'),
+    ('config-missing', TRAIN + ['--config', '{d}/nope.json'], DATA,
+     '--config {d}/nope.json: no such file'),
+    ('config-folder', TRAIN + ['--config', '{d}/folder'], DATA,
+     'is a folder, not a JSON file'),
+    ('config-bad-json', TRAIN + ['--config', '{d}/bad.json'], DATA,
+     'bad.json:1:24: not valid JSON'),
+    ('config-not-object', TRAIN + ['--config', '{d}/list.json'], DATA,
+     'a run config is a JSON object'),
+    ('config-unknown-section', TRAIN + ['--config', '{d}/section.json'],
+     DATA, 'unknown section "trian"'),
+    ('config-unknown-key', TRAIN + ['--config', '{d}/key.json'], DATA,
+     'unknown key "epochz" in section "train"; expected one of batch_size'),
+    ('config-wrong-type', TRAIN + ['--config', '{d}/type.json'], DATA,
+     '"train.epochs" must be int (like 50), not "ten"'),
+    ('config-model-key', TRAIN + ['--config', '{d}/model_key.json'], DATA,
+     'unknown key "hidden" in section "model"'),
+    ('config-backbone', TRAIN + ['--config', '{d}/backbone.json'], DATA,
+     "unknown backbone 'Transformer'"),
+    ('config-augment-key', TRAIN + ['--config', '{d}/augment.json'], DATA,
+     "augment.json: unknown augment keys ['mirror']"),
+    ('files-root-missing', CV + ['--dataset', 'files', '--root',
+                                 '{d}/nope'], DATA,
+     '{d}/nope: No such file or directory'),
+    ('files-root-no-tracks', CV + ['--dataset', 'files', '--root',
+                                   '{d}/no_tracks'], DATA, 'no track files'),
+    ('files-root-nan', ['stats', '--dataset', 'files', '--root',
+                        '{d}/broken', '--out', '{o}/stats'], DATA,
+     'hall.txt:3: '),
+]
+
+
+@pytest.mark.parametrize('argv, code, match',
+                         [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_bad_input(base, capsys, argv, code, match):
+    err = assert_one_line_error(base, argv, code, match, capsys)
+    assert not (base / 'marker').exists()  # no code ran from a file
+    # KeyError texts are shown without the quotes of their repr.
+    assert not err.startswith(('error: "', "error: '"))
+
+
+def test_corpus_is_large_enough():
+    assert len(CASES) >= 40
+
+
+def test_plot_index_outside_the_test_scenes(base, capsys):
+    # The checkpoint's small synthetic options (shared with the next test).
+    argv = PLOT[:1] + ['--checkpoint', '{d}/best.pt'] + PLOT[3:]
+    err = assert_one_line_error(base, argv + ['--index', '100000'], USAGE,
+                                '--index 100000 is outside the', capsys)
+    assert err.endswith(' test scenes of plaza\n')
+
+
+def test_non_finite_results_are_an_error_naming_the_fold(base, capsys):
+    argv = ['evaluate', '--checkpoint', '{d}/nan_weights.pt', '--dataset',
+            'synthetic', '--root', '{o}/syn', '--fold', 'plaza', '--json',
+            '{o}/nan.json', '--csv', '{o}/nan.csv']
+    assert_one_line_error(base, argv, DATA,
+                          "fold 'plaza': minADE is nan", capsys)
+    assert not (base / 'out' / 'nan.json').exists()
+
+
+def test_offline_download_is_one_line(base, capsys, monkeypatch):
+    import metatra_pyg.datasets.eth_ucy as eth_ucy
+
+    def offline(url, folder, *args, **kwargs):
+        raise urllib.error.URLError('[Errno -3] Temporary failure in name '
+                                    'resolution')
+
+    monkeypatch.setattr(eth_ucy, 'download_url', offline)
+    assert_one_line_error(
+        base, CV + ['--fold', 'eth', '--root', '{o}/eth_ucy'], DATA,
+        'download failed ([Errno -3] Temporary failure in name resolution);'
+        ' without network, put the eth_ucy files under --root', capsys)
+
+
+def test_unexpected_errors_are_one_line_too(base, capsys, monkeypatch):
+    def broken(args):
+        raise TypeError("unsupported operand type(s) for +: 'int' and "
+                        "'str'")
+
+    monkeypatch.setattr(cli, 'cmd_predict', broken)
+    err = assert_one_line_error(base, PREDICT, DATA, 'TypeError: '
+                                'unsupported operand', capsys)
+    assert '--debug shows the traceback' in err
+
+
+@pytest.mark.parametrize('where', ['global', 'subcommand'])
+def test_debug_shows_the_traceback(base, where):
+    argv = expand(base, predict(input='{d}/nan.csv'))
+    argv = ['--debug'] + argv if where == 'global' else argv + ['--debug']
+    with pytest.raises(TrackFormatError, match='nan.csv:7: non-finite'):
+        cli.main(argv)
+
+
+def test_keyboard_interrupt_is_one_line(base, capsys, monkeypatch):
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, 'cmd_predict', interrupted)
+    with pytest.raises(SystemExit) as e:
+        cli.main(expand(base, PREDICT))
+    assert e.value.code == 130
+    assert capsys.readouterr().err == 'error: interrupted\n'
+
+
+SUBPROCESS_CASES = [
+    (predict(input='{d}/nan.csv'), DATA, 'nan.csv:7: non-finite value'),
+    (PREDICT + ['--k', '0'], USAGE, 'argument --k: must be an integer'),
+    (TRAIN + ['--config', '{d}/bad.json'], DATA,
+     'bad.json:1:24: not valid JSON'),
+]
+
+
+def test_real_command_lines_show_no_traceback(base):
+    # The real entry point; the runs overlap to keep the test short.
+    before = snapshot(base)
+    procs = [subprocess.Popen([sys.executable, '-m', 'metatra_pyg.cli',
+                               *expand(base, argv)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+             for argv, _, _ in SUBPROCESS_CASES]
+    for proc, (argv, code, match) in zip(procs, SUBPROCESS_CASES):
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == code, err
+        assert err.startswith('error: ') and err.count('\n') == 1, err
+        assert 'Traceback' not in err and match in err, err
+        assert out == ''
+    assert snapshot(base) == before
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(['--version'])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == \
+        f'metatra-pyg {cli.package_version()}'
+
+
+@pytest.mark.parametrize('command', ['stats', 'evaluate', 'train', 'demo',
+                                     'predict', 'plot'])
+def test_help_shows_defaults_and_folds(command, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main([command, '--help'])
+    assert e.value.code == 0
+    out = ' '.join(capsys.readouterr().out.split())
+    assert '(default: ' in out and '--debug' in out
+    if command in ('evaluate', 'train', 'plot'):
+        assert 'eth_ucy: eth, hotel, univ, zara1, zara2' in out
+        assert 'synthetic: sparse_fast, plaza' in out
+    if command == 'predict':
+        assert 'samples per agent (default: 20)' in out
+
+
+def test_config_errors_name_the_file_without_quotes(base, capsys):
+    # A JSON config with a BOM and CRLF still reads; a bad one names its
+    # line and column.
+    path = base / 'out' / 'crlf.json'
+    path.write_bytes(b'\xef\xbb\xbf{\r\n "train": {\r\n  "lr": 1e-3,\r\n'
+                     b'  "epochs": 2\r\n }\r\n,}')
+    try:
+        err = assert_one_line_error(
+            base, TRAIN + ['--config', str(path)], DATA,
+            'crlf.json:6:2: not valid JSON', capsys)
+        assert json.dumps(str(path))[1:-1] in err
+    finally:
+        path.unlink()

@@ -12,7 +12,7 @@ import torch
 from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
-from metatra_pyg.metrics import ErrorAccumulator, Protocol
+from metatra_pyg.metrics import ErrorAccumulator, Protocol, concat_node_types
 
 
 def horizon_steps(seconds: Sequence[float], dt: float,
@@ -48,7 +48,8 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
         reduction (str): See :mod:`metatra_pyg.metrics`.
         horizons_s (Sequence[float]): Horizons in seconds to report as well.
         node_types (Sequence[str], optional): The agent types scored (all by
-            default).
+            default); with :obj:`reduction="scene"` the minimum is joint
+            over the agents of these types of a scene.
         seed (int): Seed of the sampling generator.
         progress (bool): Show a tqdm bar on stderr.
 
@@ -72,11 +73,11 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
     for batch in tqdm(loader, desc=desc, disable=not progress, leave=False):
         samples = model.sample(batch, k, generator=generator)
-        for nt in node_types:
-            store = batch[nt]
-            if store.y.size(0) == 0:
-                continue
-            acc.update(samples[nt], store.y, store.batch, num_windows=0)
+        # All node types at once: reduction="scene" is the joint minimum
+        # over every agent of a scene.
+        joint = concat_node_types(samples, batch, node_types)
+        if joint is not None:
+            acc.update(*joint, num_windows=0)
         acc.num_windows += batch.num_graphs
     out = acc.compute()
     if 'horizons' in out:

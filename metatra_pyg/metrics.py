@@ -8,15 +8,20 @@ argument here, never implicit:
   of the ADE and, independently, of the FDE; then the mean over agents
   (AgentFormer, GroupNet, LED, Social-STGCNN, Trajectron++ ``best_of``).
 * ``reduction='scene'``: per scene, the sample with the smallest *sum* over
-  the scene's agents (joint minimum), as in Social-GAN's original evaluator;
-  the reported figure is the mean over agents of that sample's errors.
+  all agents of the scene, of every node type (joint minimum), as in
+  Social-GAN's original evaluator: the ADE figure takes the sample with the
+  smallest summed ADE, the FDE figure the sample with the smallest summed
+  FDE (each its own joint minimum, as Social-GAN sums and minimizes them
+  separately); the reported figure is the mean over agents of the chosen
+  samples' errors. Pass the agents of all node types of a scene together
+  (see :func:`per_agent_errors`), or the minimum is taken per node type.
 * ``reduction='fde'``: per agent, the sample with the smallest FDE is chosen
   and both its ADE and FDE are reported (Argoverse / QCNet style).
 
 Errors are Euclidean distances in the unit of the inputs.
 """
 from dataclasses import asdict, dataclass, field
-from typing import Dict, Optional, Sequence
+from typing import Dict, Mapping, Optional, Sequence, Tuple
 
 import torch
 from torch import Tensor
@@ -98,7 +103,10 @@ def per_agent_errors(pred: Tensor, target: Tensor, reduction: str = 'agent',
         reduction (str): :obj:`"agent"`, :obj:`"scene"` or :obj:`"fde"`
             (see the module docstring).
         batch (Tensor, optional): Scene of each agent, shape :obj:`[N]`
-            (needed for :obj:`"scene"`; one scene if omitted).
+            (needed for :obj:`"scene"`; one scene if omitted). For
+            :obj:`"scene"`, the :obj:`N` agents must be those of every node
+            type of the scenes (e.g. :func:`concat_node_types`), since the
+            minimum is joint over the agents given together.
         horizon (int, optional): Only the first :obj:`horizon` steps.
 
     Returns:
@@ -110,6 +118,41 @@ def per_agent_errors(pred: Tensor, target: Tensor, reduction: str = 'agent',
             raise ValueError(f'horizon {horizon} outside 1..{err.size(-1)}')
         err = err[..., :horizon]
     return _select(err.mean(-1), err[..., -1], reduction, batch)
+
+
+def concat_node_types(samples: Mapping[str, Tensor], batch,
+                      node_types: Sequence[str]
+                      ) -> Optional[Tuple[Tensor, Tensor, Tensor]]:
+    r"""The samples, ground truth and scene ids of the agents of every node
+    type of a batch of scenes, concatenated along the agent axis (in the
+    order of :obj:`node_types`), so that :obj:`reduction="scene"` takes the
+    joint minimum over all agents of a scene.
+
+    Args:
+        samples (Mapping[str, Tensor]): :obj:`[K, N_t, T, 2]` per node type.
+        batch: A (batched) :class:`~torch_geometric.data.HeteroData` whose
+            node type :obj:`t` has :obj:`y` :obj:`[N_t, T, 2]` and, when
+            batched, :obj:`batch` :obj:`[N_t]`.
+        node_types (Sequence[str]): The node types to include.
+
+    Returns:
+        Tuple[Tensor, Tensor, Tensor] or None: :obj:`pred [K, N, T, 2]`,
+        :obj:`target [N, T, 2]` and :obj:`scene [N]`; :obj:`None` when no
+        node type has agents.
+    """
+    preds, targets, scenes = [], [], []
+    for nt in node_types:
+        store = batch[nt]
+        if store.y.size(0) == 0:
+            continue
+        preds.append(samples[nt])
+        targets.append(store.y)
+        scene = getattr(store, 'batch', None)
+        scenes.append(store.y.new_zeros(store.y.size(0), dtype=torch.long)
+                      if scene is None else scene)
+    if not preds:
+        return None
+    return torch.cat(preds, 1), torch.cat(targets), torch.cat(scenes)
 
 
 def min_ade(pred: Tensor, target: Tensor, reduction: str = 'agent',

@@ -1,4 +1,5 @@
 import pytest
+import torch
 
 from metatra_pyg.evaluation import evaluate, horizon_steps
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
@@ -36,3 +37,57 @@ def test_evaluate_reports_counts_protocol_and_horizons(crowds):
 def test_evaluate_rejects_an_empty_dataset(crowds):
     with pytest.raises(ValueError, match='no scenes'):
         evaluate(ConstantVelocity(3), crowds[2][:0], progress=False)
+
+
+class _TwoTypeScenes(list):
+    # Two scenes of one player and one ball each, 2 steps of 0.4 s, with
+    # the attributes evaluate reads.
+    obs_len, pred_len = 2, 2
+
+    class schema:
+        node_types = ('player', 'ball')
+
+    def __init__(self):
+        from torch_geometric.data import HeteroData
+        scenes = []
+        for _ in range(2):
+            scene = HeteroData(dt=0.4, unit='m')
+            for nt in self.schema.node_types:
+                scene[nt].x = torch.zeros(1, 2, 4)
+                scene[nt].y = torch.zeros(1, 2, 2)
+            scenes.append(scene)
+        super().__init__(scenes)
+
+
+class _FixedOffsets:
+    # Sample j of every agent of type t is its ground truth shifted by
+    # OFFSETS[t][j] along x: its ADE and FDE are both that offset.
+    OFFSETS = {'player': [1.0, 3.0], 'ball': [4.0, 1.0]}
+
+    def sample(self, batch, k, generator=None):
+        out = {}
+        for nt, offsets in self.OFFSETS.items():
+            y = batch[nt].y
+            shift = torch.zeros(k, 1, 1, 2)
+            shift[:, 0, 0, 0] = torch.tensor(offsets[:k])
+            out[nt] = y.unsqueeze(0) + shift
+        return out
+
+
+def test_scene_reduction_is_joint_over_node_types():
+    # Per node type the best samples are s0 (player, 1) and s1 (ball, 1):
+    # a per-type minimum would give 1. Jointly the scene sums are
+    # s0 = 1 + 4 = 5 and s1 = 3 + 1 = 4, so s1: player 3, ball 1, mean 2.
+    scenes = _TwoTypeScenes()
+    res = evaluate(_FixedOffsets(), scenes, k=2, reduction='scene',
+                   progress=False)
+    assert res['num_windows'] == 2 and res['num_agents'] == 4
+    assert res['minADE'] == pytest.approx(2.0)
+    assert res['minFDE'] == pytest.approx(2.0)
+    res = evaluate(_FixedOffsets(), scenes, k=2, reduction='agent',
+                   progress=False)
+    assert res['minADE'] == pytest.approx(1.0)
+    # Only the players scored: their own minimum, 1.
+    res = evaluate(_FixedOffsets(), scenes, k=2, reduction='scene',
+                   node_types=['player'], progress=False)
+    assert res['minADE'] == pytest.approx(1.0) and res['num_agents'] == 2

@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from metatra_pyg.metrics import (ErrorAccumulator, Protocol, min_ade, min_fde,
+from metatra_pyg.metrics import (ErrorAccumulator, Protocol,
+                                 concat_node_types, min_ade, min_fde,
                                  per_agent_errors)
 
 # Two agents, two steps, K = 2; errors hand-computed below.
@@ -72,3 +73,32 @@ def test_bad_shapes_and_options():
         per_agent_errors(PRED, TARGET, horizon=3)
     assert Protocol(8, 12, 0.4, 'm', 20).to_dict()['reduction'] == 'agent'
 
+
+def test_scene_minimum_is_joint_over_node_types():
+    # One scene, K = 2, one step: a player and a ball whose best samples
+    # differ. Player errors: s0 = 1, s1 = 3; ball errors: s0 = 4, s1 = 1.
+    # Per node type the minima are 1 and 1 (mean 1); jointly the sums are
+    # s0 = 5, s1 = 4, so s1 for both: player 3, ball 1 (mean 2).
+    from torch_geometric.data import HeteroData
+    scene = HeteroData()
+    scene['player'].y = torch.zeros(1, 1, 2)
+    scene['ball'].y = torch.zeros(1, 1, 2)
+    samples = {'player': torch.tensor([1., 3.]).view(2, 1, 1, 1) *
+               torch.tensor([1., 0.]),
+               'ball': torch.tensor([4., 1.]).view(2, 1, 1, 1) *
+               torch.tensor([0., 1.])}
+    per_type = [per_agent_errors(samples[nt], scene[nt].y, 'scene')
+                for nt in ('player', 'ball')]
+    assert [ade.item() for ade, _ in per_type] == [1.0, 1.0]
+    pred, target, batch = concat_node_types(samples, scene,
+                                            ['player', 'ball'])
+    assert pred.shape == (2, 2, 1, 2) and batch.tolist() == [0, 0]
+    ade, fde = per_agent_errors(pred, target, 'scene', batch)
+    assert ade.tolist() == [3.0, 1.0] and fde.tolist() == [3.0, 1.0]
+    assert per_agent_errors(pred, target, 'agent', batch)[0].tolist() == \
+        [1.0, 1.0]
+    # A node type without agents is left out.
+    scene['ball'].y = torch.zeros(0, 1, 2)
+    samples['ball'] = torch.zeros(2, 0, 1, 2)
+    pred, _, _ = concat_node_types(samples, scene, ['player', 'ball'])
+    assert pred.shape == (2, 1, 1, 2)

@@ -66,6 +66,7 @@ def arms(spec: dict, args, prefix: str) -> list:
             no_train=args.no_train,
             runs=osp.join('runs', f'eth_ucy_{prefix}_{name}'),
             init=spec['arms'][name].get('init'),
+            weights_dtype=spec.get('weights_dtype', 'float32'),
             command=command_line()))
     return out
 

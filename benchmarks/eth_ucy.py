@@ -33,7 +33,7 @@ from typing import Optional
 
 import torch
 
-from metatra_pyg.checkpoint import load_model
+from metatra_pyg.checkpoint import export_checkpoint, load_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.experiment import (load_config, merge_config, train_fold,
@@ -79,12 +79,25 @@ def committed(args, fold: str, seed: int):
 
 
 def collect(args, fold: str, seed: int, result: dict) -> dict:
-    r"""Commits a finished run: its result JSON and selected checkpoint."""
+    r"""Commits a finished run: its result JSON and selected checkpoint.
+    With ``args.weights_dtype == 'float16'`` the committed checkpoint holds
+    half-precision weights (:func:`~metatra_pyg.checkpoint.export_checkpoint`)
+    and the held-out figures are those of that checkpoint (the float32
+    figures stay in the JSON as ``minADE_float32`` / ``minFDE_float32``)."""
     json_path, ckpt_path = committed(args, fold, seed)
     os.makedirs(osp.dirname(json_path), exist_ok=True)
     os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
-    shutil.copy(osp.join(args.runs, f'{fold}_s{seed}', 'best.pt'),
-                ckpt_path)
+    best = osp.join(args.runs, f'{fold}_s{seed}', 'best.pt')
+    if args.weights_dtype == 'float32':
+        shutil.copy(best, ckpt_path)
+    else:
+        export_checkpoint(best, ckpt_path, getattr(torch, args.weights_dtype))
+        test = ETHUCY.leave_one_domain_out(fold, args.root)[2]
+        res = evaluate(load_model(ckpt_path), test, progress=False, **EVAL)
+        result = {**result, 'weights_dtype': args.weights_dtype,
+                  'minADE_float32': result['minADE'],
+                  'minFDE_float32': result['minFDE'],
+                  'minADE': res['minADE'], 'minFDE': res['minFDE']}
     with open(json_path, 'w') as f:
         json.dump(result, f, indent=1)
     return result
@@ -95,12 +108,15 @@ def run_one(job) -> Optional[dict]:
     or (with --no-train) not finished."""
     fold, seed, args = job
     json_path, _ = committed(args, fold, seed)
-    if osp.isfile(json_path):
-        with open(json_path) as f:
-            return json.load(f)
     run_dir = osp.join(args.runs, f'{fold}_s{seed}')
     done = osp.join(run_dir, 'result.json')
-    if osp.isfile(done):
+    if osp.isfile(json_path):
+        with open(json_path) as f:
+            result = json.load(f)
+        if (result.get('weights_dtype', 'float32') == args.weights_dtype
+                or not osp.isfile(done)):
+            return result
+    if osp.isfile(done):  # finished: (re)commit it
         with open(done) as f:
             return collect(args, fold, seed, json.load(f))
     if args.no_train:
@@ -222,6 +238,7 @@ def main() -> None:
     args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
     args.run_config = load_config(args.config)
     args.init = None  # fresh runs (ablation.py's arms may continue others)
+    args.weights_dtype = 'float32'
     args.command = (f'python benchmarks/eth_ucy.py --method {args.method} '
                     f'--config {osp.relpath(args.config)} --name {args.name} '
                     f'--seeds {" ".join(map(str, args.seeds))}')

@@ -219,6 +219,22 @@ def load_model(path: str) -> torch.nn.Module:
     return model.eval()
 
 
+def export_checkpoint(src: str, dst: str,
+                      dtype: torch.dtype = torch.float16) -> None:
+    r"""Writes a compact copy of checkpoint :obj:`src` to :obj:`dst`: the
+    same entries with the floating-point weights stored as :obj:`dtype`
+    (half precision halves a committed benchmark's size). :func:`load_model`
+    casts them back to the model's float32 parameters, so figures computed
+    from :obj:`dst` reproduce exactly from :obj:`dst`; they differ from those
+    of :obj:`src` by the rounding of the weights."""
+    ckpt = load_checkpoint(src)
+    ckpt['state_dict'] = {
+        k: v.to(dtype) if v.is_floating_point() else v
+        for k, v in ckpt['state_dict'].items()}
+    ckpt['weights_dtype'] = str(dtype).replace('torch.', '')
+    save_checkpoint(ckpt, dst)
+
+
 class ResumableRun:
     r"""The checkpoints of a training run that can be killed and resumed:
     :obj:`last.pt` after every step (weights, optimizer, RNG state,

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from metatra_pyg.checkpoint import (ResumableRun, build_model,
-                                    load_checkpoint, load_model, model_entry,
-                                    save_checkpoint)
+                                    export_checkpoint, load_checkpoint,
+                                    load_model, model_entry, save_checkpoint)
 from metatra_pyg.models import MetaTra
 from metatra_pyg.predict import checkpoint_protocol
 
@@ -94,3 +94,24 @@ def test_bad_checkpoints_are_one_line_errors(tmp_path, content, match):
     assert str(e.value).startswith(str(path)) and '\n' not in str(e.value)
     with pytest.raises(IsADirectoryError, match='is a folder'):
         load_model(str(tmp_path))
+
+
+def test_half_precision_export_loads_as_float32(tmp_path):
+    torch.manual_seed(0)
+    model = MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
+                                      'pedestrian']], hidden_channels=8,
+                    latent_dim=4, heads=2)
+    src, dst = str(tmp_path / 'best.pt'), str(tmp_path / 'half.pt')
+    save_checkpoint({'model': model_entry(model), 'extra': {'fold': 'x'},
+                     'state_dict': model.state_dict()}, src)
+    export_checkpoint(src, dst)
+    ckpt = load_checkpoint(dst)
+    assert ckpt['weights_dtype'] == 'float16'
+    assert ckpt['extra'] == {'fold': 'x'}
+    assert all(v.dtype == torch.float16 for v in ckpt['state_dict'].values()
+               if v.is_floating_point())
+    assert os.path.getsize(dst) < 0.7 * os.path.getsize(src)
+    half = load_model(dst)
+    for a, b in zip(model.state_dict().values(), half.state_dict().values()):
+        assert b.dtype == a.dtype
+        assert torch.allclose(a, b, atol=1e-3, rtol=1e-3)

@@ -16,17 +16,29 @@ optimizer, scheduler, RNG states, history) and, when ``out_dir`` already holds
 one, continues from it. Shuffling uses a generator re-seeded per epoch from
 ``seed + epoch``, and the global RNG state is restored, so a run killed after
 any epoch and resumed ends with the same weights as an uninterrupted run.
+
+Domain weighting (:obj:`TrainConfig.sampling`, :func:`epoch_loader`): by
+default an epoch is a shuffled pass over the scenes, so every domain is
+drawn in proportion to its size (``"proportional"``). ``"domain_balanced"``
+is the control for MGTP's task rotation: every scene of an epoch is drawn
+(with replacement) from a domain chosen uniformly at random, so every source
+domain is equally likely; an epoch has as many scenes (and batches) as the
+training set, and the draws come from the same per-epoch generator, so
+resuming stays exact. :obj:`TrainConfig.domain_groups` says what a domain is
+(as MGTP's :obj:`MGTPConfig.domain_groups`, see
+:func:`metatra_pyg.meta.tasks.resolve_domain_groups`).
 """
 import json
 import math
 import os
 import random
 import time
-from dataclasses import asdict, dataclass
-from typing import Dict, List, Optional, Tuple
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
+from torch.utils.data import WeightedRandomSampler
 from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
@@ -52,6 +64,14 @@ class TrainConfig:
             :obj:`epochs`), applied per epoch.
         warmup_epochs (int): Warm-up epochs of the cosine schedule.
         grad_clip (float): Max gradient norm (0: none).
+        sampling (str): ``"proportional"`` (shuffled epochs, every domain
+            in proportion to its size) or ``"domain_balanced"`` (every
+            source domain equally likely per scene); see the module
+            docstring and :func:`epoch_loader`.
+        domain_groups: What a domain is for ``"domain_balanced"``:
+            :obj:`None` (the scene labels), a preset name or a dict of
+            label -> group (see
+            :func:`metatra_pyg.meta.tasks.resolve_domain_groups`).
         max_seconds (float): Budget of training CPU seconds (0: none); the
             epoch in which it runs out ends early and is the last (see
             :func:`within_budget`).
@@ -70,6 +90,8 @@ class TrainConfig:
     lr_schedule: str = 'step'
     warmup_epochs: int = 0
     grad_clip: float = 1.0
+    sampling: str = 'proportional'
+    domain_groups: Optional[Union[str, Dict[str, Any]]] = None
     max_seconds: float = 0.0
     val_k: int = 20
     val_every: int = 1
@@ -81,9 +103,64 @@ class TrainConfig:
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f'lr_schedule must be one of {LR_SCHEDULES} '
                              f'(got {self.lr_schedule!r})')
+        if self.sampling not in SAMPLINGS:
+            raise ValueError(f'sampling must be one of {SAMPLINGS} (got '
+                             f'{self.sampling!r})')
+        if self.domain_groups is not None:
+            if self.sampling != 'domain_balanced':
+                raise ValueError('domain_groups only matters with '
+                                 'sampling="domain_balanced"')
+            from metatra_pyg.meta.tasks import check_domain_groups
+            check_domain_groups(self.domain_groups)
 
 
 LR_SCHEDULES = ('step', 'cosine')
+SAMPLINGS = ('proportional', 'domain_balanced')
+#: :class:`TrainConfig` fields added after runs were checkpointed: stored in
+#: checkpoints only when not at their defaults (see :func:`stored_config`).
+LATE_FIELDS = ('sampling', 'domain_groups')
+
+
+def stored_config(config, late_fields: Sequence[str]) -> Dict[str, Any]:
+    r"""The training config as checkpoints store it (and compare it on
+    resume): :func:`dataclasses.asdict` of :obj:`config` without those of
+    :obj:`late_fields` that are at their default values. Options added
+    later thus leave the checkpoints of runs that do not use them as they
+    were, and runs checkpointed before the options existed still resume."""
+    stored = asdict(config)
+    defaults = {f.name: f.default for f in fields(config)}
+    for name in late_fields:
+        if stored[name] == defaults[name]:
+            del stored[name]
+    return stored
+
+
+def domain_weights(train_set, domain_groups=None) -> torch.Tensor:
+    r"""Per-scene sampling weights (float64, summing to 1) that give every
+    domain (group) of :obj:`train_set` the same total weight."""
+    from metatra_pyg.meta.tasks import group_domain_indices
+    groups = group_domain_indices(train_set.domain_indices(), domain_groups)
+    weights = torch.zeros(len(train_set), dtype=torch.float64)
+    for idx in groups.values():
+        weights[idx] = 1.0 / (len(groups) * len(idx))
+    return weights
+
+
+def epoch_loader(train_set, config: TrainConfig, epoch: int) -> DataLoader:
+    r"""The batches of training epoch :obj:`epoch` (0-based), drawn with a
+    generator seeded from :obj:`config.seed` and :obj:`epoch` (see the
+    module docstring): a shuffled pass for ``"proportional"``,
+    :obj:`len(train_set)` scenes drawn with :func:`domain_weights` for
+    ``"domain_balanced"``."""
+    shuffle = torch.Generator().manual_seed(config.seed * 100003 + epoch)
+    if config.sampling == 'proportional':
+        return DataLoader(train_set, batch_size=config.batch_size,
+                          shuffle=True, generator=shuffle)
+    sampler = WeightedRandomSampler(
+        domain_weights(train_set, config.domain_groups), len(train_set),
+        replacement=True, generator=shuffle)
+    return DataLoader(train_set, batch_size=config.batch_size,
+                      sampler=sampler)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: TrainConfig):
@@ -174,7 +251,8 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
                                  weight_decay=config.weight_decay)
     scheduler = lr_scheduler(optimizer, config)
     run = ResumableRun(out_dir, model, optimizer, 'train_config',
-                       asdict(config), 'epoch', 'epoch', extra, scheduler)
+                       stored_config(config, LATE_FIELDS), 'epoch', 'epoch',
+                       extra, scheduler)
     start_epoch = run.resume()
     if start_epoch == 0:
         seed_everything(config.seed)
@@ -185,9 +263,7 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
             break
         start = time.perf_counter()
         model.train()
-        shuffle = torch.Generator().manual_seed(config.seed * 100003 + epoch)
-        loader = DataLoader(train_set, batch_size=config.batch_size,
-                            shuffle=True, generator=shuffle)
+        loader = epoch_loader(train_set, config, epoch)
         total, count = 0.0, 0
         bar = tqdm(loader, desc=f'epoch {epoch + 1}/{config.epochs}',
                    disable=not config.progress, leave=False)

@@ -1,11 +1,17 @@
+from collections import Counter
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 import torch
+from torch_geometric.loader import DataLoader
 
 from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.data import NeighborRelation, SceneSchema, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.train import TrainConfig, train
+from metatra_pyg.models.lstm_cvae import LSTMCVAE
+from metatra_pyg.train import (LATE_FIELDS, TrainConfig, domain_weights,
+                               epoch_loader, stored_config, train)
 
 
 class Lines(TrajectoryDataset):
@@ -118,3 +124,119 @@ def test_cosine_schedule_warms_up_then_decays_to_zero():
     assert lr_scheduler(opt, TrainConfig(lr_step=0)) is None
     with pytest.raises(ValueError, match='lr_schedule'):
         TrainConfig(lr_schedule='linear')
+
+
+def imbalanced(train_set):
+    # Domains of 54, 20, 6 and 30 scenes.
+    parts = train_set.domain_indices()
+    keep = [idx[:n] for idx, n in zip(parts.values(), (54, 20, 6, 30))]
+    return train_set[torch.cat(keep)]
+
+
+def epoch_domains(data, config, epochs):
+    labels = data.domain_of_scene
+    drawn = []
+    for epoch in range(epochs):
+        loader = epoch_loader(data, config, epoch)
+        drawn.append([labels[i] for batch in loader.batch_sampler
+                      for i in batch])
+    return drawn
+
+
+def test_domain_balanced_sampling_draws_every_domain_equally(crowds):
+    data = imbalanced(crowds[0])
+    sizes = {d: len(i) for d, i in data.domain_indices().items()}
+    proportional = TrainConfig(batch_size=8)
+    balanced = TrainConfig(batch_size=8, sampling='domain_balanced')
+
+    # Today's epochs: a shuffled pass, each domain exactly by its size.
+    for epoch, drawn in enumerate(epoch_domains(data, proportional, 3)):
+        assert Counter(drawn) == sizes
+        shuffle = torch.Generator().manual_seed(epoch)
+        reference = DataLoader(data, batch_size=8, shuffle=True,
+                               generator=shuffle)
+        assert list(reference.batch_sampler) == list(epoch_loader(
+            data, proportional, epoch).batch_sampler)
+
+    # Balanced: as many scenes and batches per epoch, each domain 1/4.
+    epochs = epoch_domains(data, balanced, 200)
+    assert all(len(drawn) == len(data) for drawn in epochs)
+    assert len(epoch_loader(data, balanced, 0)) == len(
+        epoch_loader(data, proportional, 0))
+    counts = Counter(d for drawn in epochs for d in drawn)
+    total = sum(counts.values())
+    for domain in sizes:
+        assert counts[domain] / total == pytest.approx(0.25, abs=0.01)
+    proportional_counts = Counter(
+        d for drawn in epoch_domains(data, proportional, 200) for d in drawn)
+    assert proportional_counts['erratic'] / total == pytest.approx(6 / 110)
+
+    # Seeded per epoch (so resuming is exact) and by the run seed.
+    assert epoch_domains(data, balanced, 2) == epochs[:2]
+    indices = [list(epoch_loader(data, c, 0).batch_sampler)
+               for c in (balanced, TrainConfig(batch_size=8, seed=1,
+                                               sampling='domain_balanced'))]
+    assert indices[0] != indices[1]
+    assert domain_weights(data).sum() == pytest.approx(1.0)
+
+    # Groups count as one domain: corridor + erratic together 1/3.
+    grouped = TrainConfig(batch_size=8, sampling='domain_balanced',
+                          domain_groups={'erratic': 'corridor'})
+    counts = Counter(d for drawn in epoch_domains(data, grouped, 200)
+                     for d in drawn)
+    assert (counts['corridor'] + counts['erratic']) / total == \
+        pytest.approx(1 / 3, abs=0.01)
+    assert counts['dense_slow'] / total == pytest.approx(1 / 3, abs=0.01)
+
+    with pytest.raises(ValueError, match='sampling'):
+        TrainConfig(sampling='balanced')
+    with pytest.raises(ValueError, match='domain_groups only'):
+        TrainConfig(domain_groups='merged')
+    with pytest.raises(ValueError, match='preset'):
+        TrainConfig(sampling='domain_balanced', domain_groups='scenes')
+
+
+class KillableLSTM(LSTMCVAE):
+    calls, fail_at = 0, None
+
+    def loss(self, batch):
+        self.calls += 1
+        if self.calls == self.fail_at:
+            raise KeyboardInterrupt  # a killed job
+        return super().loss(batch)
+
+
+def tiny_lstm():
+    return KillableLSTM(['pedestrian'], obs_len=4, pred_len=3,
+                        hidden_channels=8, latent_dim=3)
+
+
+def test_domain_balanced_training_resumes_exactly(crowds, tmp_path):
+    train_set, val_set, _ = crowds
+    config = TrainConfig(epochs=3, batch_size=32, val_k=1, progress=False,
+                         threads=1, sampling='domain_balanced', lr_step=1)
+    torch.manual_seed(5)
+    full = tiny_lstm()
+    train(full, train_set, val_set, config, str(tmp_path / 'full'))
+    stored = load_checkpoint(str(tmp_path / 'full' / 'last.pt'))
+    assert stored['train_config']['sampling'] == 'domain_balanced'
+
+    torch.manual_seed(5)
+    killed = tiny_lstm()
+    killed.fail_at = len(epoch_loader(train_set, config, 0)) + 2  # epoch 2
+    with pytest.raises(KeyboardInterrupt):
+        train(killed, train_set, val_set, config, str(tmp_path / 'resumed'))
+    resumed = tiny_lstm()
+    train(resumed, train_set, val_set, config, str(tmp_path / 'resumed'))
+    for a, b in zip(full.state_dict().values(),
+                    resumed.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_options_at_their_defaults_are_not_stored():
+    stored = stored_config(TrainConfig(), LATE_FIELDS)
+    assert not set(LATE_FIELDS) & set(stored)  # checkpoints as before
+    assert stored == {k: v for k, v in asdict(TrainConfig()).items()
+                      if k not in LATE_FIELDS}
+    config = TrainConfig(sampling='domain_balanced', domain_groups='merged')
+    assert stored_config(config, LATE_FIELDS) == asdict(config)

@@ -1,17 +1,21 @@
 r"""MGTP meta-learning: tasks, serial and parallel updates, MetaMix and the
 multi-process parallel paths (Sec. 3.3 of the paper)."""
-from metatra_pyg.meta.tasks import DomainTaskSampler, MetaTask, task_seed
+from metatra_pyg.meta.tasks import (DOMAIN_GROUP_PRESETS, TASK_SAMPLING,
+                                    DomainTaskSampler, MetaTask,
+                                    resolve_domain_groups, task_seed)
 from metatra_pyg.meta.metamix import (MIX_MODES, metamix_loss, mix_latents,
-                                      pooled_posterior)
+                                      pooled_posterior, variety_loss)
 from metatra_pyg.meta.mgtp import (LatentModel, MetaLearnable, MetaOptimizer,
                                    MGTPConfig, PathGroup, adam_step,
-                                   functional_loss, meta_gradient, run_path,
+                                   functional_loss, learning_rates,
+                                   meta_gradient, run_path, scenes_drawn,
                                    serial_update, spt_step, train_mgtp)
 
 __all__ = [
-    'DomainTaskSampler', 'MetaTask', 'task_seed', 'MIX_MODES',
-    'metamix_loss', 'mix_latents', 'pooled_posterior', 'LatentModel',
+    'DOMAIN_GROUP_PRESETS', 'TASK_SAMPLING', 'DomainTaskSampler', 'MetaTask',
+    'resolve_domain_groups', 'task_seed', 'MIX_MODES', 'metamix_loss',
+    'mix_latents', 'pooled_posterior', 'variety_loss', 'LatentModel',
     'MetaLearnable', 'MetaOptimizer', 'MGTPConfig', 'PathGroup', 'adam_step',
-    'functional_loss', 'meta_gradient', 'run_path', 'serial_update',
-    'spt_step', 'train_mgtp'
+    'functional_loss', 'learning_rates', 'meta_gradient', 'run_path',
+    'scenes_drawn', 'serial_update', 'spt_step', 'train_mgtp'
 ]

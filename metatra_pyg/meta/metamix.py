@@ -21,10 +21,16 @@ phase of a serial step,
 The pooled statistics are treated as data (detached): MetaMix augments the
 meta-test features, it does not train the meta-train posterior. The
 meta-test loss is the model's CVAE objective (:obj:`reconstruction_loss`);
-extra terms of a model's :obj:`loss` (e.g. MetaTra's optional
-:obj:`variety_k` term) enter through the meta-train loss only.
+by default, extra terms of a model's :obj:`loss` (e.g. MetaTra's optional
+best-of-:obj:`variety_k` term) enter through the meta-train loss only, so
+switching MetaMix on also drops them from the meta-test loss. With
+:obj:`keep_variety=True` (:obj:`MGTPConfig.metamix_keep_variety`) the
+variety term of the meta-test batch (:func:`variety_loss`) is added, so the
+meta-test objective is the model's :obj:`loss` with the MetaMix half
+averaged into its CVAE term, and comparing MetaMix on and off compares the
+mixing alone.
 """
-from typing import Optional, Tuple
+from typing import Any, Optional, Tuple
 
 import torch
 from torch import Tensor
@@ -107,14 +113,54 @@ def mix_latents(z_test: Tensor, source_mu: Tensor, source_logvar: Tensor,
     return rho * z_test + (1 - rho) * z_add
 
 
+def variety_loss(model, h: Any, past: Any, target: Tensor) -> Tensor:
+    r"""The best-of-:obj:`K` ("variety") term of a model's :obj:`loss`:
+    the mean over agents of the smallest average displacement error among
+    :obj:`model.variety_k` futures decoded from prior samples (MetaTra's
+    optional term; zero for a model without :obj:`variety_k` or with
+    :obj:`variety_k = 0`).
+
+    A model may define its own :obj:`variety_loss(h, past, target)`, which is
+    then used; otherwise the term is computed as
+    :meth:`~metatra_pyg.models.MetaTra.loss` does, from the model's
+    :obj:`cvae` (prior samples) and :obj:`decoded_future`.
+
+    Args:
+        model: A model with the latent hooks of
+            :class:`~metatra_pyg.meta.mgtp.LatentModel`.
+        h: Past features (from :obj:`model.posterior`).
+        past: Observed positions (from :obj:`model.posterior`).
+        target (Tensor): True futures :obj:`[N, T_pred, 2]`
+            (:obj:`model.targets`).
+
+    Returns:
+        Tensor: A scalar.
+    """
+    own = getattr(model, 'variety_loss', None)
+    if callable(own):
+        return own(h, past, target)
+    k = int(getattr(model, 'variety_k', 0) or 0)
+    if k <= 0:
+        return target.new_zeros(())
+    prior = model.cvae(h, num_samples=k)
+    future = model.decoded_future(h, prior.z, past)
+    err = (future - target).norm(dim=-1).mean(-1)  # [K, N]
+    return err.min(0).values.mean()
+
+
 def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
-                 source_logvar: Tensor, mode: str = 'paper') -> Tensor:
+                 source_logvar: Tensor, mode: str = 'paper',
+                 keep_variety: bool = False) -> Tensor:
     r"""The meta-test loss of :obj:`batch` with MetaMix.
 
     Decodes :obj:`torch.cat([Z^T, Z^mix])` in one call; the model's
     :obj:`reconstruction_loss` averages over that leading sample dimension,
     which compares both halves with the same (replicated) true past and
-    future.
+    future. With :obj:`keep_variety`, :func:`variety_loss` is added; its
+    prior samples are drawn right after the posterior sample, before the
+    MetaMix draws, in the order of the model's :obj:`loss` (so with a mix
+    that adds nothing the loss is :obj:`model.loss(batch)` under the same
+    seed).
 
     Args:
         model: A model with the latent hooks of
@@ -124,12 +170,21 @@ def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
         source_logvar (Tensor): :math:`\log\sigma^{S\,2}`, shape :obj:`[d]`.
         mode (str, optional): See :func:`mix_latents`.
             (default: :obj:`"paper"`)
+        keep_variety (bool, optional): Add the variety term of the model's
+            :obj:`loss`. (default: :obj:`False`)
 
     Returns:
         Tensor: A scalar.
     """
     h, past, stats = model.posterior(batch)
+    if not keep_variety:
+        z_mix = mix_latents(stats.z, source_mu, source_logvar, mode)
+        decoded = model.decode(h, torch.cat([stats.z, z_mix]), past)
+        return model.reconstruction_loss(decoded, past, model.targets(batch),
+                                         stats.kl())
+    target = model.targets(batch)
+    variety = variety_loss(model, h, past, target)
     z_mix = mix_latents(stats.z, source_mu, source_logvar, mode)
     decoded = model.decode(h, torch.cat([stats.z, z_mix]), past)
-    return model.reconstruction_loss(decoded, past, model.targets(batch),
-                                     stats.kl())
+    return model.reconstruction_loss(decoded, past, target,
+                                     stats.kl()) + variety

@@ -61,6 +61,32 @@ compute).
 steps (:func:`~metatra_pyg.train.cpu_seconds`, validation excluded), the
 clock that ERM's :obj:`TrainConfig.max_seconds` uses too.
 
+**Parity with ERM** (switches for a controlled MGTP-vs-ERM comparison; the
+defaults are the behaviour above):
+
+* *Domain weighting*: :obj:`task_sampling` and :obj:`domain_groups` (see
+  :mod:`metatra_pyg.meta.tasks`); ERM's counterpart is
+  :obj:`TrainConfig.sampling="domain_balanced"`.
+* *Objective*: :obj:`metamix_keep_variety` keeps the model's variety term in
+  the MetaMix meta-test loss (see :mod:`metatra_pyg.meta.metamix`).
+* *Clipping*: :obj:`grad_clip` rescales each serial update's meta-gradient
+  to at most that norm, as :func:`torch.nn.utils.clip_grad_norm_` does
+  ERM's gradient (:obj:`TrainConfig.grad_clip`), before the SGD or Adam
+  step (the look-ahead gradient is not clipped).
+* *Schedule*: :obj:`lr_step` / :obj:`lr_gamma` decay the learning rate like
+  ERM's ``"step"`` schedule, by :obj:`lr_gamma` every :obj:`lr_step`
+  *MGTP epochs* (:func:`learning_rates`). An MGTP epoch is as many drawn
+  scenes as the source training set holds (:obj:`N`), counting the
+  meta-train and the meta-test scenes of every serial update of every path
+  at the nominal :obj:`B` scenes per task: outer step :obj:`t` starts after
+  :math:`t \cdot C J \cdot 2B` scenes (:func:`scenes_drawn`), i.e. in MGTP
+  epoch :math:`\lfloor t C J 2B / N \rfloor`; the rate is constant within
+  an outer step. :obj:`lr_decay` says which rate decays: the serial
+  update's step (:obj:`"serial"`, the counterpart of ERM's Adam step; the
+  look-ahead :math:`\theta'` keeps :math:`\lambda`, so the meta-objective
+  does not change during the run), the outer :math:`\kappa`
+  (:obj:`"outer"`) or both.
+
 **Randomness.** Every path of every outer step runs under its own seed
 (:func:`~metatra_pyg.meta.tasks.task_seed` of the run seed, the outer step
 and the path index): task sampling, dataset transforms, dropout, latent
@@ -72,7 +98,7 @@ run in any order or in separate processes
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import (Any, Callable, Dict, Optional, Protocol, Tuple,
                     runtime_checkable)
 
@@ -84,13 +110,22 @@ from tqdm import tqdm
 
 from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
-from metatra_pyg.meta.tasks import DomainTaskSampler, MetaTask, task_seed
+from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainGroups,
+                                    DomainTaskSampler, MetaTask,
+                                    check_domain_groups, task_seed)
 from metatra_pyg.nn.cvae import LatentStats
 from metatra_pyg.train import (cpu_seconds, seed_everything, spent_seconds,
-                               validate, within_budget)
+                               stored_config, validate, within_budget)
 
 OUTER_OPTIMIZERS = ('plain', 'adam')
 SERIAL_OPTIMIZERS = ('sgd', 'adam')
+#: Which learning rate the MGTP schedule decays (:obj:`MGTPConfig.lr_decay`).
+LR_DECAYS = ('serial', 'outer', 'both')
+#: :class:`MGTPConfig` fields added after runs were checkpointed: stored in
+#: checkpoints only when not at their defaults, so that those runs resume
+#: (see :func:`~metatra_pyg.train.stored_config`).
+LATE_FIELDS = ('task_sampling', 'domain_groups', 'metamix_keep_variety',
+               'lr_step', 'lr_gamma', 'lr_decay')
 
 
 class MetaLearnable(Protocol):
@@ -172,8 +207,27 @@ class MGTPConfig:
         metamix (str): :obj:`"paper"` (the paper's formula),
             :obj:`"convex"` or :obj:`"off"`; see
             :mod:`metatra_pyg.meta.metamix`.
-        grad_clip (float): Max norm of each serial update's gradient
-            (0: none).
+        metamix_keep_variety (bool): With MetaMix on, keep the model's
+            variety term in the meta-test loss (the default drops it; see
+            :mod:`metatra_pyg.meta.metamix`).
+        grad_clip (float): Max norm of each serial update's meta-gradient
+            (0: none), with the semantics of ERM's
+            :obj:`TrainConfig.grad_clip` (see the module docstring).
+        lr_step (int): MGTP epochs between learning-rate decays (0: none;
+            see the module docstring).
+        lr_gamma (float): Decay factor of the schedule.
+        lr_decay (str): The rate the schedule decays: :obj:`"serial"` (the
+            serial update's step, not the look-ahead), :obj:`"outer"`
+            (:math:`\kappa`) or :obj:`"both"`.
+        task_sampling (str): :obj:`"domain"` (the unseen role rotates over
+            the source domains) or :obj:`"proportional"` (drawn with the
+            domains' sizes); see :mod:`metatra_pyg.meta.tasks`.
+        domain_groups: What a domain is for task splitting: :obj:`None`
+            (the scene labels), a preset (:obj:`"scene_labels"`,
+            :obj:`"merged"`: ETH-UCY's five-fold source scenes, zara3 and
+            uni_examples merged into zara2/zara1 and univ) or a dict of
+            label -> group; see
+            :func:`~metatra_pyg.meta.tasks.resolve_domain_groups`.
         max_seconds (float): Budget of training CPU seconds (0: none);
             see :func:`~metatra_pyg.train.within_budget`.
         val_every (int): Outer steps between validations.
@@ -192,7 +246,13 @@ class MGTPConfig:
     outer_optimizer: str = 'plain'
     first_order: bool = False
     metamix: str = 'paper'
+    metamix_keep_variety: bool = False
     grad_clip: float = 0.0
+    lr_step: int = 0
+    lr_gamma: float = 0.5
+    lr_decay: str = 'serial'
+    task_sampling: str = 'domain'
+    domain_groups: DomainGroups = None
     max_seconds: float = 0.0
     val_every: int = 50
     val_k: int = 20
@@ -217,6 +277,63 @@ class MGTPConfig:
         if self.metamix not in MIX_MODES:
             raise ValueError(f'unknown metamix mode {self.metamix!r}; '
                              f'expected one of {MIX_MODES}')
+        if self.lr_step < 0 or self.lr_gamma <= 0:
+            raise ValueError(f'MGTPConfig.lr_step must be >= 0 and lr_gamma '
+                             f'> 0 (got {self.lr_step}, {self.lr_gamma})')
+        if self.lr_decay not in LR_DECAYS:
+            raise ValueError(f'unknown lr_decay {self.lr_decay!r}; expected '
+                             f'one of {LR_DECAYS}')
+        if self.task_sampling not in TASK_SAMPLING:
+            raise ValueError(f'unknown task_sampling '
+                             f'{self.task_sampling!r}; expected one of '
+                             f'{TASK_SAMPLING}')
+        check_domain_groups(self.domain_groups)
+
+
+def scenes_drawn(config: MGTPConfig, outer_step: int) -> int:
+    r"""The scenes MGTP has drawn before outer step :obj:`outer_step`
+    (0-based): :math:`t \cdot C J \cdot 2B`, the meta-train and meta-test
+    tasks of every serial update at their nominal size :obj:`B`."""
+    return (outer_step * config.paths * config.serial_steps * 2 *
+            config.batch_size)
+
+
+def learning_rates(config: MGTPConfig, outer_step: int,
+                   num_scenes: int) -> Tuple[float, float]:
+    r"""The serial and the outer learning rate of outer step
+    :obj:`outer_step` under the step schedule of :obj:`config`.
+
+    The rates are multiplied by :obj:`lr_gamma` every :obj:`lr_step` MGTP
+    epochs, an epoch being :obj:`num_scenes` drawn scenes
+    (:func:`scenes_drawn`): the factor is :math:`\gamma^{\lfloor S_t /
+    (N \cdot lr\_step) \rfloor}` with :math:`S_t` the scenes drawn before
+    the step, as ERM's ``"step"`` schedule gives :math:`\gamma^{\lfloor e /
+    lr\_step \rfloor}` in epoch :math:`e`. :obj:`lr_decay` picks which rate
+    decays.
+
+    Args:
+        config (MGTPConfig): Options.
+        outer_step (int): The outer step (0-based).
+        num_scenes (int): :obj:`N`, the scenes of the source training set.
+
+    Returns:
+        Tuple[float, float]: The serial step size (:math:`\lambda` of the
+        serial update; the look-ahead always uses :obj:`inner_lr`) and
+        :math:`\kappa`.
+    """
+    if config.lr_step <= 0:
+        return config.inner_lr, config.outer_lr
+    if num_scenes < 1:
+        raise ValueError(f'num_scenes must be >= 1 (got {num_scenes})')
+    decays = scenes_drawn(config, outer_step) // (config.lr_step *
+                                                  num_scenes)
+    factor = config.lr_gamma ** decays
+    serial, outer = config.inner_lr, config.outer_lr
+    if config.lr_decay in ('serial', 'both'):
+        serial = serial * factor
+    if config.lr_decay in ('outer', 'both'):
+        outer = outer * factor
+    return serial, outer
 
 
 class _MethodCall(torch.nn.Module):
@@ -256,7 +373,7 @@ def _check_finite(loss: Tensor, what: str, task: MetaTask) -> None:
 
 def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
                   task: MetaTask, inner_lr: float, first_order: bool = False,
-                  metamix: str = 'off'
+                  metamix: str = 'off', keep_variety: bool = False
                   ) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
     r""":math:`\nabla_\theta (L_S(\theta) + L_T(\theta'))` of one serial
     step.
@@ -272,6 +389,10 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
             :math:`\theta'` as a constant. (default: :obj:`False`)
         metamix (str, optional): MetaMix mode of the meta-test loss.
             (default: :obj:`"off"`)
+        keep_variety (bool, optional): With MetaMix, keep the model's
+            variety term in the meta-test loss (see
+            :func:`~metatra_pyg.meta.metamix.metamix_loss`).
+            (default: :obj:`False`)
 
     Returns:
         Tuple[Dict[str, Tensor], Tensor, Tensor]: The gradient (detached,
@@ -293,7 +414,8 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
             source = functional_loss(model, params, _pooled_source,
                                      task.meta_train)
         test_loss = functional_loss(model, adapted, metamix_loss,
-                                    task.meta_test, *source, metamix)
+                                    task.meta_test, *source, metamix,
+                                    keep_variety)
     _check_finite(test_loss, 'meta-test', task)
     test_grads = torch.autograd.grad(test_loss, values,
                                      materialize_grads=True)
@@ -338,18 +460,23 @@ def adam_step(params: Dict[str, Tensor], grads: Dict[str, Tensor],
 def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
                   task: MetaTask, config: MGTPConfig,
                   moments: Optional[Dict[str, Tensor]] = None,
-                  step: int = 1
+                  step: int = 1, lr: Optional[float] = None
                   ) -> Tuple[Dict[str, Tensor], Optional[Dict[str, Tensor]],
                              Tensor, Tensor]:
     r"""One serial update of :math:`\theta` with the meta-gradient
     :math:`\nabla_\theta(L_S(\theta) + L_T(\theta'))` (see
-    :func:`meta_gradient`): an SGD step of size :math:`\lambda`, or with
-    :obj:`config.serial_optimizer="adam"` an :func:`adam_step`.
+    :func:`meta_gradient`, clipped to :obj:`config.grad_clip`): an SGD step
+    of size :math:`\lambda`, or with :obj:`config.serial_optimizer="adam"`
+    an :func:`adam_step`.
 
     Args:
         moments (Dict[str, Tensor], optional): The serial Adam moments
             (with :obj:`"adam"` only).
         step (int): 1-based index of this Adam step.
+        lr (float, optional): The step size of the update (the scheduled
+            rate of :func:`learning_rates`); the look-ahead uses
+            :obj:`config.inner_lr` regardless. (default:
+            :obj:`config.inner_lr`)
 
     Returns:
         Tuple: The new parameters (fresh leaves requiring grad), the new
@@ -357,17 +484,16 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
     """
     grads, train_loss, test_loss = meta_gradient(
         model, params, task, config.inner_lr, config.first_order,
-        config.metamix)
+        config.metamix, config.metamix_keep_variety)
     if config.grad_clip > 0:
         norm = torch.nn.utils.get_total_norm(list(grads.values()))
         scale = float(torch.clamp(config.grad_clip / (norm + 1e-6), max=1.0))
         grads = {n: g * scale for n, g in grads.items()}
+    lr = config.inner_lr if lr is None else lr
     if config.serial_optimizer == 'adam':
-        new, moments = adam_step(params, grads, moments, step,
-                                 config.inner_lr)
+        new, moments = adam_step(params, grads, moments, step, lr)
     else:
-        new = {n: p.detach() - config.inner_lr * grads[n]
-               for n, p in params.items()}
+        new = {n: p.detach() - lr * grads[n] for n, p in params.items()}
     new = {n: p.requires_grad_() for n, p in new.items()}
     return new, moments, train_loss, test_loss
 
@@ -375,7 +501,7 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
 def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
              sampler: DomainTaskSampler, config: MGTPConfig, outer_step: int,
              path: int, moments: Optional[Dict[str, Tensor]] = None,
-             adam_steps: int = 0
+             adam_steps: int = 0, serial_lr: Optional[float] = None
              ) -> Tuple[Dict[str, Tensor], Optional[Dict[str, Tensor]],
                         Tensor, Tensor]:
     r"""Runs :obj:`J` serial updates of path :obj:`path` from
@@ -383,12 +509,16 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
 
     The global serial step index :obj:`(outer_step * C + path) * J + i`
     chooses the unseen domain of the :obj:`i`-th update, so the role
-    rotates over the source domains across updates, paths and outer steps.
+    rotates over the source domains across updates, paths and outer steps
+    (with :obj:`task_sampling="proportional"` the path's generator draws
+    it).
 
     Args:
         moments (Dict[str, Tensor], optional): The shared serial Adam
             moments at the start of the outer step (serial Adam only).
         adam_steps (int): Serial Adam steps taken before this outer step.
+        serial_lr (float, optional): The step size of the serial updates
+            (see :func:`serial_update`). (default: :obj:`config.inner_lr`)
 
     Returns:
         Tuple: :math:`\tilde\theta_J` (detached), the path's final Adam
@@ -411,7 +541,8 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
             task = MetaTask(task.meta_train.to(device),
                             task.meta_test.to(device), task.unseen_domain)
             params, moments, train_loss, test_loss = serial_update(
-                model, params, task, config, moments, adam_steps + i + 1)
+                model, params, task, config, moments, adam_steps + i + 1,
+                serial_lr)
             train_total = train_total + train_loss
             test_total = test_total + test_loss
     end = {n: p.detach() for n, p in params.items()}
@@ -480,10 +611,15 @@ class MetaOptimizer:
         self.adam_steps = 0
 
     def step(self, model: torch.nn.Module, mean: Dict[str, Tensor],
-             serial_steps: int) -> None:
+             serial_steps: int, outer_lr: Optional[float] = None) -> None:
         r"""Moves :math:`\theta` towards the mean path end point
         :obj:`mean` (keyed like :meth:`named_parameters`) and adopts the
-        mean moments (the :obj:`"exp_avg*"` entries of :obj:`mean`)."""
+        mean moments (the :obj:`"exp_avg*"` entries of :obj:`mean`);
+        :obj:`outer_lr`, if given, replaces the outer learning rate
+        first."""
+        if outer_lr is not None:
+            for group in self.outer.param_groups:
+                group['lr'] = outer_lr
         self.outer.zero_grad()
         with torch.no_grad():
             for name, p in model.named_parameters():
@@ -519,23 +655,32 @@ def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
 
     Returns:
         Dict[str, float]: Mean meta-train and meta-test losses over all
-        paths.
+        paths (and, with a learning-rate schedule, the serial and outer
+        rates of the step).
     """
     paths = paths or PathGroup(config.paths)
     theta = dict(model.named_parameters())
+    scheduled = config.lr_step > 0
+    serial_lr = outer_lr = None
+    if scheduled:
+        serial_lr, outer_lr = learning_rates(config, outer_step,
+                                             len(sampler.dataset))
     totals: Dict[str, Tensor] = {}
     for path in paths.paths:
         end, moments, train_loss, test_loss = run_path(
             model, theta, sampler, config, outer_step, path,
-            optimizer.moments, optimizer.adam_steps)
+            optimizer.moments, optimizer.adam_steps, serial_lr)
         for name, value in (*end.items(), *(moments or {}).items(),
                             ('meta_train_loss', train_loss),
                             ('meta_test_loss', test_loss)):
             totals[name] = totals[name] + value if name in totals else value
     mean = paths.average(totals)
-    optimizer.step(model, mean, config.serial_steps)
-    return {'meta_train_loss': float(mean['meta_train_loss']),
-            'meta_test_loss': float(mean['meta_test_loss'])}
+    optimizer.step(model, mean, config.serial_steps, outer_lr)
+    out = {'meta_train_loss': float(mean['meta_train_loss']),
+           'meta_test_loss': float(mean['meta_test_loss'])}
+    if scheduled:
+        out.update(serial_lr=serial_lr, outer_lr=outer_lr)
+    return out
 
 
 def _validation_copy(model: torch.nn.Module) -> torch.nn.Module:
@@ -589,13 +734,14 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         raise ValueError(f'{paths!r} does not run the {config.paths} paths '
                          f'of the config')
     torch.set_num_threads(config.threads)
-    sampler = DomainTaskSampler(train_set, config.batch_size)
+    sampler = DomainTaskSampler(train_set, config.batch_size,
+                                config.task_sampling, config.domain_groups)
     optimizer = MetaOptimizer(model, config)
     if paths.is_main:
         os.makedirs(out_dir, exist_ok=True)
     run = ResumableRun(out_dir, model, optimizer, 'mgtp_config',
-                       asdict(config), 'outer_step', 'step', extra,
-                       is_main=paths.is_main)
+                       stored_config(config, LATE_FIELDS), 'outer_step',
+                       'step', extra, is_main=paths.is_main)
     start_step = run.resume()
     if start_step == 0:
         seed_everything(config.seed)

@@ -4,8 +4,36 @@ MGTP (Sec. 3.3 of the paper) simulates the shift to an unseen domain inside
 the source data: at every serial step one source domain plays the unseen
 one. The *meta-train* task is a minibatch of :obj:`B` scenes from the other
 source domains (pooled), the *meta-test* task a minibatch of :obj:`B` scenes
-from the unseen one. The unseen role rotates over the source domains with
-the global serial step index, so every domain plays it equally often.
+from the unseen one.
+
+**Which domain is unseen** (:obj:`task_sampling`). :obj:`"domain"` (the
+default, the paper's): the unseen role rotates over the source domains with
+the global serial step index, so every domain plays it equally often, and a
+small domain's scenes are drawn far more often than under ERM.
+:obj:`"proportional"`: at every serial step the unseen domain is drawn at
+random (from the path's generator) with probability :math:`n_d / N`, the
+domain's share of the source scenes, so the meta-test scenes follow the
+domains' sizes as ERM's batches do; the meta-train scenes are drawn from the
+pooled other domains as before. :meth:`DomainTaskSampler.domain_shares`
+gives the expected share of every domain among the drawn scenes in either
+mode (with :obj:`"proportional"` the meta-test shares are exactly
+:math:`n_d / N`; the meta-train shares
+:math:`n_d \sum_{u \ne d} p_u / (N - n_u)` are slightly above it for small
+domains).
+
+**What a domain is** (:obj:`domain_groups`, :func:`resolve_domain_groups`).
+By default (:obj:`None` or :obj:`"scene_labels"`) every scene label of the
+dataset is a domain. On ETH-UCY these are the labels of
+:obj:`~metatra_pyg.datasets.eth_ucy.SCENE_DOMAIN`, i.e. six source domains on
+most folds: zara3 and uni_examples are labels of their own, although they
+come from the zara and univ scenes. The preset :obj:`"merged"` makes the
+domains the source scenes of the five-fold protocol instead: uni_examples
+joins univ and zara3 joins zara2 (zara1 on the zara2 fold), so there are
+four source domains on the eth, hotel, zara1 and zara2 folds (on the univ
+fold, univ is the target, and uni_examples stays a domain of its own:
+five). A dict maps labels to groups (see :func:`resolve_domain_groups`);
+labels it does not name stay domains of their own. The grouping only
+changes which scenes form a task; the scenes keep their labels.
 
 Only the source-train dataset of a leave-one-domain-out split is ever
 given to :class:`DomainTaskSampler`; the held-out target domain is not
@@ -18,7 +46,7 @@ step from the run seed, so paths can run in any order, or in separate
 processes, and draw the same tasks.
 """
 import hashlib
-from typing import Dict, List, NamedTuple
+from typing import Dict, List, NamedTuple, Optional, Tuple, Union
 
 import torch
 from torch import Tensor
@@ -36,6 +64,94 @@ class MetaTask(NamedTuple):
     meta_train: Batch
     meta_test: Batch
     unseen_domain: str
+
+
+#: How the unseen domain of a serial step is chosen (see the module
+#: docstring).
+TASK_SAMPLING = ('domain', 'proportional')
+
+#: Presets of :obj:`domain_groups`: label -> candidate groups, the first
+#: candidate that is a domain of the dataset wins (see
+#: :func:`resolve_domain_groups`).
+DOMAIN_GROUP_PRESETS: Dict[str, Dict[str, Tuple[str, ...]]] = {
+    'scene_labels': {},
+    'merged': {'uni_examples': ('univ', ), 'zara3': ('zara2', 'zara1')},
+}
+
+#: A :obj:`domain_groups` option: :obj:`None`, a preset name or a dict.
+DomainGroups = Optional[Union[str, Dict[str, Union[str, List[str]]]]]
+
+
+def check_domain_groups(groups: DomainGroups) -> None:
+    r"""Raises :obj:`ValueError` unless :obj:`groups` is a valid
+    :obj:`domain_groups` option (see :func:`resolve_domain_groups`)."""
+    if groups is None:
+        return
+    if isinstance(groups, str):
+        if groups not in DOMAIN_GROUP_PRESETS:
+            raise ValueError(f'unknown domain_groups preset {groups!r}; '
+                             f'expected one of {tuple(DOMAIN_GROUP_PRESETS)} '
+                             f'or a dict of label -> group')
+        return
+    if not isinstance(groups, dict):
+        raise ValueError(f'domain_groups must be None, a preset name or a '
+                         f'dict of label -> group (got {groups!r})')
+    for label, target in groups.items():
+        targets = [target] if isinstance(target, str) else target
+        valid = (isinstance(label, str) and isinstance(targets, (list, tuple))
+                 and len(targets) > 0
+                 and all(isinstance(t, str) for t in targets))
+        if not valid:
+            raise ValueError(f'domain_groups maps a label to a group name or '
+                             f'a non-empty list of candidate group names '
+                             f'(got {label!r}: {target!r})')
+
+
+def resolve_domain_groups(groups: DomainGroups,
+                          domains: List[str]) -> Dict[str, str]:
+    r"""The group of every domain label of a dataset.
+
+    Args:
+        groups: :obj:`None` or :obj:`"scene_labels"` (every label is its own
+            group), :obj:`"merged"` (ETH-UCY's source scenes, see the module
+            docstring) or a dict mapping labels to a group name, or to a list
+            of candidate group names of which the first that is itself a
+            label of :obj:`domains` is taken (a label none of whose
+            candidates is present stays its own group). Labels the dict does
+            not name stay their own group.
+        domains (List[str]): The labels present in the dataset.
+
+    Returns:
+        Dict[str, str]: label -> group, for every label of :obj:`domains`.
+    """
+    check_domain_groups(groups)
+    if groups is None or isinstance(groups, str):
+        groups = DOMAIN_GROUP_PRESETS[groups or 'scene_labels']
+    present = set(domains)
+    out = {}
+    for label in domains:
+        target = groups.get(label, label)
+        if isinstance(target, str):
+            out[label] = target
+        else:
+            out[label] = next((t for t in target if t in present), label)
+    return out
+
+
+def group_domain_indices(domain_indices: Dict[str, Tensor],
+                         groups: DomainGroups) -> Dict[str, Tensor]:
+    r"""Scene indices per domain group (see :func:`resolve_domain_groups`).
+
+    Groups come in the order of their first label in :obj:`domain_indices`,
+    and a group's indices in the order of its labels there (so without
+    grouping the result equals :obj:`domain_indices`).
+    """
+    mapping = resolve_domain_groups(groups, list(domain_indices))
+    parts: Dict[str, List[Tensor]] = {}
+    for label, idx in domain_indices.items():
+        parts.setdefault(mapping[label], []).append(idx)
+    return {g: idx[0] if len(idx) == 1 else torch.cat(idx)
+            for g, idx in parts.items()}
 
 
 def task_seed(seed: int, outer_step: int, path: int) -> int:
@@ -56,27 +172,72 @@ class DomainTaskSampler:
             :obj:`transform`, if any, is applied to every drawn scene.
         batch_size (int): Scenes :obj:`B` per task (a domain with fewer
             scenes gives all of them).
+        task_sampling (str, optional): :obj:`"domain"` (the unseen role
+            rotates over the domains) or :obj:`"proportional"` (the unseen
+            domain is drawn with probability proportional to its size); see
+            the module docstring. (default: :obj:`"domain"`)
+        domain_groups (optional): What a domain is (see
+            :func:`resolve_domain_groups`). (default: :obj:`None`, the scene
+            labels)
     """
-    def __init__(self, dataset, batch_size: int) -> None:
+    def __init__(self, dataset, batch_size: int,
+                 task_sampling: str = 'domain',
+                 domain_groups: DomainGroups = None) -> None:
         if batch_size < 1:
             raise ValueError(f'batch_size must be >= 1 (got {batch_size})')
+        if task_sampling not in TASK_SAMPLING:
+            raise ValueError(f'unknown task_sampling {task_sampling!r}; '
+                             f'expected one of {TASK_SAMPLING}')
         self.dataset = dataset
         self.batch_size = batch_size
-        self.domain_indices: Dict[str, Tensor] = dataset.domain_indices()
+        self.task_sampling = task_sampling
+        self.domain_indices: Dict[str, Tensor] = group_domain_indices(
+            dataset.domain_indices(), domain_groups)
         if len(self.domain_indices) < 2:
             raise ValueError(
                 f'{dataset!r} has the source domains '
                 f'{list(self.domain_indices)}; meta-train and meta-test '
                 f'tasks need at least two')
+        sizes = torch.tensor([float(len(i)) for i in
+                              self.domain_indices.values()],
+                             dtype=torch.float64)
+        self._weights = sizes / sizes.sum()
 
     @property
     def domains(self) -> List[str]:
         r"""The source domains, in the order the unseen role rotates."""
         return list(self.domain_indices)
 
-    def unseen_domain(self, serial_step: int) -> str:
-        r"""The domain playing the unseen one at a global serial step."""
-        return self.domains[serial_step % len(self.domains)]
+    @property
+    def unseen_probabilities(self) -> Dict[str, float]:
+        r"""Every domain's chance to be the unseen one at a serial step
+        (with :obj:`"domain"`: on average over a rotation)."""
+        if self.task_sampling == 'domain':
+            return {d: 1.0 / len(self.domains) for d in self.domains}
+        return dict(zip(self.domains, self._weights.tolist()))
+
+    def unseen_domain(self, serial_step: int,
+                      generator: Optional[torch.Generator] = None) -> str:
+        r"""The domain playing the unseen one at a global serial step
+        (with :obj:`"proportional"` a draw from :obj:`generator`)."""
+        if self.task_sampling == 'domain':
+            return self.domains[serial_step % len(self.domains)]
+        if generator is None:
+            raise ValueError('task_sampling="proportional" draws the unseen '
+                             'domain: pass a generator')
+        pick = torch.multinomial(self._weights, 1, generator=generator)
+        return self.domains[int(pick)]
+
+    def draw(self, serial_step: int, generator: torch.Generator
+             ) -> Tuple[str, Tensor, Tensor]:
+        r"""The unseen domain and the scene indices of the meta-train and
+        meta-test tasks of global serial step :obj:`serial_step` (what
+        :meth:`sample` collates)."""
+        unseen = self.unseen_domain(serial_step, generator)
+        seen = torch.cat([idx for domain, idx in self.domain_indices.items()
+                          if domain != unseen])
+        return (unseen, self._pick(seen, generator),
+                self._pick(self.domain_indices[unseen], generator))
 
     def sample(self, serial_step: int,
                generator: torch.Generator) -> MetaTask:
@@ -84,24 +245,55 @@ class DomainTaskSampler:
 
         Args:
             serial_step (int): Index of the serial step over the whole run;
-                it picks the unseen domain.
-            generator (torch.Generator): Source of the scene choice.
+                it picks the unseen domain (with :obj:`"domain"`).
+            generator (torch.Generator): Source of the scene choice (and,
+                with :obj:`"proportional"`, of the unseen domain).
 
         Returns:
             MetaTask: Two minibatches of at most :obj:`batch_size` scenes.
         """
-        unseen = self.unseen_domain(serial_step)
-        seen = torch.cat([idx for domain, idx in self.domain_indices.items()
-                          if domain != unseen])
-        return MetaTask(self._minibatch(seen, generator),
-                        self._minibatch(self.domain_indices[unseen],
-                                        generator), unseen)
+        unseen, train_idx, test_idx = self.draw(serial_step, generator)
+        return MetaTask(self._collate(train_idx), self._collate(test_idx),
+                        unseen)
 
-    def _minibatch(self, pool: Tensor, generator: torch.Generator) -> Batch:
+    def domain_shares(self) -> Dict[str, Dict[str, float]]:
+        r"""The expected share of every domain among the drawn scenes.
+
+        With :obj:`u` the unseen domain (probabilities
+        :attr:`unseen_probabilities`), a serial step draws
+        :math:`\min(B, n_u)` scenes of :obj:`u` and :math:`\min(B, N -
+        n_u)` scenes of the other domains, each of these scenes of domain
+        :obj:`d` with probability :math:`n_d / (N - n_u)`.
+
+        Returns:
+            Dict[str, Dict[str, float]]: :obj:`"meta_train"`,
+            :obj:`"meta_test"` and :obj:`"all"` (both tasks together), each
+            mapping domain -> share (summing to 1).
+        """
+        sizes = {d: len(i) for d, i in self.domain_indices.items()}
+        total, b = sum(sizes.values()), self.batch_size
+        counts = {'meta_train': dict.fromkeys(sizes, 0.0),
+                  'meta_test': dict.fromkeys(sizes, 0.0)}
+        for u, p in self.unseen_probabilities.items():
+            counts['meta_test'][u] += p * min(b, sizes[u])
+            rest = total - sizes[u]
+            for d, n in sizes.items():
+                if d != u:
+                    counts['meta_train'][d] += p * min(b, rest) * n / rest
+        counts['all'] = {d: counts['meta_train'][d] + counts['meta_test'][d]
+                         for d in sizes}
+        return {k: {d: c / sum(v.values()) for d, c in v.items()}
+                for k, v in counts.items()}
+
+    def _pick(self, pool: Tensor, generator: torch.Generator) -> Tensor:
         order = torch.randperm(pool.numel(), generator=generator)
-        picked = pool[order[:self.batch_size]].tolist()
-        return Batch.from_data_list([self.dataset[i] for i in picked])
+        return pool[order[:self.batch_size]]
+
+    def _collate(self, picked: Tensor) -> Batch:
+        return Batch.from_data_list([self.dataset[i]
+                                     for i in picked.tolist()])
 
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}(domains={self.domains}, '
-                f'batch_size={self.batch_size})')
+                f'batch_size={self.batch_size}, '
+                f'task_sampling={self.task_sampling!r})')

@@ -3,8 +3,9 @@ import torch
 from torch_geometric.data import Batch
 
 from metatra_pyg.meta.metamix import (metamix_loss, mix_latents,
-                                      pooled_posterior)
+                                      pooled_posterior, variety_loss)
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
+from metatra_pyg.models.metatra import MetaTra
 from metatra_pyg.nn.cvae import LatentStats
 
 MU = torch.tensor([1.5, -2.0])
@@ -110,3 +111,72 @@ def test_metamix_loss_decodes_both_halves_against_replicated_targets(
     assert torch.allclose(loss, sum(halves) / 2, atol=1e-6)
     loss.backward()
     assert model.past_encoder.weight_ih.grad.abs().sum() > 0
+
+
+def tiny_metatra(crowds, variety_k=3):
+    torch.manual_seed(0)
+    return MetaTra(*crowds[0].schema.metadata(), obs_len=4, pred_len=3,
+                   hidden_channels=8, latent_dim=3, heads=2, num_layers=1,
+                   variety_k=variety_k)
+
+
+def test_keep_variety_with_a_mix_that_adds_nothing_is_the_model_loss(
+        crowds):
+    # Z^add ~ N(0, e^-40) is ~1e-9: Z^mix = Z^T, and the MetaMix loss is
+    # the CVAE term of model.loss; keep_variety adds the variety term.
+    batch = Batch.from_data_list([crowds[0][i] for i in range(6)])
+    model = tiny_metatra(crowds)
+    nothing = (torch.zeros(3), torch.full((3, ), -40.0))
+    losses = {}
+    for name, fn in (('loss', lambda: model.loss(batch)),
+                     ('kept', lambda: metamix_loss(model, batch, *nothing,
+                                                   'paper', True)),
+                     ('dropped', lambda: metamix_loss(model, batch,
+                                                      *nothing))):
+        torch.manual_seed(7)
+        losses[name] = fn()
+    torch.manual_seed(7)
+    h, past, stats = model.posterior(batch)
+    target = model.targets(batch)
+    cvae_term = model.reconstruction_loss(model.decode(h, stats.z, past),
+                                          past, target, stats.kl())
+    variety = variety_loss(model, h, past, target)
+    assert variety > 0.1 * cvae_term  # a term that matters
+    assert torch.allclose(losses['kept'], losses['loss'], atol=1e-6)
+    assert torch.allclose(losses['loss'], cvae_term + variety, atol=1e-6)
+    assert torch.allclose(losses['dropped'], cvae_term, atol=1e-6)
+
+
+@pytest.mark.parametrize('mode', ['paper', 'convex'])
+def test_keep_variety_adds_the_variety_term_to_the_metamix_loss(
+        crowds, mode):
+    batch = Batch.from_data_list([crowds[0][i] for i in range(6)])
+    model = tiny_metatra(crowds)
+    torch.manual_seed(3)
+    loss = metamix_loss(model, batch, MU[:1].expand(3), LOGVAR[:1].expand(3),
+                        mode, keep_variety=True)
+    # By hand, in the same order of draws: posterior, variety, mix.
+    torch.manual_seed(3)
+    h, past, stats = model.posterior(batch)
+    target = model.targets(batch)
+    variety = variety_loss(model, h, past, target)
+    z_mix = mix_latents(stats.z, MU[:1].expand(3), LOGVAR[:1].expand(3),
+                        mode)
+    mixed = model.reconstruction_loss(
+        model.decode(h, torch.cat([stats.z, z_mix]), past), past, target,
+        stats.kl())
+    assert torch.allclose(loss, mixed + variety, atol=1e-6)
+    assert variety > 0
+
+
+def test_keep_variety_changes_nothing_without_a_variety_term(crowds):
+    batch = Batch.from_data_list([crowds[0][i] for i in range(4)])
+    for model in (tiny_metatra(crowds, variety_k=0),
+                  LSTMCVAE(['pedestrian'], obs_len=4, pred_len=3,
+                           hidden_channels=8, latent_dim=3)):
+        losses = []
+        for keep in (False, True):
+            torch.manual_seed(2)
+            losses.append(metamix_loss(model, batch, MU[:1].expand(3),
+                                       LOGVAR[:1].expand(3), 'paper', keep))
+        assert torch.equal(*losses)

@@ -1,11 +1,16 @@
+from dataclasses import asdict
+
 import pytest
 import torch
 
 from metatra_pyg.checkpoint import load_checkpoint
-from metatra_pyg.meta.mgtp import (LatentModel, MetaOptimizer, MGTPConfig,
-                                   PathGroup, adam_step, functional_loss,
-                                   meta_gradient, run_path, spt_step,
-                                   train_mgtp)
+from metatra_pyg.meta import mgtp
+from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
+                                   MGTPConfig, PathGroup, adam_step,
+                                   functional_loss, learning_rates,
+                                   meta_gradient, run_path, scenes_drawn,
+                                   serial_update, spt_step, train_mgtp)
+from metatra_pyg.train import stored_config
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.models.metatra import MetaTra
@@ -285,3 +290,170 @@ def test_train_mgtp_selects_on_val_and_resumes_exactly(crowds, tmp_path,
     with pytest.raises(ValueError, match='does not run'):
         train_mgtp(tiny_lstm(), train_set, val_set, config,
                    str(tmp_path / 'other'), paths=PathGroup(3))
+
+
+def flat(tensors):
+    return torch.cat([t.detach().reshape(-1) for t in tensors.values()])
+
+
+@pytest.mark.parametrize('clip', [0.05, 1e6])
+def test_grad_clip_bounds_the_serial_update_like_erm(crowds, clip):
+    torch.manual_seed(0)
+    model, task = SmoothNet(), a_task(crowds)
+    params = {n: p.detach().clone().requires_grad_()
+              for n, p in model.named_parameters()}
+    config = MGTPConfig(inner_lr=0.1, grad_clip=clip, metamix='off',
+                        **SMALL)
+    grads, _, _ = meta_gradient(model, params, task, config.inner_lr)
+    norm = float(flat(grads).norm())
+    assert norm > 0.05  # the small bound does clip
+    new, _, _, _ = serial_update(model, params, task, config)
+    step = flat(new) - flat(params)
+    assert float(step.norm()) <= config.inner_lr * clip * (1 + 1e-6)
+    # ERM's rule: torch.nn.utils.clip_grad_norm_ on the same gradient.
+    copies = [torch.nn.Parameter(p.detach().clone()) for p in
+              params.values()]
+    for c, g in zip(copies, grads.values()):
+        c.grad = g.clone()
+    torch.nn.utils.clip_grad_norm_(copies, clip)
+    clipped = torch.cat([c.grad.reshape(-1) for c in copies])
+    assert torch.allclose(step, -config.inner_lr * clipped, rtol=1e-9,
+                          atol=1e-15)
+    expected = config.inner_lr * min(norm, clip)
+    assert float(step.norm()) == pytest.approx(expected, rel=1e-5)
+
+
+def test_learning_rate_schedule_is_erms_step_schedule_in_mgtp_epochs():
+    # 2 paths x 2 serial steps x 2 tasks x 5 scenes = 40 scenes per outer
+    # step; with N = 100 scenes an MGTP epoch is 2.5 outer steps.
+    config = MGTPConfig(paths=2, serial_steps=2, batch_size=5, inner_lr=0.1,
+                        outer_lr=0.8, lr_step=2, lr_gamma=0.5,
+                        lr_decay='both')
+    assert [scenes_drawn(config, t) for t in (0, 1, 5)] == [0, 40, 200]
+    param = torch.nn.Parameter(torch.zeros(1))
+    erm = torch.optim.SGD([param], lr=1.0)
+    schedule = torch.optim.lr_scheduler.StepLR(erm, 2, 0.5)
+    epoch = 0
+    for t in range(26):
+        while epoch < scenes_drawn(config, t) // 100:  # ERM epochs so far
+            erm.step()
+            schedule.step()
+            epoch += 1
+        factor = erm.param_groups[0]['lr']
+        serial, outer = learning_rates(config, t, 100)
+        assert serial == pytest.approx(0.1 * factor)
+        assert outer == pytest.approx(0.8 * factor)
+    # After 5 outer steps (200 scenes, 2 epochs) the first decay, after 10
+    # (4 epochs) the second.
+    assert [learning_rates(config, t, 100)[0] for t in (4, 5, 9, 10)] == \
+        pytest.approx([0.1, 0.05, 0.05, 0.025])
+    serial_only = MGTPConfig(**{**asdict(config), 'lr_decay': 'serial'})
+    assert learning_rates(serial_only, 10, 100) == pytest.approx(
+        (0.025, 0.8))
+    outer_only = MGTPConfig(**{**asdict(config), 'lr_decay': 'outer'})
+    assert learning_rates(outer_only, 10, 100) == pytest.approx((0.1, 0.2))
+    off = MGTPConfig(inner_lr=0.1, outer_lr=0.8)
+    assert learning_rates(off, 10 ** 6, 100) == (0.1, 0.8)
+
+
+def test_spt_step_uses_the_scheduled_rates(crowds):
+    torch.manual_seed(0)
+    model = tiny_lstm()
+    config = MGTPConfig(outer_lr=0.5, lr_step=1, lr_gamma=0.5,
+                        lr_decay='both', metamix='off', **SMALL)
+    sampler = DomainTaskSampler(crowds[0], config.batch_size)
+    step = 13  # 13 * 32 = 416 scenes = 2 epochs of the 207 scenes
+    serial, outer = learning_rates(config, step, len(crowds[0]))
+    assert (serial, outer) == pytest.approx((config.inner_lr / 4, 0.125))
+    theta = {n: p.detach().clone() for n, p in model.named_parameters()}
+    ends = [run_path(model, theta, sampler, config, step, c,
+                     serial_lr=serial)[0] for c in range(config.paths)]
+    unscheduled = run_path(model, theta, sampler, config, step, 0)[0]
+    assert any(not torch.allclose(ends[0][n], unscheduled[n])
+               for n in theta)
+    optimizer = MetaOptimizer(model, config)
+    record = spt_step(model, sampler, config, step, optimizer)
+    assert record['serial_lr'] == serial and record['outer_lr'] == outer
+    assert optimizer.outer.param_groups[0]['lr'] == outer
+    for name, p in model.named_parameters():
+        mean = sum(end[name] for end in ends) / config.paths
+        expected = theta[name] + outer * (mean - theta[name])
+        assert torch.allclose(p.detach(), expected, atol=1e-7)
+
+
+def test_keep_variety_reaches_the_meta_test_loss(crowds, monkeypatch):
+    torch.manual_seed(0)
+    model = MetaTra(*crowds[0].schema.metadata(), obs_len=4, pred_len=3,
+                    hidden_channels=8, latent_dim=3, heads=2, num_layers=1,
+                    variety_k=3)
+    params = dict(model.named_parameters())
+    losses = {}
+    for keep in (False, True):
+        torch.manual_seed(1)
+        _, train_loss, losses[keep] = meta_gradient(
+            model, params, a_task(crowds), 0.0015, metamix='paper',
+            keep_variety=keep)
+    assert losses[True] > losses[False]
+    config = MGTPConfig(metamix_keep_variety=True, **SMALL)
+    seen = []
+    original = mgtp.metamix_loss
+
+    def spy(*args):
+        seen.append(args[-1])
+        return original(*args)
+
+    monkeypatch.setattr(mgtp, 'metamix_loss', spy)
+    serial_update(model, {n: p.detach().clone().requires_grad_()
+                          for n, p in params.items()}, a_task(crowds),
+                  config)
+    assert seen == [True]
+
+
+def test_new_options_are_validated_and_stored_only_when_set():
+    for bad in (dict(lr_decay='inner'), dict(lr_step=-1),
+                dict(lr_gamma=0.0), dict(task_sampling='uniform'),
+                dict(domain_groups='scenes'),
+                dict(domain_groups={'zara3': 3})):
+        with pytest.raises(ValueError):
+            MGTPConfig(**bad)
+    stored = stored_config(MGTPConfig(), LATE_FIELDS)
+    assert not set(LATE_FIELDS) & set(stored)
+    config = MGTPConfig(task_sampling='proportional', lr_step=2,
+                        domain_groups='merged', metamix_keep_variety=True)
+    assert set(LATE_FIELDS) - set(stored_config(config, LATE_FIELDS)) == {
+        'lr_gamma', 'lr_decay'}
+
+
+def test_resume_with_the_parity_options_is_exact(crowds, tmp_path):
+    train_set, val_set, _ = crowds
+    parts = train_set.domain_indices()
+    small = train_set[torch.cat([idx[:12] for idx in parts.values()])]
+    # 32 scenes per outer step, an MGTP epoch is 48: the rates decay
+    # before outer steps 3 and 4.
+    config = MGTPConfig(outer_steps=4, val_every=2, outer_optimizer='adam',
+                        serial_optimizer='adam', metamix='off',
+                        grad_clip=0.5, lr_step=1, lr_decay='both',
+                        task_sampling='proportional',
+                        domain_groups={'erratic': 'corridor'}, **SMALL)
+    torch.manual_seed(3)
+    full = tiny_lstm(Killable)
+    history = train_mgtp(full, small, val_set, config,
+                         str(tmp_path / 'full'))
+    rates = [r['serial_lr'] / config.inner_lr for r in history['steps']]
+    assert rates == pytest.approx([1, 1, 0.5, 0.25])
+    stored = load_checkpoint(str(tmp_path / 'full' / 'last.pt'))
+    assert stored['mgtp_config']['task_sampling'] == 'proportional'
+
+    torch.manual_seed(3)
+    killed = tiny_lstm(Killable)
+    killed.fail_at = 2 * (2 * config.paths * config.serial_steps) + 3
+    with pytest.raises(KeyboardInterrupt):
+        train_mgtp(killed, small, val_set, config, str(tmp_path / 'resumed'))
+    resumed = tiny_lstm(Killable)
+    history2 = train_mgtp(resumed, small, val_set, config,
+                          str(tmp_path / 'resumed'))
+    for a, b in zip(full.state_dict().values(),
+                    resumed.state_dict().values()):
+        assert torch.equal(a, b)
+    assert history2['steps'][-1]['serial_lr'] == \
+        history['steps'][-1]['serial_lr']

@@ -222,8 +222,8 @@ def main() -> None:
     p.add_argument('--root', default=default_root())
     p.add_argument('--folds', nargs='+', default=list(FOLDS))
     p.add_argument('--seeds', nargs='+', type=int, default=[0, 1, 2])
-    p.add_argument('--config', default=osp.join(HERE, 'configs',
-                                                'eth_ucy_erm.json'))
+    p.add_argument('--config', default=osp.join(
+        HERE, '..', 'metatra_pyg', 'configs', 'default.json'))
     p.add_argument('--method', default='erm', choices=['erm', 'mgtp'])
     p.add_argument('--name', default='dualtt_erm')
     p.add_argument('--jobs', type=int, default=1,
@@ -232,16 +232,19 @@ def main() -> None:
                    help='torch threads per run')
     p.add_argument('--runs', help='run folder (default runs/eth_ucy_<name>)')
     p.add_argument('--progress', action='store_true')
+    p.add_argument('--weights-dtype', default='float32',
+                   choices=['float32', 'float16'],
+                   help='dtype of the committed checkpoints\' weights')
     p.add_argument('--no-train', action='store_true',
                    help='only collect finished runs and write the summary')
     args = p.parse_args()
     args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
     args.run_config = load_config(args.config)
     args.init = None  # fresh runs (ablation.py's arms may continue others)
-    args.weights_dtype = 'float32'
     args.command = (f'python benchmarks/eth_ucy.py --method {args.method} '
                     f'--config {osp.relpath(args.config)} --name {args.name} '
-                    f'--seeds {" ".join(map(str, args.seeds))}')
+                    f'--seeds {" ".join(map(str, args.seeds))} '
+                    f'--weights-dtype {args.weights_dtype}')
     jobs = [(f, s, args) for s in args.seeds for f in args.folds]
     if not args.no_train:  # process the caches once, before any worker
         for fold in args.folds:

@@ -17,6 +17,7 @@ The method (``erm`` or ``mgtp``) picks which of ``train`` / ``mgtp`` is used.
 """
 import copy
 import json
+from importlib import resources
 from typing import Dict, Optional, Tuple
 
 import torch
@@ -32,20 +33,17 @@ from metatra_pyg.train import TrainConfig, seed_everything, train
 
 METHODS = ('erm', 'mgtp')
 
-DEFAULT_CONFIG: Dict = {
-    'backbone': 'MetaTra',
-    'model': {'hidden_channels': 64, 'latent_dim': 16, 'heads': 4,
-              'num_layers': 1, 'dropout': 0.0, 'zeta': 1.0, 'eta': 1.0,
-              'variety_k': 0, 'scale': 1.0},
-    'train': {'epochs': 30, 'batch_size': 32, 'lr': 1e-3, 'lr_step': 10,
-              'lr_gamma': 0.5},
-    # Serial Adam with the outer step averaging the paths: the paper's
-    # literal rule barely trains at affordable budgets (see
-    # metatra_pyg.meta.mgtp and benchmarks/mgtp_variants.py).
-    'mgtp': {'serial_optimizer': 'adam', 'outer_optimizer': 'plain',
-             'outer_lr': 1.0},
-    'augment': {'rotate': True},
-}
+#: The package's run config (``metatra_pyg/configs/default.json``): the
+#: recipe of the ETH-UCY benchmark (``benchmarks/recipe.py`` chose it on
+#: source validation): heading-frame inputs with edge features, the
+#: best-of-20 variety term, rotation and scale augmentation, and 240 s of
+#: training CPU time. MGTP runs serial Adam with the outer step averaging the
+#: paths, because the paper's literal rule barely trains at affordable
+#: budgets (see :mod:`metatra_pyg.meta.mgtp` and
+#: ``benchmarks/mgtp_variants.py``).
+DEFAULT_CONFIG: Dict = json.loads(
+    resources.files('metatra_pyg').joinpath('configs', 'default.json')
+    .read_text())
 
 
 def merge_config(override: Optional[Dict] = None) -> Dict:

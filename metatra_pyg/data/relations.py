@@ -13,9 +13,11 @@ import networkx as nx
 import torch
 from torch import Tensor
 
-from metatra_pyg.data.neighborhood import radius_edges
 
 Pair = Tuple[str, str]
+#: torch.cdist without the matrix-product shortcut, whose rounding could
+#: move a pair across the radius.
+_EXACT = 'donot_use_mm_for_euclid_dist'
 
 
 class RelationRule:
@@ -101,14 +103,17 @@ class NeighborRelation(RelationRule):
             full = torch.ones(n, n, dtype=torch.bool)
             full.fill_diagonal_(False)
             dst, src = full.nonzero(as_tuple=True)
-            edges = [torch.stack([src, dst])] * t
-        else:
-            # One call over all frames: node t * N + i, frames as batches.
-            flat = obs_pos.transpose(0, 1).reshape(t * n, 2)
-            frame = torch.arange(t).repeat_interleave(n)
-            edge_index = radius_edges(flat, self.radius, frame)
-            when = edge_index[1] // n
-            edges = [edge_index[:, when == k] % n for k in range(t)]
+            # The same pairs at every frame (one tensor, filtered once).
+            return [self._keep_pairs(torch.stack([src, dst]), node_type)] * t
+        # The distances within each frame ([T, N, N], exact Euclidean):
+        # pairs sorted by target, then source, as radius_edges sorts them.
+        frames = obs_pos.transpose(0, 1).contiguous()
+        close = torch.cdist(frames, frames, compute_mode=_EXACT) <= \
+            self.radius
+        close[:, torch.arange(n), torch.arange(n)] = False
+        when, dst, src = close.nonzero(as_tuple=True)
+        counts = torch.bincount(when, minlength=t).tolist()
+        edges = torch.stack([src, dst]).split(counts, dim=1)
         return [self._keep_pairs(e, node_type) for e in edges]
 
     def __repr__(self) -> str:
@@ -190,11 +195,15 @@ class TeamRelation(RelationRule):
                 'radius': self.near.radius}
 
     def __call__(self, obs_pos, node_type, team, dt):
-        out = []
+        out: List[Tensor] = []
+        done: Dict[int, Tensor] = {}  # frames sharing pairs share the result
         for edge_index in self.near(obs_pos, node_type, team, dt):
-            src, dst = team[edge_index[0]], team[edge_index[1]]
-            keep = (src >= 0) & (dst >= 0) & ((src == dst) == self.same)
-            out.append(self._keep_pairs(edge_index[:, keep], node_type))
+            if id(edge_index) not in done:
+                src, dst = team[edge_index[0]], team[edge_index[1]]
+                keep = (src >= 0) & (dst >= 0) & ((src == dst) == self.same)
+                done[id(edge_index)] = self._keep_pairs(edge_index[:, keep],
+                                                        node_type)
+            out.append(done[id(edge_index)])
         return out
 
 

@@ -7,8 +7,8 @@ from torch_geometric.loader import DataLoader
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneBuilder,
                               SceneSchema, TeamRelation, Tracks, absolute,
-                              empty_scene, scenes_from_tracks, step_features,
-                              time_expanded_edge_index)
+                              empty_scene, radius_edges, scenes_from_tracks,
+                              step_features, time_expanded_edge_index)
 
 SCHEMA = SceneSchema(('pedestrian', 'cyclist'),
                      (NeighborRelation(2.0), GroupRelation(1.0, 0.3)))
@@ -96,6 +96,25 @@ def test_infinite_radius_relates_everyone():
     edges = rel(torch.rand(3, 2, 2) * 100, ['pedestrian'] * 3,
                 torch.full((3, ), -1), 0.4)
     assert all(e.size(1) == 6 for e in edges)
+
+
+def test_neighbor_relation_per_frame_matches_radius_edges():
+    # The pairs within the radius at each frame, sorted by target then
+    # source: what radius_edges gives for each frame, with pair filtering.
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.rand(23, 5, 2, generator=gen) * 6
+    types = ['a' if i % 3 else 'b' for i in range(23)]
+    team = torch.full((23, ), -1)
+    for pairs in (None, [('a', 'b')]):
+        rel = NeighborRelation(1.5, pairs=pairs)
+        edges = rel(obs, types, team, 0.4)
+        assert len(edges) == 5
+        for t, e in enumerate(edges):
+            expected = rel._keep_pairs(radius_edges(obs[:, t], 1.5), types)
+            assert torch.equal(e, expected)
+    assert sum(e.size(1) for e in edges) > 0
+    none = NeighborRelation(1.5)(torch.empty(0, 3, 2), [], team[:0], 0.4)
+    assert [e.shape for e in none] == [(2, 0)] * 3
 
 
 def test_bad_schema_and_types():

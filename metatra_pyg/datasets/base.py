@@ -28,6 +28,7 @@ import torch
 from filelock import FileLock
 from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
+from tqdm import tqdm
 
 from metatra_pyg.checkpoint import atomic_save, remove_temp_files
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
@@ -224,6 +225,7 @@ class TrajectoryDataset(InMemoryDataset):
         self._processed_dir = processed_dir
         self._cache_record: Optional[Dict[str, Any]] = None
         self._cache_entry: Optional[Dict[str, Any]] = None
+        self._progress = False  # show a bar while processing
         super().__init__(root, transform, pre_transform, pre_filter,
                          force_reload=force_reload)
         if self._cache_entry is None:  # _process did not run
@@ -341,8 +343,10 @@ class TrajectoryDataset(InMemoryDataset):
                 except StaleCacheError as e:
                     print(f'{path}: {e}; rebuilding it', file=sys.stderr)
             log = self.log and 'PYTEST_CURRENT_TEST' not in os.environ
+            self._progress = log
             if log:
-                print('Processing...', file=sys.stderr)
+                print(f'Processing the {self.split} split of '
+                      f'{type(self).__name__}...', file=sys.stderr)
             self.process()
             try:
                 self._cache_entry = self._read_cache(path, record)
@@ -440,7 +444,11 @@ class TrajectoryDataset(InMemoryDataset):
         verify_checksums(self.raw_dir, self.checksums)
         builder = self.builder
         data_list = []
-        for domain, tracks in self.read_tracks():
+        tables = self.read_tracks()
+        # A bar on stderr, in a terminal only (tqdm's disable=None).
+        for domain, tracks in tqdm(tables, desc=f'{self.split} windows',
+                                   unit='table', leave=False,
+                                   disable=None if self._progress else True):
             data_list += scenes_from_tracks(tracks, builder, domain,
                                             self.min_agents,
                                             even_spacing=self.even_spacing)

@@ -265,6 +265,12 @@ class ETHUCY(TrajectoryDataset):
         return tuple(cls(root, target, split, **kwargs)
                      for split in ('train', 'val', 'test'))
 
+    @classmethod
+    def test_split(cls, target: str, root: str, **kwargs: Any) -> 'ETHUCY':
+        r"""The :obj:`target_test` dataset of :meth:`leave_one_domain_out`
+        alone, without building or caching the source splits."""
+        return cls(root, target, 'test', **kwargs)
+
     @property
     def schema(self) -> SceneSchema:
         return self._schema

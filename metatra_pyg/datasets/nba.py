@@ -50,7 +50,8 @@ from torch_geometric.data import download_url
 
 from metatra_pyg.data import SceneSchema, TrackFormatError, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.sports import BALL_ID, SPORTS_SCHEMA, SportsDataset
+from metatra_pyg.datasets.sports import (BALL_ID, SPORTS_SCHEMA, SportsDataset,
+                                         split_bounds)
 from metatra_pyg.datasets.tables import (DomainTables, read_lines,
                                          resample_tracks)
 
@@ -398,6 +399,8 @@ class NBA(SportsDataset):
         force_reload: As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
     FOLDS = HOME_TEAMS
+    #: The protocol without :obj:`target`: the split by game.
+    standard_protocol = 'games'
 
     def __init__(self, root: str, split: str = 'train',
                  home_team: Union[str, Sequence[str], None] = None,
@@ -442,17 +445,35 @@ class NBA(SportsDataset):
         return [(clip.home, tracks) for clip in cls.read_clips(root)
                 for tracks in clip_tables(clip, dt)]
 
-    def read_tracks(self) -> List[Tuple[str, Tracks]]:
-        clips = self.read_clips(self.raw_dir)
-        split_of = split_games({c.game_id: c.home for c in clips}, self.cuts)
+    @classmethod
+    def split_tables(cls, root: str, split: str, dt: float = 0.4,
+                     split_fractions: Sequence[float] = (0.7, 0.1, 0.2)
+                     ) -> DomainTables:
+        r"""The clips of the games in :obj:`split` of the split by game (the
+        standard protocol, :obj:`target=None`), resampled to :obj:`dt`,
+        tagged by home team; nothing is processed or cached."""
+        return cls._tables(cls.read_clips(root), split, HOME_TEAMS, False,
+                           split_bounds(split_fractions), dt)
+
+    @staticmethod
+    def _tables(clips: Sequence[NBAClip], split: str,
+                domains: Sequence[str], whole_domains: bool,
+                cuts: Tuple[float, float], dt: float) -> DomainTables:
+        # The clips of the home teams in domains, all of them or those of
+        # the games of split, resampled to dt.
+        split_of = split_games({c.game_id: c.home for c in clips}, cuts)
         out = []
         for clip in clips:
-            if clip.home not in self.selected_domains or not (
-                    self.whole_domains or split_of[clip.game_id]
-                    == self.split):
+            if clip.home not in domains or not (
+                    whole_domains or split_of[clip.game_id] == split):
                 continue
-            out += [(clip.home, t) for t in clip_tables(clip, self.dt)]
+            out += [(clip.home, t) for t in clip_tables(clip, dt)]
         return out
+
+    def read_tracks(self) -> List[Tuple[str, Tracks]]:
+        return self._tables(self.read_clips(self.raw_dir), self.split,
+                            self.selected_domains, self.whole_domains,
+                            self.cuts, self.dt)
 
 
 @dataclass(frozen=True)
@@ -619,3 +640,10 @@ class NBAArrays(TrajectoryDataset):
                          f'{cls.domain!r} (the arrays carry no team or game '
                          f'identities); use NBA.leave_one_domain_out for '
                          f'home-team domains')
+
+    @classmethod
+    def test_split(cls, target: str, root: str, **kwargs):
+        r"""Not available, as :meth:`leave_one_domain_out`; the test arrays
+        are :obj:`NBAArrays(root, "test", ...)`. Always raises
+        :class:`ValueError`."""
+        cls.leave_one_domain_out(target, root, **kwargs)

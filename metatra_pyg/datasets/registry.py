@@ -1,10 +1,21 @@
-r"""Datasets by name, for the command line and the benchmarks."""
+r"""Datasets by name, for the command line and the benchmarks, and their
+evaluation protocols.
+
+Every dataset has the leave-one-domain-out protocol :data:`LEAVE_ONE_OUT`
+(:obj:`"loo"`; a fold is the held-out domain, the :obj:`target` of the
+constructor). Some also have a *standard* protocol with fixed splits, the
+dataset class's :obj:`standard_protocol` (its constructor without
+:obj:`target`): :obj:`"trajnet"` for :obj:`sdd`, :obj:`"videos"` for
+:obj:`sdd_all`, :obj:`"games"` for :obj:`nba`. Under a standard protocol
+the fold is :obj:`None`, also in the checkpoints it trains (their
+:obj:`extra["fold"]`)."""
 import importlib
 import inspect
 import os
 import os.path as osp
 from typing import Dict, List, Optional, Tuple, Type
 
+from metatra_pyg.data import Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
 
 #: name -> (module, class, folder under the data root)
@@ -17,6 +28,22 @@ DATASETS: Dict[str, Tuple[str, str, str]] = {
     'nba': ('metatra_pyg.datasets.nba', 'NBA', 'nba'),
     'metrica': ('metatra_pyg.datasets.metrica', 'Metrica', 'metrica'),
     'files': ('metatra_pyg.datasets.track_files', 'TrackFiles', 'files'),
+}
+
+
+#: The leave-one-domain-out protocol, which every dataset has (the default).
+LEAVE_ONE_OUT = 'loo'
+
+#: What each protocol is, by name.
+PROTOCOL_DESCRIPTIONS: Dict[str, str] = {
+    LEAVE_ONE_OUT: 'leave one domain out (a scene, location, home team, '
+    'game or file domain; the fold is the held-out domain)',
+    'trajnet': 'the TrajNet split: train on the 30 TrajNet train scenes '
+    '(first 80% of each scene\'s frames; val the last 20%), test on the 17 '
+    'TrajNet test scenes (1,999 windows, 2,829 pedestrians)',
+    'videos': 'split by video (11 train, 4 val, 8 test videos)',
+    'games': 'split by game (70% / 10% / 20% of each home team\'s games '
+    'to train / val / test)',
 }
 
 
@@ -65,3 +92,71 @@ def default_option(name: str, option: str):
     :obj:`pred_len`."""
     params = inspect.signature(dataset_class(name).__init__).parameters
     return params[option].default
+
+
+def protocols(name: str) -> List[str]:
+    r"""The protocols of the dataset: :data:`LEAVE_ONE_OUT`, then its
+    standard protocol if it has one."""
+    standard = getattr(dataset_class(name), 'standard_protocol', None)
+    return [LEAVE_ONE_OUT] + ([standard] if standard else [])
+
+
+def check_protocol(name: str, protocol: str,
+                   fold: Optional[str] = None) -> None:
+    r"""Raises :class:`ValueError` unless :obj:`protocol` is one of the
+    dataset's and :obj:`fold` fits it (:obj:`None` under a standard
+    protocol)."""
+    choices = protocols(name)
+    if protocol not in choices:
+        raise ValueError(f'{protocol!r} is not a protocol of {name}; choose '
+                         f'from {", ".join(choices)}')
+    if protocol != LEAVE_ONE_OUT and fold is not None:
+        raise ValueError(f'the {protocol} protocol of {name} has fixed '
+                         f'splits, no fold (got {fold!r})')
+
+
+def protocol_folds(name: str, protocol: str, root: Optional[str] = None,
+                   options: Optional[Dict] = None) -> List[Optional[str]]:
+    r"""The folds of :obj:`protocol`: the domains of :func:`folds` under
+    :data:`LEAVE_ONE_OUT`, :obj:`[None]` under a standard protocol."""
+    check_protocol(name, protocol)
+    if protocol == LEAVE_ONE_OUT:
+        return folds(name, root, options)
+    return [None]
+
+
+def protocol_splits(name: str, root: str, protocol: str = LEAVE_ONE_OUT,
+                    fold: Optional[str] = None, **options
+                    ) -> Tuple[TrajectoryDataset, TrajectoryDataset,
+                               TrajectoryDataset]:
+    r"""The :obj:`(train, val, test)` datasets of :obj:`fold` of
+    :obj:`protocol` (what :func:`metatra_pyg.experiment.train_fold` trains
+    on; :obj:`fold=None` under a standard protocol); :obj:`options` go to
+    the constructor."""
+    check_protocol(name, protocol, fold)
+    return dataset_class(name).leave_one_domain_out(fold, root, **options)
+
+
+def protocol_test_split(name: str, root: str,
+                        protocol: str = LEAVE_ONE_OUT,
+                        fold: Optional[str] = None,
+                        **options) -> TrajectoryDataset:
+    r"""The test split alone of :obj:`fold` of :obj:`protocol` (the
+    classes' :obj:`test_split`): the train and val splits are neither built
+    nor cached."""
+    check_protocol(name, protocol, fold)
+    return dataset_class(name).test_split(fold, root, **options)
+
+
+def protocol_tables(name: str, root: str, protocol: str = LEAVE_ONE_OUT,
+                    **options) -> List[Tuple[str, Tracks]]:
+    r"""The raw tables of the dataset for per-group statistics, unsplit and
+    tagged by domain under :data:`LEAVE_ONE_OUT` (:obj:`domain_tables`),
+    tagged by split (:obj:`"train"`, :obj:`"val"`, :obj:`"test"`) under a
+    standard protocol (:obj:`split_tables`); nothing is processed."""
+    check_protocol(name, protocol)
+    cls = dataset_class(name)
+    if protocol == LEAVE_ONE_OUT:
+        return cls.domain_tables(root, **options)
+    return [(split, tracks) for split in cls.splits
+            for _, tracks in cls.split_tables(root, split, **options)]

@@ -568,12 +568,8 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
 
     def read_tracks(self) -> DomainTables:
         if self.target is None:
-            part, by_time = self.part_of_split[self.split]
-            tables = self.read_part_tables([(part, name)
-                                            for name in self.parts[part]])
-            if by_time:
-                return split_by_time(tables, self.split, self.val_fraction)
-            return tables
+            return self.split_tables(self.raw_dir, self.split, self.unit,
+                                     self.val_fraction, self.subset)
         in_target = self.split == 'test'
         tables = self.read_part_tables([
             (part, name) for part, names in self.parts.items()
@@ -589,6 +585,26 @@ class _SDDBase(LeaveOneDomainOut, TrajectoryDataset):
         return self.located_tables(self.raw_dir, self.unit, [
             (part, name) for part, name in names
             if self.subset is None or name in self.subset])
+
+    @classmethod
+    def split_tables(cls, root: str, split: str, unit: str = 'px',
+                     val_fraction: float = 0.2,
+                     subset: Optional[Sequence[str]] = None
+                     ) -> DomainTables:
+        r"""The :obj:`(location, tracks)` tables of :obj:`split` of the
+        standard protocol (:obj:`target=None`: TrajNet for :class:`SDD`,
+        by video for :class:`SDDAllAgents`), leaving out scenes outside
+        :obj:`subset`; nothing is processed or cached."""
+        if unit not in cls.units:
+            raise ValueError(f'unit must be one of {cls.units} (got '
+                             f'{unit!r})')
+        part, by_time = cls.part_of_split[split]
+        tables = cls.located_tables(osp.expanduser(root), unit, [
+            (part, name) for name in cls.parts[part]
+            if subset is None or name in subset])
+        if by_time:
+            return split_by_time(tables, split, val_fraction)
+        return tables
 
     @classmethod
     def domain_tables(cls, root: str, unit: str = 'px') -> DomainTables:

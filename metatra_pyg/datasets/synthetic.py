@@ -460,16 +460,32 @@ class SyntheticCrowds(TrajectoryDataset):
             train and val splits of the other domains, and the test split of
             :obj:`target`.
         """
-        params = resolve_domains(kwargs.pop('domains', None))
+        sources, target_params = cls._fold_domains(
+            target, kwargs.pop('domains', None))
+        return (cls(root, 'train', domains=sources, **kwargs),
+                cls(root, 'val', domains=sources, **kwargs),
+                cls(root, 'test', domains=target_params, **kwargs))
+
+    @classmethod
+    def test_split(cls, target: str, root: str,
+                   **kwargs) -> 'SyntheticCrowds':
+        r"""The test split of :obj:`target` of :meth:`leave_one_domain_out`
+        alone, without simulating or caching the source splits."""
+        _, target_params = cls._fold_domains(target,
+                                             kwargs.pop('domains', None))
+        return cls(root, 'test', domains=target_params, **kwargs)
+
+    @staticmethod
+    def _fold_domains(target: str, domains) -> Tuple[List[CrowdParams],
+                                                     List[CrowdParams]]:
+        # The source and target parameters of the fold holding out target.
+        params = resolve_domains(domains)
         names = [p.name for p in params]
         if target not in names:
             raise ValueError(f'unknown target domain {target!r} (domains: '
                              f'{names})')
-        sources = [p for p in params if p.name != target]
-        target_params = [p for p in params if p.name == target]
-        return (cls(root, 'train', domains=sources, **kwargs),
-                cls(root, 'val', domains=sources, **kwargs),
-                cls(root, 'test', domains=target_params, **kwargs))
+        return ([p for p in params if p.name != target],
+                [p for p in params if p.name == target])
 
 
 def resolve_domains(domains: Optional[Sequence[Union[str, CrowdParams]]]

@@ -245,6 +245,20 @@ class LeaveOneDomainOut:
         return tuple(cls(root, split=split, target=target, **kwargs)
                      for split in ('train', 'val', 'test'))
 
+    @classmethod
+    def test_split(cls, target: Optional[str], root: str,
+                   **kwargs) -> TrajectoryDataset:
+        r"""The target test split of :meth:`leave_one_domain_out` alone
+        (:obj:`target=None`: the test split of the dataset's standard
+        protocol), without building or caching the source splits.
+
+        Args:
+            target (str, optional): The unseen domain.
+            root (str): The dataset root.
+            **kwargs: Further constructor options.
+        """
+        return cls(root, split='test', target=target, **kwargs)
+
     @staticmethod
     def check_target(target: Optional[str], domains: Sequence[str]) -> None:
         r"""Raises :class:`ValueError` unless :obj:`target` is :obj:`None` or

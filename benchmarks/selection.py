@@ -108,11 +108,11 @@ def summarize(results: list, arms: list) -> dict:
                     if r['arm'] == arm and t in r['held_out']
                     for s in r['held_out'] if s != t]
             losdo[arm][t] = statistics.mean(vals) if len(vals) == 4 else None
+    # Arms whose ten runs are not all finished are left out.
+    arms = [a for a in arms if all(v is not None for v in losdo[a].values())]
     study = {arm: study_figures(arm) for arm in arms}
     folds = {}
     for t in FOLDS:
-        if any(losdo[arm][t] is None for arm in arms):
-            continue
         by_val = min(arms, key=lambda a: study[a][t]['source_val'])
         by_losdo = min(arms, key=lambda a: losdo[a][t])
         best = min(arms, key=lambda a: study[a][t]['target_minADE'])
@@ -129,8 +129,8 @@ def summarize(results: list, arms: list) -> dict:
     avg = {key: statistics.mean(f[key] for f in folds.values())
            for key in ('target_minADE_source_val_pick',
                        'target_minADE_losdo_pick', 'target_minADE_oracle')
-           } if len(folds) == len(FOLDS) else {}
-    return {'folds': folds, 'average': avg, 'study': study}
+           } if folds else {}
+    return {'arms': arms, 'folds': folds, 'average': avg, 'study': study}
 
 
 def markdown(summary: dict, arms: list) -> str:
@@ -174,6 +174,7 @@ def main() -> None:
         with mp.get_context('spawn').Pool(args.jobs) as pool:
             results = pool.map(run_pair, jobs, chunksize=1)
     summary = summarize(results, arms)
+    arms = summary['arms']
     summary.update(spec=args.spec, commit=commit(),
                    command='python benchmarks/selection.py',
                    evaluation=EVAL)

@@ -121,8 +121,24 @@ def _fold_help(with_all: bool) -> str:
         folds = _fixed_folds(dataset)
         names.append(f'{dataset}: {", ".join(folds)}' if folds else
                      f'{dataset}: the domains of your files')
-    return ('the held-out domain' + (', or "all"' if with_all else '')
-            + ' (' + '; '.join(names) + ')')
+    return ('the held-out domain of --protocol loo'
+            + (', or "all" (the default)' if with_all else ' (needed there)')
+            + ' (' + '; '.join(names) + '); not with the other protocols, '
+            'whose splits are fixed')
+
+
+def _protocol_help() -> str:
+    names = '; '.join(f'{d}: {", ".join(registry.protocols(d))}'
+                      for d in sorted(registry.DATASETS))
+    what = '; '.join(f'{name}: {text}' for name, text in
+                     registry.PROTOCOL_DESCRIPTIONS.items())
+    return (f'the protocol, by dataset ({names}). {what}').replace('%', '%%')
+
+
+def _add_protocol_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--protocol', default=registry.LEAVE_ONE_OUT,
+                   choices=sorted(registry.PROTOCOL_DESCRIPTIONS),
+                   help=_protocol_help())
 
 
 def _datasets_taking(option: str) -> List[str]:
@@ -200,9 +216,26 @@ def _check_dataset_args(args) -> None:
     if args.unit is not None and units and args.unit not in units:
         _usage_error(f'--unit {args.unit!r} is not a unit of '
                      f'{args.dataset}; choose from {", ".join(units)}')
-    fold = getattr(args, 'fold', None)
-    if fold is None:
+    protocol = getattr(args, 'protocol', registry.LEAVE_ONE_OUT)
+    choices = registry.protocols(args.dataset)
+    if protocol not in choices:
+        _usage_error(f'--protocol {protocol!r} is not a protocol of '
+                     f'{args.dataset}; choose from {", ".join(choices)}')
+    if not hasattr(args, 'fold'):
         return
+    fold = args.fold
+    if protocol != registry.LEAVE_ONE_OUT:
+        if fold is not None:
+            _usage_error(f'--fold: the {protocol} protocol of '
+                         f'{args.dataset} has fixed splits, no folds; leave '
+                         f'out --fold, or give --protocol '
+                         f'{registry.LEAVE_ONE_OUT}')
+        return
+    if fold is None:
+        if args.command == 'evaluate':
+            return  # every fold
+        _usage_error(f'{args.command} needs one --fold (the held-out domain '
+                     f'of --protocol {registry.LEAVE_ONE_OUT})')
     if fold == 'all' and args.command != 'evaluate':
         _usage_error(f'{args.command} needs one --fold, not "all"')
     folds = _fixed_folds(args.dataset)
@@ -217,13 +250,26 @@ def _check_fold(args, folds: List[str]) -> None:
                      f'{args.dataset}; choose from {", ".join(choices)}')
 
 
-def _folds(args) -> List[str]:
+def _folds(args) -> List[Optional[str]]:
+    # The folds to run: [None] under a standard protocol.
+    if args.protocol != registry.LEAVE_ONE_OUT:
+        return [None]
     all_folds = registry.folds(args.dataset, _root(args),
                                _stats_options(args))
-    if args.fold == 'all':
+    if args.fold in (None, 'all'):
         return all_folds
     _check_fold(args, all_folds)
     return [args.fold]
+
+
+def fold_label(fold: Optional[str], protocol: str) -> str:
+    r"""The name of a fold in outputs: the held-out domain, or the protocol
+    (e.g. :obj:`"trajnet"`) for a standard protocol's fixed splits."""
+    return protocol if fold is None else fold
+
+
+def _counts(dataset) -> str:
+    return f'{len(dataset)} windows, {dataset.num_agents()} agents'
 
 
 def _check_outputs(outputs: Dict[str, Optional[str]],
@@ -387,15 +433,19 @@ def _load_config(path: Optional[str]) -> Dict:
 
 def cmd_stats(args) -> None:
     from metatra_pyg import stats
-    cls = registry.dataset_class(args.dataset)
-    tables = cls.domain_tables(_root(args), **_stats_options(args))
+    tables = registry.protocol_tables(args.dataset, _root(args),
+                                      args.protocol, **_stats_options(args))
     result = stats.domain_statistics(tables)
-    print(stats.format_table(result))
+    # Per domain under loo (the file names of before); per split otherwise.
+    per_domain = args.protocol == registry.LEAVE_ONE_OUT
+    print(stats.format_table(result, 'domain' if per_domain else 'split'))
     os.makedirs(args.out, exist_ok=True)
-    stats.save_statistics(result, osp.join(args.out,
-                                           f'{args.dataset}_stats.json'))
-    png = osp.join(args.out, f'{args.dataset}_stats.png')
-    stats.plot_statistics(result, png, title=args.dataset)
+    name = args.dataset if per_domain else f'{args.dataset}_{args.protocol}'
+    stats.save_statistics(result, osp.join(args.out, f'{name}_stats.json'))
+    png = osp.join(args.out, f'{name}_stats.png')
+    title = args.dataset if per_domain else \
+        f'{args.dataset}, {args.protocol} splits'
+    stats.plot_statistics(result, png, title=title)
     print(f'wrote {png}', file=sys.stderr)
 
 
@@ -416,33 +466,42 @@ def _non_finite(value: Any, key: str = '') -> Optional[Tuple[str, Any]]:
     return None
 
 
-def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
-                   k: int, options: Dict, reduction: str = 'agent',
-                   horizons_s=(), batch_size: int = 256, seed: int = 0,
-                   progress: bool = True, check_finite: bool = False
-                   ) -> Dict:
-    r"""Scores :obj:`model` on the target test split of each fold.
+def evaluate_folds(dataset: str, root: str,
+                   fold_names: List[Optional[str]], model, k: int,
+                   options: Dict, reduction: str = 'agent', horizons_s=(),
+                   batch_size: int = 256, seed: int = 0,
+                   progress: bool = True, check_finite: bool = False,
+                   protocol: str = registry.LEAVE_ONE_OUT) -> Dict:
+    r"""Scores :obj:`model` on the test split of each fold of
+    :obj:`protocol` (:obj:`fold_names` :obj:`[None]` for a standard
+    protocol's fixed test split, reported under the protocol's name). Only
+    the test splits are built (:func:`~metatra_pyg.datasets.registry.
+    protocol_test_split`). The result names the protocol
+    (:obj:`protocol["split"]`); the counts and figures of each fold are
+    printed on stderr.
 
     With :obj:`check_finite`, a non-finite figure (e.g. a NaN minADE of a
     model with NaN weights) raises :class:`FloatingPointError` naming the
     fold and the figure, before anything is printed for that fold.
     """
     from metatra_pyg.evaluation import evaluate
-    cls = registry.dataset_class(dataset)
     out = {'dataset': dataset, 'k': k, 'folds': {}}
     for fold in fold_names:
-        test = cls.leave_one_domain_out(fold, root, **options)[2]
+        name = fold_label(fold, protocol)
+        test = registry.protocol_test_split(dataset, root, protocol, fold,
+                                            **options)
         res = evaluate(model, test, k=k, batch_size=batch_size,
                        reduction=reduction, horizons_s=horizons_s,
-                       seed=seed, progress=progress, desc=fold)
+                       seed=seed, progress=progress, desc=name)
         found = _non_finite(res) if check_finite else None
         if found:
             raise FloatingPointError(
-                f'fold {fold!r}: {found[0]} is {found[1]} (non-finite '
+                f'fold {name!r}: {found[0]} is {found[1]} (non-finite '
                 f'predictions or ground truth); nothing was written')
-        out['folds'][fold] = res
+        res['protocol']['split'] = protocol
+        out['folds'][name] = res
         out['protocol'] = res['protocol']
-        print(f'{fold:<14} windows {res["num_windows"]:>6}  agents '
+        print(f'{name:<14} windows {res["num_windows"]:>6}  agents '
               f'{res["num_agents"]:>6}  minADE{k} {res["minADE"]:.3f}  '
               f'minFDE{k} {res["minFDE"]:.3f}  ({res["seconds"]:.1f} s)',
               file=sys.stderr)
@@ -450,14 +509,17 @@ def evaluate_folds(dataset: str, root: str, fold_names: List[str], model,
         vals = list(out['folds'].values())
         out['average'] = {m: sum(v[m] for v in vals) / len(vals)
                           for m in ('minADE', 'minFDE')}
-        print(f'{"average":<14} minADE{k} {out["average"]["minADE"]:.3f}  '
+        print(f'{"average":<14} windows '
+              f'{sum(v["num_windows"] for v in vals):>6}  agents '
+              f'{sum(v["num_agents"] for v in vals):>6}  '
+              f'minADE{k} {out["average"]["minADE"]:.3f}  '
               f'minFDE{k} {out["average"]["minFDE"]:.3f}', file=sys.stderr)
     return out
 
 
 #: The columns of ``evaluate --csv``.
 EVALUATE_CSV_COLUMNS = ('fold', 'windows', 'agents', 'minADE', 'minFDE',
-                        'k', 'unit', 'reduction')
+                        'k', 'unit', 'reduction', 'protocol')
 
 
 def evaluation_csv(result: Dict) -> str:
@@ -470,7 +532,8 @@ def evaluation_csv(result: Dict) -> str:
     writer.writerow(EVALUATE_CSV_COLUMNS)
     rows = [(fold, res['num_windows'], res['num_agents'], res['minADE'],
              res['minFDE'], res['k'], res['protocol']['unit'],
-             res['protocol']['reduction'])
+             res['protocol']['reduction'],
+             res['protocol'].get('split', registry.LEAVE_ONE_OUT))
             for fold, res in result['folds'].items()]
     if 'average' in result and rows:
         rows.append(('average', sum(r[1] for r in rows),
@@ -491,7 +554,8 @@ def cmd_evaluate(args) -> None:
     result = evaluate_folds(args.dataset, _root(args), _folds(args), model,
                             k, options, args.reduction, args.horizons,
                             args.batch_size, args.seed,
-                            progress=sys.stderr.isatty(), check_finite=True)
+                            progress=sys.stderr.isatty(), check_finite=True,
+                            protocol=args.protocol)
     result['model'] = repr(model)
     if args.checkpoint:
         result['checkpoint'] = args.checkpoint
@@ -525,10 +589,20 @@ def cmd_train(args) -> None:
     if args.max_seconds is not None:
         config = with_budget(config, args.method, args.max_seconds)
     (fold, ) = _folds(args)
+    options = _dataset_options(args)
+    # Built (and cached) here to print the counts; train_fold loads them.
+    train_set, val_set, _ = registry.protocol_splits(
+        args.dataset, _root(args), args.protocol, fold, **options)
+    print(f'{fold_label(fold, args.protocol)}: train {_counts(train_set)} '
+          f'({", ".join(train_set.domains)}); val {_counts(val_set)}',
+          file=sys.stderr)
+    del train_set, val_set
+    # Under a standard protocol the fold is None: the dataset's fixed
+    # splits (its constructor without target).
     history = train_fold(args.dataset, _root(args), fold, args.out, config,
                          method=args.method, seed=args.seed,
-                         threads=args.threads,
-                         options=_dataset_options(args), init=args.init)
+                         threads=args.threads, options=options,
+                         init=args.init)
     step = 'epoch' if args.method == 'erm' else 'step'
     print(f'best {step} {history["best_" + step]}: source-val minADE '
           f'{history["best_val_minADE"]:.3f}; checkpoint '
@@ -559,18 +633,20 @@ def cmd_plot(args) -> None:
     torch.set_num_threads(args.threads)
     model, options = _predictor(args)
     (fold, ) = _folds(args)
-    test = registry.dataset_class(args.dataset).leave_one_domain_out(
-        fold, _root(args), **options)[2]
+    name = fold_label(fold, args.protocol)
+    test = registry.protocol_test_split(args.dataset, _root(args),
+                                        args.protocol, fold, **options)
     if args.index is not None:
         if not 0 <= args.index < len(test):
             _usage_error(f'--index {args.index} is outside the {len(test)} '
-                         f'test scenes of {fold}')
+                         f'test scenes of {name}')
         indices = [args.index]
     else:
         indices = torch.linspace(0, len(test) - 1, min(args.num, len(test))
                                  ).round().long().unique().tolist()
+    print(f'{name}: test {_counts(test)}', file=sys.stderr)
     paths = plot_predictions(model, [test[i] for i in indices],
-                             [f'{fold}_{i:05d}' for i in indices], args.out,
+                             [f'{name}_{i:05d}' for i in indices], args.out,
                              k=args.k, seed=args.seed)
     for path in paths:
         print(f'wrote {path}', file=sys.stderr)
@@ -598,14 +674,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = _subcommand(sub, 'stats', 'density, speed and acceleration per '
                     'domain (table + bar plot PNG)')
     _add_dataset_args(p)
+    _add_protocol_arg(p)
     p.add_argument('--out', default='reports/stats',
-                   help='folder for the JSON and PNG')
+                   help='folder for the JSON and PNG (per domain under '
+                   '--protocol loo, per split under the others)')
     p.set_defaults(func=cmd_stats)
 
     p = _subcommand(sub, 'evaluate', 'best-of-K minADE/minFDE on the '
-                    'held-out domain(s) of the leave-one-out protocol')
+                    'test split of a protocol: the held-out domain(s) of the '
+                    'leave-one-out protocol, or a fixed test split; only '
+                    'the test split is built')
     _add_dataset_args(p)
-    p.add_argument('--fold', default='all', help=_fold_help(True))
+    _add_protocol_arg(p)
+    p.add_argument('--fold', help=_fold_help(True))
     p.add_argument('--baseline', choices=['cv', 'cvm-s'],
                    help='score a baseline (constant velocity, CVM-S)')
     p.add_argument('--checkpoint', help='a trained model (best.pt)')
@@ -631,10 +712,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help='replace the --json and --csv files if they exist')
     p.set_defaults(func=cmd_evaluate)
 
-    p = _subcommand(sub, 'train', 'train MetaTra on the source domains of '
-                    'one fold (resumes from --out)')
+    p = _subcommand(sub, 'train', 'train MetaTra on the train split of a '
+                    'protocol: the source domains of one fold, or a fixed '
+                    'train split (resumes from --out)')
     _add_dataset_args(p)
-    p.add_argument('--fold', required=True, help=_fold_help(False))
+    _add_protocol_arg(p)
+    p.add_argument('--fold', help=_fold_help(False))
     p.add_argument('--out', required=True, help='run folder')
     p.add_argument('--config', help='JSON run config (see '
                    'metatra_pyg.experiment.DEFAULT_CONFIG)')
@@ -694,7 +777,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = _subcommand(sub, 'plot', 'PNGs of test scenes of a fold: past, K '
                     'predictions and ground truth')
     _add_dataset_args(p)
-    p.add_argument('--fold', required=True, help=_fold_help(False))
+    _add_protocol_arg(p)
+    p.add_argument('--fold', help=_fold_help(False))
     p.add_argument('--checkpoint', help='a trained model (best.pt)')
     p.add_argument('--baseline', choices=['cv', 'cvm-s'],
                    help='plot a baseline (constant velocity, CVM-S)')

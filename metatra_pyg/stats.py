@@ -74,10 +74,12 @@ def domain_statistics(tables: Iterable[Tuple[str, Tracks]]
     return out
 
 
-def format_table(stats: Dict[str, Dict[str, float]]) -> str:
-    r"""A plain-text table of :func:`domain_statistics`."""
+def format_table(stats: Dict[str, Dict[str, float]],
+                 label: str = 'domain') -> str:
+    r"""A plain-text table of :func:`domain_statistics`; :obj:`label`
+    heads the first column (what the groups are, e.g. :obj:`"split"`)."""
     unit = next(iter(stats.values()))['unit'] if stats else ''
-    head = (f'{"domain":<14}{"agents/frame":>14}{"speed " + unit + "/s":>14}'
+    head = (f'{label:<14}{"agents/frame":>14}{"speed " + unit + "/s":>14}'
             f'{"acc. " + unit + "/s^2":>15}{"frames":>9}{"agents":>9}')
     rows = [head, '-' * len(head)]
     for domain, s in stats.items():

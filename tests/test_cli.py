@@ -154,7 +154,8 @@ def test_evaluate_csv_beside_json(tmp_path, capsys):
     main(argv)
     result = json.loads(out_json.read_text())
     lines = out_csv.read_text().splitlines()
-    assert lines[0] == 'fold,windows,agents,minADE,minFDE,k,unit,reduction'
+    assert lines[0] == ('fold,windows,agents,minADE,minFDE,k,unit,reduction,'
+                        'protocol')
     rows = [line.split(',') for line in lines[1:]]
     assert [r[0] for r in rows] == ['plaza', 'station', 'average']
     for row in rows[:2]:
@@ -162,7 +163,7 @@ def test_evaluate_csv_beside_json(tmp_path, capsys):
         assert int(row[1]) == res['num_windows']
         assert int(row[2]) == res['num_agents']
         assert float(row[3]) == pytest.approx(res['minADE'], rel=1e-9)
-        assert row[5:] == ['1', 'm', 'agent']
+        assert row[5:] == ['1', 'm', 'agent', 'loo']
     assert int(rows[2][1]) == sum(int(r[1]) for r in rows[:2])
     assert float(rows[2][4]) == pytest.approx(result['average']['minFDE'],
                                               rel=1e-9)

@@ -232,6 +232,23 @@ CASES = [
      'argument --index'),
     ('plot-fold-all', PLOT[:7] + ['--fold', 'all', '--out', '{o}/png'],
      USAGE, 'plot needs one --fold'),
+    ('protocol-unknown', CV + ['--protocol', 'tajnet'], USAGE,
+     "argument --protocol: invalid choice: 'tajnet'"),
+    ('protocol-not-of-dataset', CV + ['--protocol', 'trajnet'], USAGE,
+     "--protocol 'trajnet' is not a protocol of eth_ucy; choose from loo"),
+    ('protocol-not-of-synthetic', ['stats', '--dataset', 'synthetic',
+                                   '--protocol', 'games'], USAGE,
+     "--protocol 'games' is not a protocol of synthetic"),
+    ('protocol-with-fold', CV + ['--dataset', 'sdd', '--protocol',
+                                 'trajnet', '--fold', 'coupa'], USAGE,
+     '--fold: the trajnet protocol of sdd has fixed splits, no folds'),
+    ('protocol-with-fold-all', PLOT + ['--dataset', 'nba', '--protocol',
+                                       'games'], USAGE,
+     '--fold: the games protocol of nba has fixed splits'),
+    ('train-no-fold', TRAIN[:5] + ['--out', '{o}/run'], USAGE,
+     'train needs one --fold (the held-out domain of --protocol loo)'),
+    ('plot-no-fold', PLOT[:7] + ['--out', '{o}/png'], USAGE,
+     'plot needs one --fold'),
     ('demo-epochs-zero', ['demo', '--epochs', '0'], USAGE,
      'argument --epochs'),
     ('demo-target-unknown', ['demo', '--target', 'mall'], USAGE,
@@ -426,6 +443,9 @@ def test_help_shows_defaults_and_folds(command, capsys):
     if command in ('evaluate', 'train', 'plot'):
         assert 'eth_ucy: eth, hotel, univ, zara1, zara2' in out
         assert 'synthetic: sparse_fast, plaza' in out
+    if command in ('stats', 'evaluate', 'train', 'plot'):
+        assert 'sdd: loo, trajnet' in out and 'nba: loo, games' in out
+        assert '(default: loo)' in out
     if command == 'predict':
         assert 'samples per agent (default: 20)' in out
 

@@ -6,112 +6,26 @@ A checkpoint is a plain dict of tensors, numbers, strings, lists and dicts:
 training state the caller adds. Writes go to a temporary file in the same
 folder that is renamed into place (:func:`atomic_save`), so a kill never
 leaves a truncated checkpoint; the temporary files a kill leaves behind are
-removed when the run resumes (:func:`remove_temp_files`).
+removed when the run resumes (:func:`remove_temp_files`). These file helpers
+live in :mod:`metatra_pyg.atomic` and are re-exported here.
 """
 import importlib
 import json
 import os
 import pickle
 import warnings
-from typing import Any, Callable, Dict, List, Optional
+from dataclasses import dataclass
+from typing import Any, Dict, Mapping, Optional
 
 import torch
 
+# Re-exported: the atomic file helpers were defined here first.
+from metatra_pyg.atomic import (atomic_save, atomic_write,  # noqa: F401
+                                remove_temp_files, temp_path)
+from metatra_pyg.data import SceneSchema
+
 #: Where model classes named in checkpoints are looked up.
 MODEL_MODULES = ('metatra_pyg.models', )
-
-
-def temp_path(path: str) -> str:
-    r"""The temporary file that :func:`atomic_write` fills before renaming
-    it to :obj:`path`: :obj:`<path>.tmp<pid>`, in the same folder (so that
-    the rename is atomic)."""
-    return f'{path}.tmp{os.getpid()}'
-
-
-def atomic_write(path: str, write: Callable[[Any], None]) -> None:
-    r"""Creates or replaces :obj:`path` so that it is either the old file or
-    the complete new one, never a partial file, even if the process is
-    killed: :obj:`write` fills a new temporary file (:func:`temp_path`)
-    that is then renamed to :obj:`path`; on an error, the temporary file is
-    removed.
-
-    Args:
-        path (str): The file to write.
-        write (Callable): Called with the binary file object to write to.
-    """
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    tmp = temp_path(path)
-    try:  # a leftover (or planted symlink) is removed, never written through
-        os.remove(tmp)
-    except FileNotFoundError:
-        pass
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL
-                 | getattr(os, 'O_BINARY', 0), 0o644)
-    try:
-        with os.fdopen(fd, 'wb') as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
-        raise
-
-
-def atomic_save(obj: Any, path: str) -> None:
-    r"""Writes :obj:`obj` with :func:`torch.save` to :obj:`path`
-    atomically (see :func:`atomic_write`)."""
-    atomic_write(path, lambda f: torch.save(obj, f))
-
-
-def _is_running(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    if os.name != 'posix':  # os.kill(pid, 0) would end the process there
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def remove_temp_files(path: str, all_writers: bool = False) -> List[str]:
-    r"""Removes the temporary files (:func:`temp_path`) that writes of
-    :obj:`path` left behind when they were killed.
-
-    Args:
-        path (str): The file whose temporary files to remove.
-        all_writers (bool): Also remove those of processes that are still
-            running (when the caller holds a lock that every writer takes);
-            by default only those of processes that have ended.
-
-    Returns:
-        List[str]: The removed files.
-    """
-    folder, name = os.path.split(os.path.abspath(path))
-    try:
-        entries = os.listdir(folder)
-    except FileNotFoundError:
-        return []
-    prefix = f'{name}.tmp'
-    removed = []
-    for entry in sorted(entries):
-        pid = entry[len(prefix):]
-        if not entry.startswith(prefix) or not pid.isdigit():
-            continue
-        if not all_writers and _is_running(int(pid)):
-            continue
-        try:
-            os.remove(os.path.join(folder, entry))
-            removed.append(os.path.join(folder, entry))
-        except OSError:
-            pass
-    return removed
 
 
 def save_checkpoint(obj: Dict[str, Any], path: str) -> None:
@@ -177,8 +91,10 @@ def model_entry(model: torch.nn.Module) -> Dict[str, Any]:
     return {'class': type(model).__name__, 'config': dict(model.config)}
 
 
-def build_model(entry: Dict[str, Any]) -> torch.nn.Module:
-    r"""Rebuilds a model from :func:`model_entry`."""
+def model_from_entry(entry: Dict[str, Any]) -> torch.nn.Module:
+    r"""Rebuilds a model from :func:`model_entry` (a fresh initialisation;
+    :func:`load_model` adds the stored weights). The class is looked up in
+    :data:`MODEL_MODULES`."""
     for name in MODEL_MODULES:
         module = importlib.import_module(name)
         if hasattr(module, entry['class']):
@@ -205,7 +121,7 @@ def load_model(path: str) -> torch.nn.Module:
                          f'(it needs the entries "model" with "class" and '
                          f'"config", and "state_dict")')
     try:
-        model = build_model(entry)
+        model = model_from_entry(entry)
     except TypeError as e:
         raise ValueError(f'{path}: the stored config does not build '
                          f'{entry["class"]} ({_gist(e)})') from e
@@ -217,6 +133,52 @@ def load_model(path: str) -> torch.nn.Module:
         raise ValueError(f'{path}: the stored weights do not fit '
                          f'{entry["class"]} ({_gist(e)})') from e
     return model.eval()
+
+
+@dataclass(frozen=True)
+class TrainingProtocol:
+    r"""What scenes of new tracks must share with a model's training data.
+
+    Training stores it in the checkpoint (:obj:`extra['protocol']`, see
+    :func:`~metatra_pyg.experiment.train_fold`), so a checkpoint alone
+    says how to turn a user's tracks into scenes
+    (:func:`~metatra_pyg.predict.predict_tracks`).
+
+    Args:
+        schema (SceneSchema): Node types and relation rules.
+        dt (float): Seconds per step.
+        unit (str): Unit of the coordinates.
+    """
+    schema: SceneSchema
+    dt: float
+    unit: str
+
+    @classmethod
+    def of(cls, dataset) -> 'TrainingProtocol':
+        r"""The protocol of a :class:`~metatra_pyg.datasets.TrajectoryDataset`
+        (its schema and the step and unit of its scenes)."""
+        first = dataset[0]
+        return cls(dataset.schema, float(first.dt), first.unit)
+
+    def to_dict(self) -> Dict:
+        r"""A JSON-able dict (see :meth:`from_dict`)."""
+        return {'schema': self.schema.to_dict(), 'dt': self.dt,
+                'unit': self.unit}
+
+    @classmethod
+    def from_dict(cls, entry: Mapping) -> 'TrainingProtocol':
+        return cls(SceneSchema.from_dict(entry['schema']), float(entry['dt']),
+                   entry['unit'])
+
+
+def checkpoint_protocol(path: str) -> TrainingProtocol:
+    r"""The training protocol stored in a checkpoint."""
+    extra = load_checkpoint(path).get('extra', {})
+    if 'protocol' not in extra:
+        raise ValueError(f'{path}: the checkpoint does not store its '
+                         'training protocol (schema, dt, unit); pass it '
+                         'explicitly')
+    return TrainingProtocol.from_dict(extra['protocol'])
 
 
 def export_checkpoint(src: str, dst: str,

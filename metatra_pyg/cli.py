@@ -546,7 +546,7 @@ def evaluation_csv(result: Dict) -> str:
 
 
 def cmd_evaluate(args) -> None:
-    from metatra_pyg.checkpoint import atomic_write
+    from metatra_pyg.atomic import atomic_write
     torch.set_num_threads(args.threads)
     model, options = _predictor(args)
     k = args.k if args.k is not None else (1 if args.baseline == 'cv'

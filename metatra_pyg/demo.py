@@ -16,13 +16,12 @@ from typing import Dict
 
 import torch
 
-from metatra_pyg.checkpoint import load_checkpoint
+from metatra_pyg.checkpoint import TrainingProtocol, load_checkpoint
 from metatra_pyg.datasets.synthetic import (DOMAINS, FRAMES_PER_SPLIT,
                                             SyntheticCrowds, generate_domain)
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 from metatra_pyg.models.metatra import MetaTra
-from metatra_pyg.predict import TrainingProtocol
 from metatra_pyg.stats import (domain_statistics, format_table,
                                plot_statistics)
 from metatra_pyg.train import TrainConfig, seed_everything, train

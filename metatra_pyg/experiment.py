@@ -22,13 +22,13 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from metatra_pyg.checkpoint import load_checkpoint, model_entry
+from metatra_pyg.checkpoint import (TrainingProtocol, load_checkpoint,
+                                    model_entry)
 from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.models.metatra import MetaTra
-from metatra_pyg.predict import TrainingProtocol
 from metatra_pyg.train import TrainConfig, seed_everything, train
 
 METHODS = ('erm', 'mgtp')

@@ -31,7 +31,11 @@ import torch
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.checkpoint import atomic_write, load_checkpoint, load_model
+from metatra_pyg.atomic import atomic_write
+# TrainingProtocol and checkpoint_protocol live beside the checkpoints; they
+# are re-exported here, where they were defined first.
+from metatra_pyg.checkpoint import (TrainingProtocol,
+                                    checkpoint_protocol, load_model)
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
 from metatra_pyg.datasets.tables import read_lines
@@ -43,49 +47,6 @@ REQUIRED_COLUMNS = ('frame', 'agent', 'x', 'y')
 #: The columns of the output CSV.
 PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
                       'y')
-@dataclass(frozen=True)
-class TrainingProtocol:
-    r"""What scenes of new tracks must share with a model's training data.
-
-    Training stores it in the checkpoint (:obj:`extra['protocol']`, see
-    :func:`~metatra_pyg.experiment.train_fold`), so a checkpoint alone
-    says how to turn a user's tracks into scenes.
-
-    Args:
-        schema (SceneSchema): Node types and relation rules.
-        dt (float): Seconds per step.
-        unit (str): Unit of the coordinates.
-    """
-    schema: SceneSchema
-    dt: float
-    unit: str
-
-    @classmethod
-    def of(cls, dataset) -> 'TrainingProtocol':
-        r"""The protocol of a :class:`~metatra_pyg.datasets.TrajectoryDataset`
-        (its schema and the step and unit of its scenes)."""
-        first = dataset[0]
-        return cls(dataset.schema, float(first.dt), first.unit)
-
-    def to_dict(self) -> Dict:
-        r"""A JSON-able dict (see :meth:`from_dict`)."""
-        return {'schema': self.schema.to_dict(), 'dt': self.dt,
-                'unit': self.unit}
-
-    @classmethod
-    def from_dict(cls, entry: Mapping) -> 'TrainingProtocol':
-        return cls(SceneSchema.from_dict(entry['schema']), float(entry['dt']),
-                   entry['unit'])
-
-
-def checkpoint_protocol(path: str) -> TrainingProtocol:
-    r"""The training protocol stored in a checkpoint."""
-    extra = load_checkpoint(path).get('extra', {})
-    if 'protocol' not in extra:
-        raise ValueError(f'{path}: the checkpoint does not store its '
-                         'training protocol (schema, dt, unit); pass it '
-                         'explicitly')
-    return TrainingProtocol.from_dict(extra['protocol'])
 
 
 def check_schema(model: torch.nn.Module, schema: SceneSchema) -> None:

@@ -5,9 +5,9 @@ import os.path as osp
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import (ResumableRun, build_model,
-                                    export_checkpoint, load_checkpoint,
-                                    load_model, model_entry, save_checkpoint)
+from metatra_pyg.checkpoint import (ResumableRun, export_checkpoint,
+                                    load_checkpoint, load_model, model_entry,
+                                    model_from_entry, save_checkpoint)
 from metatra_pyg.models import MetaTra
 from metatra_pyg.predict import checkpoint_protocol
 
@@ -33,7 +33,7 @@ def test_round_trip_and_errors(tmp_path):
     with pytest.raises(ValueError, match='not a readable checkpoint'):
         load_checkpoint(str(tmp_path / 'junk.pt'))
     with pytest.raises(ValueError, match='unknown model class'):
-        build_model({'class': 'Nope', 'config': {}})
+        model_from_entry({'class': 'Nope', 'config': {}})
 
 
 @pytest.mark.skipif(not COMMITTED, reason='no committed checkpoints')

@@ -30,7 +30,7 @@ from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
 from tqdm import tqdm
 
-from metatra_pyg.checkpoint import atomic_save, remove_temp_files
+from metatra_pyg.atomic import atomic_save, remove_temp_files
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, scenes_from_tracks)
 

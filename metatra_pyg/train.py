@@ -26,7 +26,7 @@ domain is equally likely; an epoch has as many scenes (and batches) as the
 training set, and the draws come from the same per-epoch generator, so
 resuming stays exact. :obj:`TrainConfig.domain_groups` says what a domain is
 (as MGTP's :obj:`MGTPConfig.domain_groups`, see
-:func:`metatra_pyg.meta.tasks.resolve_domain_groups`).
+:func:`metatra_pyg.data.domains.resolve_domain_groups`).
 """
 import json
 import math
@@ -43,6 +43,7 @@ from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
 from metatra_pyg.checkpoint import ResumableRun
+from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
 from metatra_pyg.evaluation import evaluate
 
 
@@ -71,7 +72,7 @@ class TrainConfig:
         domain_groups: What a domain is for ``"domain_balanced"``:
             :obj:`None` (the scene labels), a preset name or a dict of
             label -> group (see
-            :func:`metatra_pyg.meta.tasks.resolve_domain_groups`).
+            :func:`metatra_pyg.data.domains.resolve_domain_groups`).
         max_seconds (float): Budget of training CPU seconds (0: none); the
             epoch in which it runs out ends early and is the last (see
             :func:`within_budget`).
@@ -110,7 +111,6 @@ class TrainConfig:
             if self.sampling != 'domain_balanced':
                 raise ValueError('domain_groups only matters with '
                                  'sampling="domain_balanced"')
-            from metatra_pyg.meta.tasks import check_domain_groups
             check_domain_groups(self.domain_groups)
 
 
@@ -138,7 +138,6 @@ def stored_config(config, late_fields: Sequence[str]) -> Dict[str, Any]:
 def domain_weights(train_set, domain_groups=None) -> torch.Tensor:
     r"""Per-scene sampling weights (float64, summing to 1) that give every
     domain (group) of :obj:`train_set` the same total weight."""
-    from metatra_pyg.meta.tasks import group_domain_indices
     groups = group_domain_indices(train_set.domain_indices(), domain_groups)
     weights = torch.zeros(len(train_set), dtype=torch.float64)
     for idx in groups.values():

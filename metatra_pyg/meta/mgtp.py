@@ -109,10 +109,10 @@ from torch_geometric.data import HeteroData
 from tqdm import tqdm
 
 from metatra_pyg.checkpoint import ResumableRun
+from metatra_pyg.data.domains import DomainGroups, check_domain_groups
 from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
-from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainGroups,
-                                    DomainTaskSampler, MetaTask,
-                                    check_domain_groups, task_seed)
+from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainTaskSampler,
+                                    MetaTask, task_seed)
 from metatra_pyg.nn.cvae import LatentStats
 from metatra_pyg.train import (cpu_seconds, seed_everything, spent_seconds,
                                stored_config, validate, within_budget)
@@ -227,7 +227,7 @@ class MGTPConfig:
             :obj:`"merged"`: ETH-UCY's five-fold source scenes, zara3 and
             uni_examples merged into zara2/zara1 and univ) or a dict of
             label -> group; see
-            :func:`~metatra_pyg.meta.tasks.resolve_domain_groups`.
+            :func:`~metatra_pyg.data.domains.resolve_domain_groups`.
         max_seconds (float): Budget of training CPU seconds (0: none);
             see :func:`~metatra_pyg.train.within_budget`.
         val_every (int): Outer steps between validations.

@@ -156,8 +156,10 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
         progress (bool): Show progress bars.
         device (str): Where MGTP runs (ERM runs on the CPU).
         paths (optional): The MGTP paths of this process (a
+            :class:`~metatra_pyg.meta.PathGroup`; a
             :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
-            multi-process run).
+            multi-process run, whose :meth:`broadcast` first gives every
+            process rank 0's initial weights).
         init (str, optional): A checkpoint whose weights replace the fresh
             initialisation (e.g. an ERM run to continue with MGTP); it must
             hold the same model class and config, and it must come from a
@@ -196,8 +198,7 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
         return train(model, train_set, val_set, train_config, out_dir, extra)
     mgtp_config = MGTPConfig(**{**config['mgtp'], 'seed': seed,
                                 'threads': threads, 'progress': progress})
-    if paths is not None:
-        from metatra_pyg.meta.distributed import broadcast_parameters
-        broadcast_parameters(model)
+    if paths is not None:  # every process starts from rank 0's weights
+        paths.broadcast(model)
     return train_mgtp(model, train_set, val_set, mgtp_config, out_dir,
                       extra, paths)

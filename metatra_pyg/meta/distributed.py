@@ -82,6 +82,11 @@ class DistributedPaths(PathGroup):
         dist.all_reduce(value, op=dist.ReduceOp.SUM, group=self.group)
         return float(value)
 
+    def broadcast(self, model: torch.nn.Module) -> None:
+        r"""Copies rank 0's weights to every process
+        (:func:`broadcast_parameters`)."""
+        broadcast_parameters(model)
+
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.num_paths}, '
                 f'rank={self.rank}, world_size={self.world_size})')

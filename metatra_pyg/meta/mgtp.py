@@ -584,6 +584,10 @@ class PathGroup:
         stop at the same step of a budget)."""
         return seconds
 
+    def broadcast(self, model: torch.nn.Module) -> None:
+        r"""Gives every process the weights of the main one before training
+        (nothing to do in a single process)."""
+
     def __repr__(self) -> str:
         return f'{self.__class__.__name__}({self.num_paths})'
 

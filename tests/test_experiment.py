@@ -7,6 +7,7 @@ from metatra_pyg.checkpoint import load_checkpoint, load_model
 from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
                                     hold_out_source, merge_config,
                                     train_fold, with_budget)
+from metatra_pyg.meta import PathGroup
 from metatra_pyg.models import LSTMCVAE, MetaTra
 from metatra_pyg.predict import checkpoint_protocol
 
@@ -61,6 +62,25 @@ def test_train_fold_both_methods(method, crowds, crowds_root,
     assert protocol.schema.to_dict() == crowds[0].schema.to_dict()
     with pytest.raises(ValueError, match='method'):
         train_fold('synthetic', crowds_root, 'plaza', out, config, 'sgd')
+
+
+def test_train_fold_broadcasts_the_initial_weights_to_its_paths(
+        crowds_root, crowds_kwargs, tmp_path):
+    broadcast = []
+
+    class Paths(PathGroup):
+        def broadcast(self, model):
+            broadcast.append(type(model).__name__)
+
+    config = merge_config({
+        'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2},
+        'mgtp': {'outer_steps': 1, 'paths': 1, 'serial_steps': 1,
+                 'batch_size': 4, 'val_k': 2},
+    })
+    train_fold('synthetic', crowds_root, 'plaza', str(tmp_path / 'm'),
+               config, 'mgtp', threads=1, options=crowds_kwargs,
+               progress=False, paths=Paths(1))
+    assert broadcast == ['MetaTra']  # once, before training
 
 
 def test_with_budget_sets_the_methods_section():

@@ -37,6 +37,10 @@ def worker(rank, world_size, init_file, root, kwargs, out):
     try:
         paths = DistributedPaths(2)
         assert list(paths.paths) == [rank]
+        weights = torch.nn.Linear(2, 2)
+        torch.nn.init.constant_(weights.weight, float(rank))
+        paths.broadcast(weights)  # rank 0's weights everywhere
+        assert torch.equal(weights.weight, torch.zeros(2, 2))
         train_set = SyntheticCrowds.leave_one_domain_out('plaza', root,
                                                          **kwargs)[0]
         state = train_steps(train_set, paths)

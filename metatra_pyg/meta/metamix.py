@@ -20,7 +20,7 @@ phase of a serial step,
 
 The pooled statistics are treated as data (detached): MetaMix augments the
 meta-test features, it does not train the meta-train posterior. The
-meta-test loss is the model's CVAE objective (:obj:`reconstruction_loss`);
+meta-test loss is the model's CVAE objective (:obj:`cvae_objective`);
 by default, extra terms of a model's :obj:`loss` (e.g. MetaTra's optional
 best-of-:obj:`variety_k` term) enter through the meta-train loss only, so
 switching MetaMix on also drops them from the meta-test loss. With
@@ -154,7 +154,7 @@ def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
     r"""The meta-test loss of :obj:`batch` with MetaMix.
 
     Decodes :obj:`torch.cat([Z^T, Z^mix])` in one call; the model's
-    :obj:`reconstruction_loss` averages over that leading sample dimension,
+    :obj:`cvae_objective` averages over that leading sample dimension,
     which compares both halves with the same (replicated) true past and
     future. With :obj:`keep_variety`, :func:`variety_loss` is added; its
     prior samples are drawn right after the posterior sample, before the
@@ -180,11 +180,11 @@ def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
     if not keep_variety:
         z_mix = mix_latents(stats.z, source_mu, source_logvar, mode)
         decoded = model.decode(h, torch.cat([stats.z, z_mix]), past)
-        return model.reconstruction_loss(decoded, past, model.targets(batch),
-                                         stats.kl())
+        return model.cvae_objective(decoded, past, model.targets(batch),
+                                    stats.kl())
     target = model.targets(batch)
     variety = variety_loss(model, h, past, target)
     z_mix = mix_latents(stats.z, source_mu, source_logvar, mode)
     decoded = model.decode(h, torch.cat([stats.z, z_mix]), past)
-    return model.reconstruction_loss(decoded, past, target,
-                                     stats.kl()) + variety
+    return model.cvae_objective(decoded, past, target,
+                                stats.kl()) + variety

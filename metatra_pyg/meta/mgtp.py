@@ -163,7 +163,7 @@ class LatentModel(Protocol):
       :class:`~metatra_pyg.nn.cvae.LatentStats` of the posterior, one sample
       per agent (:obj:`stats.z` of shape :obj:`[1, N, d]`).
     * :obj:`decode(h, z, past)`: decodes latents :obj:`z [K, N, d]`.
-    * :obj:`reconstruction_loss(decoded, past, target, kl)`: the CVAE
+    * :obj:`cvae_objective(decoded, past, target, kl)`: the CVAE
       objective, averaged over the :obj:`K` decoded samples (so decoding
       :obj:`[Z^T, Z^mix]` compares both with the same targets).
     * :obj:`targets(batch)`: true futures :obj:`[N, T_pred, 2]` in the
@@ -175,8 +175,8 @@ class LatentModel(Protocol):
     def decode(self, h: Any, z: Tensor, past: Any) -> Any:
         ...
 
-    def reconstruction_loss(self, decoded: Any, past: Any, target: Tensor,
-                            kl: Tensor) -> Tensor:
+    def cvae_objective(self, decoded: Any, past: Any, target: Tensor,
+                       kl: Tensor) -> Tensor:
         ...
 
     def targets(self, batch: HeteroData) -> Tensor:

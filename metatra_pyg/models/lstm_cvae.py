@@ -118,8 +118,8 @@ class LSTMCVAE(LatentTrajectoryModel):
                                           self.pred_len, 2)
         return past[:, -1:] + disp.cumsum(2)
 
-    def reconstruction_loss(self, decoded: Tensor, past: Tensor,
-                            target: Tensor, kl: Tensor) -> Tensor:
+    def cvae_objective(self, decoded: Tensor, past: Tensor,
+                       target: Tensor, kl: Tensor) -> Tensor:
         r"""Future error of :obj:`decoded` :obj:`[K, N, T_pred, 2]` against
         :obj:`target` :obj:`[N, T_pred, 2]` plus :math:`\zeta` times the KL
         term :obj:`kl [N]` (averaged over samples and agents; :obj:`past` is
@@ -133,8 +133,8 @@ class LSTMCVAE(LatentTrajectoryModel):
     def loss(self, batch: HeteroData) -> Tensor:
         r"""Training loss of a batch (see the module docstring)."""
         h, past, stats = self.posterior(batch)
-        return self.reconstruction_loss(self.decode(h, stats.z, past), past,
-                                        self.targets(batch), stats.kl())
+        return self.cvae_objective(self.decode(h, stats.z, past), past,
+                                   self.targets(batch), stats.kl())
 
     def decoded_future(self, h: Tensor, z: Tensor, past: Tensor) -> Tensor:
         return self.decode(h, z, past)

@@ -210,8 +210,8 @@ class MetaTra(LatentTrajectoryModel):
         return DecodedTrajectory(from_frame(out.future, origin, rotation),
                                  from_frame(out.past, origin, rotation))
 
-    def reconstruction_loss(self, decoded: DecodedTrajectory, past: Tensor,
-                            target: Tensor, kl: Tensor) -> Tensor:
+    def cvae_objective(self, decoded: DecodedTrajectory, past: Tensor,
+                       target: Tensor, kl: Tensor) -> Tensor:
         r"""The CVAE objective of decoded trajectories."""
         return cvae_loss(decoded.future, target, decoded.past, past, kl,
                          self.zeta, self.eta)
@@ -221,8 +221,8 @@ class MetaTra(LatentTrajectoryModel):
         r"""Training loss of a batch (see the module docstring)."""
         h, past, stats = self.posterior(batch)
         target = self.targets(batch)
-        loss = self.reconstruction_loss(self.decode(h, stats.z, past), past,
-                                        target, stats.kl())
+        loss = self.cvae_objective(self.decode(h, stats.z, past), past,
+                                   target, stats.kl())
         if self.variety_k > 0:
             prior = self.cvae(h, num_samples=self.variety_k)
             future = self.decode(h, prior.z, past).future

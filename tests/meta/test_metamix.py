@@ -106,8 +106,8 @@ def test_metamix_loss_decodes_both_halves_against_replicated_targets(
     h, past, stats = model.posterior(batch)
     assert torch.equal(stats.z[0], z[0])
     target, kl = model.targets(batch), stats.kl()
-    halves = [model.reconstruction_loss(decode(h, z[i:i + 1], past), past,
-                                        target, kl) for i in range(2)]
+    halves = [model.cvae_objective(decode(h, z[i:i + 1], past), past,
+                                   target, kl) for i in range(2)]
     assert torch.allclose(loss, sum(halves) / 2, atol=1e-6)
     loss.backward()
     assert model.past_encoder.weight_ih.grad.abs().sum() > 0
@@ -138,8 +138,8 @@ def test_keep_variety_with_a_mix_that_adds_nothing_is_the_model_loss(
     torch.manual_seed(7)
     h, past, stats = model.posterior(batch)
     target = model.targets(batch)
-    cvae_term = model.reconstruction_loss(model.decode(h, stats.z, past),
-                                          past, target, stats.kl())
+    cvae_term = model.cvae_objective(model.decode(h, stats.z, past),
+                                     past, target, stats.kl())
     variety = variety_loss(model, h, past, target)
     assert variety > 0.1 * cvae_term  # a term that matters
     assert torch.allclose(losses['kept'], losses['loss'], atol=1e-6)
@@ -162,7 +162,7 @@ def test_keep_variety_adds_the_variety_term_to_the_metamix_loss(
     variety = variety_loss(model, h, past, target)
     z_mix = mix_latents(stats.z, MU[:1].expand(3), LOGVAR[:1].expand(3),
                         mode)
-    mixed = model.reconstruction_loss(
+    mixed = model.cvae_objective(
         model.decode(h, torch.cat([stats.z, z_mix]), past), past, target,
         stats.kl())
     assert torch.allclose(loss, mixed + variety, atol=1e-6)

@@ -1,0 +1,257 @@
+r"""The package's layering (docs/architecture.md): every import of a
+:mod:`metatra_pyg` module goes down the layer table below, there is no
+import circle, and every module imports on its own.
+
+The import graph is read from the source with :mod:`ast` (nothing is
+executed): :obj:`import` and :obj:`from ... import` statements anywhere in
+a module (also inside functions), relative ones resolved, and
+:func:`importlib.import_module` calls with a literal name.
+"""
+import ast
+import json
+import os
+import os.path as osp
+import subprocess
+import sys
+from typing import Dict, List, Optional, Set
+
+import pytest
+
+ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
+PACKAGE = 'metatra_pyg'
+
+#: The layers, lowest first, with the layers each may import besides its
+#: own. A layer may only name layers listed before it.
+LAYERS: Dict[str, Set[str]] = {
+    'base': set(),
+    'data': {'base'},
+    'datasets': {'base', 'data'},
+    'nn': {'base', 'data'},
+    'models': {'base', 'data', 'nn'},
+    'analysis': {'base', 'data'},
+    'engine': {'base', 'data', 'nn', 'models', 'analysis'},
+    'meta': {'base', 'data', 'nn', 'models', 'analysis', 'engine'},
+    'app': {'base', 'data', 'datasets', 'nn', 'models', 'analysis', 'engine',
+            'meta'},
+    'entry': {'base', 'data', 'datasets', 'nn', 'models', 'analysis',
+              'engine', 'meta', 'app'},
+    'cli': {'base', 'data', 'datasets', 'nn', 'models', 'analysis', 'engine',
+            'meta', 'app', 'entry'},
+}
+
+#: The layer of every module: a module takes the layer of its own name or,
+#: failing that, of its closest package listed here (the package root only
+#: by its exact name, so a new top-level module must be listed).
+MODULE_LAYERS: Dict[str, str] = {
+    'metatra_pyg': 'base',
+    'metatra_pyg.atomic': 'base',
+    'metatra_pyg.data': 'data',
+    'metatra_pyg.datasets': 'datasets',
+    'metatra_pyg.nn': 'nn',
+    'metatra_pyg.models': 'models',
+    'metatra_pyg.metrics': 'analysis',
+    'metatra_pyg.evaluation': 'analysis',
+    'metatra_pyg.stats': 'analysis',
+    'metatra_pyg.viz': 'analysis',
+    'metatra_pyg.checkpoint': 'engine',
+    'metatra_pyg.train': 'engine',
+    'metatra_pyg.meta': 'meta',
+    'metatra_pyg.experiment': 'app',
+    'metatra_pyg.predict': 'app',
+    'metatra_pyg.demo': 'entry',
+    # the torchrun entry point (python -m metatra_pyg.meta.distributed)
+    # runs metatra_pyg.experiment, so it sits above it
+    'metatra_pyg.meta.distributed': 'entry',
+    'metatra_pyg.cli': 'cli',
+}
+
+
+def module_files() -> Dict[str, str]:
+    r"""Module name -> source file of every module of the package."""
+    modules = {}
+    for folder, dirs, files in os.walk(osp.join(ROOT, PACKAGE)):
+        dirs[:] = sorted(d for d in dirs if d != '__pycache__')
+        for name in sorted(files):
+            if not name.endswith('.py'):
+                continue
+            path = osp.join(folder, name)
+            parts = osp.relpath(path, ROOT)[:-3].split(os.sep)
+            if parts[-1] == '__init__':
+                parts = parts[:-1]
+            modules['.'.join(parts)] = path
+    return modules
+
+
+MODULES = module_files()
+
+
+def layer_of(module: str) -> Optional[str]:
+    parts = module.split('.')
+    for n in range(len(parts), 1, -1):
+        if '.'.join(parts[:n]) in MODULE_LAYERS:
+            return MODULE_LAYERS['.'.join(parts[:n])]
+    return MODULE_LAYERS.get(module)
+
+
+def _known(name: str) -> Optional[str]:
+    # The longest prefix of a dotted name that is a module of the package.
+    parts = name.split('.')
+    for n in range(len(parts), 0, -1):
+        if '.'.join(parts[:n]) in MODULES:
+            return '.'.join(parts[:n])
+    return None
+
+
+def imports_of(module: str) -> Dict[str, int]:
+    r"""The package modules :obj:`module` imports, with the line of the
+    first import of each."""
+    path = MODULES[module]
+    with open(path) as f:
+        tree = ast.parse(f.read(), path)
+    package = module if path.endswith('__init__.py') else \
+        module.rpartition('.')[0]
+    found: Dict[str, int] = {}
+    for node in ast.walk(tree):
+        names: List[str] = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split('.')
+                base = base[:len(base) - node.level + 1]
+                source = '.'.join(base + ([node.module] if node.module
+                                          else []))
+            else:
+                source = node.module or ''
+            names = [source] + [f'{source}.{alias.name}'
+                                for alias in node.names]
+        elif (isinstance(node, ast.Call) and node.args
+              and isinstance(node.args[0], ast.Constant)
+              and isinstance(node.args[0].value, str)
+              and getattr(node.func, 'attr', getattr(node.func, 'id', None))
+              == 'import_module'):
+            names = [node.args[0].value]
+        for name in names:
+            # "from pkg import name": name is a submodule only if one exists
+            target = name if name in MODULES else _known(name)
+            if target is not None and target != module:
+                found.setdefault(target, node.lineno)
+    return found
+
+
+GRAPH = {module: imports_of(module) for module in MODULES}
+
+
+def test_layer_table_only_names_lower_layers():
+    seen: Set[str] = set()
+    for layer, allowed in LAYERS.items():
+        assert allowed <= seen, (layer, allowed - seen)
+        seen.add(layer)
+    assert set(MODULE_LAYERS.values()) <= set(LAYERS)
+
+
+def test_every_module_has_a_layer():
+    missing = [m for m in MODULES if layer_of(m) is None]
+    assert not missing, (f'add these modules to MODULE_LAYERS (and to '
+                         f'docs/architecture.md): {missing}')
+    stale = [m for m in MODULE_LAYERS if m not in MODULES]
+    assert not stale, f'MODULE_LAYERS names modules that are gone: {stale}'
+
+
+def test_the_graph_sees_known_imports():
+    # The AST reading finds what the code does import (a guard against a
+    # check that passes because it sees nothing).
+    assert 'metatra_pyg.train' in GRAPH['metatra_pyg.meta.mgtp']
+    assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.experiment']
+    assert 'metatra_pyg.viz' in GRAPH['metatra_pyg.predict']  # in a function
+    assert 'metatra_pyg.data.relations' in GRAPH['metatra_pyg.data.scene']
+    assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.cli']
+
+
+def test_every_import_goes_down_the_layers():
+    upward = []
+    for module, targets in GRAPH.items():
+        layer = layer_of(module)
+        for target, line in targets.items():
+            other = layer_of(target)
+            if other != layer and other not in LAYERS[layer]:
+                upward.append(f'{MODULES[module]}:{line}: {module} ({layer}) '
+                              f'imports {target} ({other})')
+    assert not upward, 'imports against the layering:\n' + '\n'.join(upward)
+
+
+def test_nothing_imports_the_cli():
+    users = [m for m, targets in GRAPH.items() if 'metatra_pyg.cli' in
+             targets]
+    assert not users
+
+
+def test_no_import_circle():
+    state: Dict[str, int] = {}  # 1: on the current path, 2: done
+    path: List[str] = []
+
+    def visit(module: str) -> Optional[List[str]]:
+        state[module] = 1
+        path.append(module)
+        for target in sorted(GRAPH[module]):
+            if state.get(target) == 1:
+                return path[path.index(target):] + [target]
+            if target not in state:
+                circle = visit(target)
+                if circle:
+                    return circle
+        path.pop()
+        state[module] = 2
+        return None
+
+    for module in sorted(GRAPH):
+        if module not in state:
+            circle = visit(module)
+            assert circle is None, 'import circle: ' + ' -> '.join(circle)
+
+
+#: Imports every module after removing all of the package's modules from
+#: sys.modules, so that each one imports on its own (third-party packages
+#: stay loaded, which keeps it to one interpreter).
+_IMPORT_EACH = r'''
+import importlib, json, sys, traceback
+failed = {}
+for name in json.loads(sys.argv[1]):
+    for loaded in [m for m in sys.modules
+                   if m == 'metatra_pyg' or m.startswith('metatra_pyg.')]:
+        del sys.modules[loaded]
+    try:
+        importlib.import_module(name)
+    except BaseException:
+        failed[name] = traceback.format_exc(limit=-3)
+print(json.dumps(failed))
+'''
+
+
+@pytest.mark.slow
+def test_every_module_imports_on_its_own():
+    env = dict(os.environ, MPLBACKEND='Agg',
+               PYTHONPATH=os.pathsep.join(
+                   [ROOT] + [p for p in [os.environ.get('PYTHONPATH')] if p]))
+    done = subprocess.run(
+        [sys.executable, '-c', _IMPORT_EACH, json.dumps(sorted(MODULES))],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    failed = json.loads(done.stdout.strip().splitlines()[-1])
+    assert not failed, '\n'.join(f'{m}:\n{e}' for m, e in failed.items())
+
+
+@pytest.mark.parametrize('old, new', [
+    ('metatra_pyg.predict.TrainingProtocol',
+     'metatra_pyg.checkpoint.TrainingProtocol'),
+    ('metatra_pyg.predict.checkpoint_protocol',
+     'metatra_pyg.checkpoint.checkpoint_protocol'),
+    ('metatra_pyg.checkpoint.atomic_write', 'metatra_pyg.atomic.atomic_write'),
+    ('metatra_pyg.meta.tasks.resolve_domain_groups',
+     'metatra_pyg.data.domains.resolve_domain_groups'),
+])
+def test_moved_names_are_still_importable_from_their_old_module(old, new):
+    import importlib
+    get = [getattr(importlib.import_module(name.rpartition('.')[0]),
+                   name.rpartition('.')[2]) for name in (old, new)]
+    assert get[0] is get[1]

@@ -16,7 +16,8 @@ copies each selected checkpoint to ``benchmarks/checkpoints/eth_ucy_<name>/``
 for ``benchmarks/reproduce.py``.
 
     python benchmarks/eth_ucy.py --seeds 0 1 2 --jobs 2
-    python benchmarks/eth_ucy.py --method mgtp --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
+    python benchmarks/eth_ucy.py --method mgtp \
+        --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
 """
 import argparse
 import copy
@@ -37,7 +38,7 @@ from metatra_pyg.checkpoint import export_checkpoint, load_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.experiment import (load_config, merge_config, train_fold,
-                                   with_budget)
+                                    with_budget)
 
 HERE = osp.dirname(osp.abspath(__file__))
 #: The evaluation protocol of every committed number (reproduce.py uses it).
@@ -212,7 +213,8 @@ def markdown(summary: dict) -> str:
     a = summary['average']
     if 'minADE' not in a:
         return '\n'.join(rows) + '\n'
-    rows.append(f'| **average** | **{a["minADE"]:.3f} ± {a["minADE_std"]:.3f}**'
+    rows.append(f'| **average** | **{a["minADE"]:.3f} ± '
+                f'{a["minADE_std"]:.3f}**'
                 f' | **{a["minFDE"]:.3f} ± {a["minFDE_std"]:.3f}** | | |')
     return '\n'.join(rows) + '\n'
 

@@ -1,10 +1,11 @@
 r"""Re-evaluates the committed checkpoints and checks the committed numbers.
 
 For every ``benchmarks/results/eth_ucy_<name>.json`` (or those named on the
-command line) it loads ``benchmarks/checkpoints/eth_ucy_<name>/<fold>_s<seed>.pt``,
-scores it on the held-out scene with the protocol stored in the JSON, prints
-each figure next to the committed one, and exits with status 1 if any
-differs by more than ``--tolerance`` (meters).
+command line) it loads
+``benchmarks/checkpoints/eth_ucy_<name>/<fold>_s<seed>.pt``, scores it on the
+held-out scene with the protocol stored in the JSON, prints each figure next
+to the committed one, and exits with status 1 if any differs by more than
+``--tolerance`` (meters).
 
     METATRA_DATA=../shared/data python benchmarks/reproduce.py
 """

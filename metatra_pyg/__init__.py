@@ -1,2 +1,3 @@
-r"""metatra-pyg: domain-generalizing multi-agent trajectory prediction on PyG."""
+r"""metatra-pyg: domain-generalizing multi-agent trajectory prediction on
+PyG."""
 __version__ = '0.1.0'

@@ -47,7 +47,8 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
         lambda msg: None)
 
     tables = [(name, generate_domain(params, FRAMES_PER_SPLIT['train'],
-                                     seed)) for name, params in DOMAINS.items()]
+                                     seed))
+              for name, params in DOMAINS.items()]
     stats = domain_statistics(tables)
     log(format_table(stats))
     plot_statistics(stats, osp.join(out, 'stats.png'),

@@ -117,7 +117,8 @@ class NeighborRelation(RelationRule):
         return [self._keep_pairs(e, node_type) for e in edges]
 
     def __repr__(self) -> str:
-        return f'{self.__class__.__name__}({self.name!r}, radius={self.radius})'
+        return (f'{self.__class__.__name__}({self.name!r}, '
+                f'radius={self.radius})')
 
 
 class GroupRelation(RelationRule):

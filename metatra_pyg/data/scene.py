@@ -139,9 +139,9 @@ class SceneBuilder:
         r"""Builds the scene of :obj:`window`, tagged with :obj:`domain`."""
         tracks = window.tracks
         if window.pos.shape[1] != self.obs_len + self.pred_len:
-            raise ValueError(f'{tracks.source}: window of {window.pos.shape[1]}'
-                             f' frames, expected {self.obs_len}+'
-                             f'{self.pred_len}')
+            raise ValueError(f'{tracks.source}: window of '
+                             f'{window.pos.shape[1]} frames, expected '
+                             f'{self.obs_len}+{self.pred_len}')
         node_type = [tracks.type_of(a) for a in window.agent]
         unknown = set(node_type) - set(self.schema.node_types)
         if unknown:

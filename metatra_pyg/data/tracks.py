@@ -62,7 +62,8 @@ class Tracks:
         return len(self.frame)
 
     def __repr__(self) -> str:
-        return (f'{self.__class__.__name__}({self.source!r}, rows={len(self)}, '
+        return (f'{self.__class__.__name__}({self.source!r}, '
+                f'rows={len(self)}, '
                 f'agents={len(np.unique(self.agent))}, dt={self.dt}, '
                 f'unit={self.unit!r})')
 

@@ -122,7 +122,7 @@ def _read_csv_team(path: str, side: str) -> _CSVTeam:
         raise TrackFormatError(f'expected 3 header lines, got {len(lines)}',
                                path)
     (_, teams), _, (names_line, names) = [(n, text.split(','))
-                                         for n, text in lines[:3]]
+                                          for n, text in lines[:3]]
     if names[:3] != _CSV_INDEX_COLUMNS or len(names) % 2 == 0:
         raise TrackFormatError(f'third header line must start with '
                                f'{",".join(_CSV_INDEX_COLUMNS)} and hold an '

@@ -233,7 +233,8 @@ SHA256 = {
     'trajnet_m/train/nexus_8.txt':
         '3f6eccbb794d3b07c514c0962d7224a76e7abc49bece293bc3f9e4b01a7e4e73',
     'trajnet_m/train/nexus_9.txt':
-        'd647b64d106f63264c37d9340fe1512480d3d5c88cd67e9e45d492affa66b7f3',}
+        'd647b64d106f63264c37d9340fe1512480d3d5c88cd67e9e45d492affa66b7f3',
+}
 
 
 def location_of(scene: str) -> str:

@@ -32,6 +32,7 @@ SPORTS_SCHEMA = SceneSchema(
                          pairs=[('player', 'ball'), ('ball', 'player')]),
     ))
 
+
 def split_bounds(fractions: Sequence[float]) -> Tuple[float, float]:
     r"""Checks :obj:`(train, val, test)` fractions and returns the two cut
     points :obj:`(train, train + val)` in :obj:`[0, 1]`."""

@@ -262,6 +262,7 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
     raw_folder = None  # the files lie in root itself
+
     def __init__(self, root: str, files: Optional[Sequence[str]] = None,
                  dt: float = 0.4, unit: str = 'm',
                  columns: Sequence[Optional[str]] = ('frame', 'agent', 'x',

@@ -154,4 +154,3 @@ class Prediction:
                                  f'{list(value.shape)}')
             parts.append(absolute(y, data.origin, node_batch(data, nt)))
         return torch.cat(parts, dim=0)
-

@@ -66,8 +66,8 @@ def test_even_spacing_drops_windows_across_a_gap():
     assert [w.start for w in social_gan] == list(range(7))
     even = sliding_windows(tracks, 4, even_spacing=True)
     assert [w.frames.tolist() for w in even] == [[0, 1, 2, 3], [1, 2, 3, 4],
-                                                [10, 11, 12, 13],
-                                                [11, 12, 13, 14]]
+                                                 [10, 11, 12, 13],
+                                                 [11, 12, 13, 14]]
 
 
 def test_evenly_spaced_starts():

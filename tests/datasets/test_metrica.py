@@ -34,7 +34,7 @@ def epts_periods(excerpts):
 
 def rows_at(tracks, frame):
     return {int(a): xy for a, xy in zip(tracks.agent[tracks.frame == frame],
-                                         tracks.xy[tracks.frame == frame])}
+                                        tracks.xy[tracks.frame == frame])}
 
 
 def test_staged_files_match_checksums(data_root):
@@ -117,7 +117,7 @@ def fake_download(excerpts, calls):
 
 
 def test_dataset_downloads_and_windows_a_game(tmp_path, excerpts,
-                                             monkeypatch):
+                                              monkeypatch):
     calls = []
     monkeypatch.setattr(metrica, 'download_url',
                         fake_download(excerpts, calls))

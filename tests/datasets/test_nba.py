@@ -154,7 +154,10 @@ def test_leave_one_domain_out(nba_root, clips):
     long_enough = {c.name for c in all_clips(clips)
                    if c.home == 'GSW' and (c.num_frames - 1) * 0.12 >= 8}
     assert set(test._data.source) == long_enough
-    game = lambda ds: {nba.parse_clip_name(s)[2] for s in ds._data.source}
+
+    def game(ds):
+        return {nba.parse_clip_name(s)[2] for s in ds._data.source}
+
     assert not game(train) & game(val)
     with pytest.raises(ValueError, match='unknown target'):
         NBA.leave_one_domain_out('BOS', nba_root)
@@ -215,7 +218,7 @@ def test_bad_header_and_switched_sides(tmp_path):
 
 
 def test_download_rebuilds_the_staged_tables(tmp_path, nba_root,
-                                            monkeypatch):
+                                             monkeypatch):
     # A stand-in for SocialVAE's archive: the staged rebound_test clips as
     # the source .txt files, plus a clip of a home team that is not staged.
     archive = tmp_path / 'socialvae.zip'

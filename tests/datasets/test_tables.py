@@ -89,7 +89,7 @@ def rows_at(tracks, frame):
 def test_resample_cuts_at_gaps_and_never_bridges_a_missing_row():
     parts = resample_tracks(toy_tracks(), 0.08)
     assert [np.unique(p.frame).tolist() for p in parts] == [[0, 2, 4, 6],
-                                                           [10]]
+                                                            [10]]
     assert all(p.dt == 0.08 for p in parts)
     assert sorted(rows_at(parts[0], 4)) == [1, 2]
     half = resample_tracks(toy_tracks(), 0.06)[0]

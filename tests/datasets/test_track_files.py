@@ -188,7 +188,7 @@ def test_resampling_cuts_at_gaps_and_drops_uneven_windows(tmp_path):
     assert raw.dt == pytest.approx(0.1)
     parts = fmt.to_protocol(raw)
     assert [p.frame[[0, -1]].tolist() for p in parts] == [[0, 96],
-                                                         [150, 246]]
+                                                          [150, 246]]
     ds = TrackFiles(str(tmp_path), ['gap.txt'], 0.4, 'm', source_dt=0.1)
     assert len(ds) == 2 * (25 - 20 + 1)
     # Without resampling, consecutive annotated frames pair up, and only

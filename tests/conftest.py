@@ -9,12 +9,22 @@ from metatra_pyg.datasets import SyntheticCrowds
 @pytest.fixture(scope='session')
 def data_root() -> str:
     """The staged real data (``$METATRA_DATA``); tests using it are skipped
-    when it is not set, and fail when it is set but missing."""
+    when it is not set, and fail when it is set but missing. They are
+    marked ``data`` (see :func:`pytest_collection_modifyitems`)."""
     root = os.environ.get('METATRA_DATA')
     if not root:
         pytest.skip('METATRA_DATA is not set')
     assert osp.isdir(root), f'METATRA_DATA={root} is not a folder'
     return root
+
+
+def pytest_collection_modifyitems(config, items):
+    # Every test that reads the staged real data (through data_root, also
+    # via another fixture) carries the "data" marker: -m "not data" leaves
+    # them all out.
+    for item in items:
+        if 'data_root' in getattr(item, 'fixturenames', ()):
+            item.add_marker(pytest.mark.data)
 
 
 @pytest.fixture(autouse=True)

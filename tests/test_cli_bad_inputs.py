@@ -408,6 +408,7 @@ SUBPROCESS_CASES = [
 ]
 
 
+@pytest.mark.slow
 def test_real_command_lines_show_no_traceback(base):
     # The real entry point; the runs overlap to keep the test short.
     before = snapshot(base)

@@ -144,6 +144,7 @@ def test_scenes_of_one_team(nba_root, clips):
     assert (team[src] == team[dst]).all()
 
 
+@pytest.mark.slow
 def test_leave_one_domain_out(nba_root, clips):
     # A coarse protocol (2 + 1 steps of 4 s) keeps the test fast.
     kwargs = dict(obs_len=2, pred_len=1, dt=4.0)

@@ -288,6 +288,7 @@ def test_sdd_download(sdd_root, tmp_path, monkeypatch):
     assert sha256(tmp_path / TRAJNET_PIXELS) == SHA256[TRAJNET_PIXELS]
 
 
+@pytest.mark.slow
 def test_sdd_all_agents_download(sdd_root, tmp_path, monkeypatch):
     urls = []
     monkeypatch.setattr(sdd, 'download_url', fake_download(sdd_root, urls))

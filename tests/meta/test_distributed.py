@@ -49,6 +49,7 @@ def worker(rank, world_size, init_file, root, kwargs, out):
         dist.destroy_process_group()
 
 
+@pytest.mark.slow
 def test_two_processes_match_the_single_process_run(crowds, crowds_root,
                                                     crowds_kwargs, tmp_path):
     single = train_steps(crowds[0])

@@ -50,6 +50,7 @@ def a_task(crowds, seed=0):
     return sampler.sample(1, torch.Generator().manual_seed(seed))
 
 
+@pytest.mark.slow
 def test_second_order_gradient_matches_finite_differences(crowds):
     torch.manual_seed(0)
     model, task, lam = SmoothNet(), a_task(crowds), 0.5
@@ -134,6 +135,7 @@ def test_adam_step_is_torchs_adam():
         assert torch.allclose(params['w'], weight.detach(), atol=1e-7)
 
 
+@pytest.mark.slow
 def test_serial_adam_paths_share_and_average_their_moments(crowds):
     torch.manual_seed(0)
     model = tiny_lstm()
@@ -157,6 +159,7 @@ def test_serial_adam_paths_share_and_average_their_moments(crowds):
     assert optimizer.adam_steps == 2 * config.serial_steps
 
 
+@pytest.mark.slow
 def test_metatra_plugs_in_with_metamix(crowds):
     torch.manual_seed(0)
     model = MetaTra(*crowds[0].schema.metadata(), obs_len=4, pred_len=3,

@@ -1,5 +1,9 @@
 # Two entry points for a fresh machine: `make demo` and `make test`.
 # Each creates .venv and installs what it needs on first use.
+# `make test` runs every test (those of the staged data are skipped when it
+# is not found); `make test-fast` leaves out the tests marked slow (more
+# than a few seconds each); `make test-all` runs every test and stops when
+# the staged data is missing; `make lint` runs flake8 (setup.cfg).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -8,7 +12,7 @@ TORCH := torch==2.13.0
 METATRA_DATA ?= $(wildcard $(abspath ../shared/data))
 export METATRA_DATA
 
-.PHONY: install demo test clean
+.PHONY: install demo test test-fast test-all lint clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +28,20 @@ demo: install
 
 test: install
 	$(BIN)/python -m pytest
+
+test-fast: install
+	$(BIN)/python -m pytest -m "not slow"
+
+test-all: install
+	@test -n "$(METATRA_DATA)" || { echo 'make test-all: the staged data' \
+	    'is not found; set METATRA_DATA' >&2; exit 1; }
+	$(BIN)/python -m pytest
+
+$(BIN)/flake8: | $(BIN)/.installed
+	$(BIN)/pip install -q flake8
+
+lint: $(BIN)/flake8
+	$(BIN)/flake8 metatra_pyg tests benchmarks
 
 clean:
 	rm -rf $(VENV) reports

@@ -16,6 +16,7 @@ recipe needs one run per unordered pair of the five scenes (10 runs), and no
 checkpoint selection happens inside a run: the final weights are scored
 (``last.pt``), because picking an epoch on ``s`` would let ``s`` into the
 figure used for target ``s``. zara3 and uni_examples are always trained on.
+The figures of the recipe study are those of its seeds (0 and 1).
 
 The figure the rules are judged by is each picked recipe's held-out-scene
 minADE20 from the recipe study (``benchmarks/results/recipe.json``; the first
@@ -38,6 +39,7 @@ import statistics
 import torch
 
 from eth_ucy import EVAL, HERE, arm_config, commit, default_root
+from recipe import arm_rows
 
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
@@ -90,14 +92,16 @@ def run_pair(job) -> dict:
 
 def study_figures(arm: str) -> dict:
     r"""Per fold: mean best source-val minADE20 and mean held-out minADE20
-    / minFDE20 of an arm of the recipe study."""
+    / minFDE20 of an arm of the recipe study, over the study's seeds."""
     name = 'ablation_erm' if arm == 'first' else f'recipe_{arm}'
     with open(osp.join(HERE, 'results', f'eth_ucy_{name}.json')) as f:
         summary = json.load(f)
-    return {fold: {'source_val': statistics.mean(
-        r['best_val_minADE'] for r in e['runs']),
-        'target_minADE': e['minADE'], 'target_minFDE': e['minFDE']}
-        for fold, e in summary['folds'].items()}
+    with open(osp.join(HERE, 'configs', 'recipe.json')) as f:
+        seeds = json.load(f)['seeds']
+    rows = arm_rows(summary, seeds)
+    return {fold: {'source_val': e['best_val_minADE'],
+                   'target_minADE': e['minADE'], 'target_minFDE': e['minFDE']}
+            for fold, e in rows.items() if fold != 'average'}
 
 
 def summarize(results: list, arms: list) -> dict:

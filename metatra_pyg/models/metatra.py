@@ -150,23 +150,23 @@ class MetaTra(LatentTrajectoryModel):
         :obj:`[N, T_obs, 2]` (scaled, scene frame), all node types
         concatenated in :obj:`node_types` order."""
         self.check_node_types(batch)
-        x_dict = {nt: batch[nt].x / self.scale for nt in self.node_types}
-        sizes = [x_dict[nt].size(0) for nt in self.node_types]
-        past = torch.cat([x_dict[nt][..., :2] for nt in self.node_types])
+        scene_x = {nt: batch[nt].x / self.scale for nt in self.node_types}
+        sizes = [scene_x[nt].size(0) for nt in self.node_types]
+        past = torch.cat([scene_x[nt][..., :2] for nt in self.node_types])
         origin, rotation = self.frames(past)
         origin_dict = dict(zip(self.node_types, origin.split(sizes)))
         rotation_dict = dict(zip(self.node_types, rotation.split(sizes)))
+        x_dict = scene_x
         if self.input_frame != 'scene':
             x_dict = {nt: torch.cat([
                 to_frame(x[..., :2], origin_dict[nt], rotation_dict[nt]),
                 rotate(x[..., 2:4], rotation_dict[nt])], dim=-1)
-                for nt, x in x_dict.items()}
+                for nt, x in scene_x.items()}
         edge_index_dict = batch.edge_index_dict
         frame_index_dict = batch.collect('frame_edge_index')
         frame_time_dict = batch.collect('frame_edge_time')
         edge_attrs = {}
         if self.edge_features:
-            scene_x = {nt: batch[nt].x / self.scale for nt in self.node_types}
             last = self.obs_len - 1
             edge_attrs = dict(
                 edge_attr_dict={et: relative_features(

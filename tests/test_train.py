@@ -9,9 +9,10 @@ from torch_geometric.loader import DataLoader
 from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.data import NeighborRelation, SceneSchema, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.train import (LATE_FIELDS, TrainConfig, domain_weights,
                                epoch_loader, stored_config, train)
+
+from killable import Killable
 
 
 class Lines(TrajectoryDataset):
@@ -196,19 +197,9 @@ def test_domain_balanced_sampling_draws_every_domain_equally(crowds):
         TrainConfig(sampling='domain_balanced', domain_groups='scenes')
 
 
-class KillableLSTM(LSTMCVAE):
-    calls, fail_at = 0, None
-
-    def loss(self, batch):
-        self.calls += 1
-        if self.calls == self.fail_at:
-            raise KeyboardInterrupt  # a killed job
-        return super().loss(batch)
-
-
 def tiny_lstm():
-    return KillableLSTM(['pedestrian'], obs_len=4, pred_len=3,
-                        hidden_channels=8, latent_dim=3)
+    return Killable(['pedestrian'], obs_len=4, pred_len=3,
+                    hidden_channels=8, latent_dim=3)
 
 
 def test_domain_balanced_training_resumes_exactly(crowds, tmp_path):

@@ -13,6 +13,8 @@ from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
 from metatra_pyg.train import stored_config
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
+
+from killable import Killable
 from metatra_pyg.models.metatra import MetaTra
 
 SMALL = dict(paths=2, serial_steps=2, batch_size=4, threads=1,
@@ -242,16 +244,6 @@ def test_the_target_domain_never_reaches_training_or_selection(crowds,
     with pytest.raises(AssertionError, match='reached sample'):
         train_mgtp(tiny_lstm(DomainGuard), train_set, test_set, config,
                    str(tmp_path / 'leaky'))
-
-
-class Killable(LSTMCVAE):
-    calls, fail_at = 0, None
-
-    def loss(self, batch):
-        self.calls += 1
-        if self.calls == self.fail_at:
-            raise KeyboardInterrupt  # a killed job
-        return super().loss(batch)
 
 
 @pytest.mark.parametrize('serial', ['sgd', 'adam'])

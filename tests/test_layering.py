@@ -51,6 +51,7 @@ MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg.models': 'models',
     'metatra_pyg.metrics': 'analysis',
     'metatra_pyg.evaluation': 'analysis',
+    'metatra_pyg.features': 'analysis',
     'metatra_pyg.stats': 'analysis',
     'metatra_pyg.viz': 'analysis',
     'metatra_pyg.checkpoint': 'engine',

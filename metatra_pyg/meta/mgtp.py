@@ -59,7 +59,9 @@ compute).
 
 **Budgets.** :obj:`MGTPConfig.max_seconds` caps the CPU time of the outer
 steps (:func:`~metatra_pyg.train.cpu_seconds`, validation excluded), the
-clock that ERM's :obj:`TrainConfig.max_seconds` uses too.
+clock that ERM's :obj:`TrainConfig.max_seconds` uses too (equal compute);
+:obj:`MGTPConfig.epochs` caps the MGTP epochs defined below, the
+counterpart of ERM's :obj:`TrainConfig.epochs` (equal epochs).
 
 **Parity with ERM** (switches for a controlled MGTP-vs-ERM comparison; the
 defaults are the behaviour above):
@@ -96,6 +98,7 @@ run in any order or in separate processes
 :func:`train_mgtp` run resumes exactly.
 """
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -125,7 +128,7 @@ LR_DECAYS = ('serial', 'outer', 'both')
 #: checkpoints only when not at their defaults, so that those runs resume
 #: (see :func:`~metatra_pyg.train.stored_config`).
 LATE_FIELDS = ('task_sampling', 'domain_groups', 'metamix_keep_variety',
-               'lr_step', 'lr_gamma', 'lr_decay')
+               'lr_step', 'lr_gamma', 'lr_decay', 'epochs')
 
 
 class MetaLearnable(Protocol):
@@ -230,6 +233,11 @@ class MGTPConfig:
             :func:`~metatra_pyg.data.domains.resolve_domain_groups`.
         max_seconds (float): Budget of training CPU seconds (0: none);
             see :func:`~metatra_pyg.train.within_budget`.
+        epochs (float): Budget of MGTP epochs (0: none): the run stops
+            after the first outer step that completes this many passes over
+            the source training scenes (:func:`outer_step_limit`), the
+            counterpart of ERM's :obj:`TrainConfig.epochs` for comparisons
+            at equal epochs.
         val_every (int): Outer steps between validations.
         val_k (int): Samples per agent in validation.
         seed (int): Seed of initialisation, tasks and sampling.
@@ -254,6 +262,7 @@ class MGTPConfig:
     task_sampling: str = 'domain'
     domain_groups: DomainGroups = None
     max_seconds: float = 0.0
+    epochs: float = 0.0
     val_every: int = 50
     val_k: int = 20
     seed: int = 0
@@ -277,6 +286,9 @@ class MGTPConfig:
         if self.metamix not in MIX_MODES:
             raise ValueError(f'unknown metamix mode {self.metamix!r}; '
                              f'expected one of {MIX_MODES}')
+        if not self.epochs >= 0:
+            raise ValueError(f'MGTPConfig.epochs must be >= 0 (got '
+                             f'{self.epochs})')
         if self.lr_step < 0 or self.lr_gamma <= 0:
             raise ValueError(f'MGTPConfig.lr_step must be >= 0 and lr_gamma '
                              f'> 0 (got {self.lr_step}, {self.lr_gamma})')
@@ -296,6 +308,18 @@ def scenes_drawn(config: MGTPConfig, outer_step: int) -> int:
     tasks of every serial update at their nominal size :obj:`B`."""
     return (outer_step * config.paths * config.serial_steps * 2 *
             config.batch_size)
+
+
+def outer_step_limit(config: MGTPConfig, num_scenes: int) -> int:
+    r"""The outer steps a run takes: :obj:`outer_steps`, or with an
+    :obj:`epochs` budget the fewest steps :math:`t` whose drawn scenes
+    :math:`t \cdot C J \cdot 2B` (:func:`scenes_drawn`) reach
+    :math:`\text{epochs} \cdot N` for :obj:`num_scenes` :math:`N`, if
+    that is fewer."""
+    if not config.epochs:
+        return config.outer_steps
+    needed = math.ceil(config.epochs * num_scenes / scenes_drawn(config, 1))
+    return min(config.outer_steps, max(needed, 1))
 
 
 def learning_rates(config: MGTPConfig, outer_step: int,
@@ -751,8 +775,9 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         seed_everything(config.seed)
     spent, step_cost = spent_seconds(run.history['steps'])
 
-    bar = tqdm(range(start_step, config.outer_steps), initial=start_step,
-               total=config.outer_steps, desc='MGTP outer steps',
+    total = outer_step_limit(config, len(train_set))
+    bar = tqdm(range(start_step, total), initial=start_step,
+               total=total, desc='MGTP outer steps',
                disable=not (config.progress and paths.is_main))
     for step in bar:
         if not within_budget(spent, step_cost, config.max_seconds):
@@ -767,7 +792,7 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         record.update(train_cpu_seconds=spent, step_cpu_seconds=step_cost)
         bar.set_postfix(meta_test=f'{record["meta_test_loss"]:.4f}',
                         cpu_s=f'{spent:.0f}')
-        last = step + 1 == config.outer_steps or not within_budget(
+        last = step + 1 == total or not within_budget(
             spent, step_cost, config.max_seconds)
         val = None
         if paths.is_main and ((step + 1) % config.val_every == 0 or last):

@@ -8,7 +8,8 @@ from metatra_pyg.meta import mgtp
 from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
                                    MGTPConfig, PathGroup, adam_step,
                                    functional_loss, learning_rates,
-                                   meta_gradient, run_path, scenes_drawn,
+                                   meta_gradient, outer_step_limit,
+                                   run_path, scenes_drawn,
                                    serial_update, spt_step, train_mgtp)
 from metatra_pyg.train import stored_config
 from metatra_pyg.meta.tasks import DomainTaskSampler
@@ -210,6 +211,27 @@ def test_a_cpu_budget_ends_training_with_a_validated_step(crowds, tmp_path):
     rerun = train_mgtp(tiny_lstm(), train_set, val_set, config,
                        str(tmp_path))  # a finished budgeted run
     assert rerun['steps'] == history['steps']
+
+
+def test_an_epochs_budget_stops_after_that_many_passes(crowds, tmp_path):
+    config = MGTPConfig(paths=2, serial_steps=2, batch_size=5, epochs=1.5)
+    # 40 scenes per outer step: 1.5 passes over 100 scenes need 4 steps
+    assert outer_step_limit(config, 100) == 4
+    assert outer_step_limit(config, 80) == 3
+    assert outer_step_limit(MGTPConfig(epochs=0.0, outer_steps=7), 100) == 7
+    assert outer_step_limit(MGTPConfig(epochs=1e6, outer_steps=7), 100) == 7
+    with pytest.raises(ValueError, match='epochs'):
+        MGTPConfig(epochs=-1.0)
+    train_set, val_set, _ = crowds
+    config = MGTPConfig(outer_steps=50, val_every=10, metamix='off',
+                        epochs=0.5, **SMALL)
+    history = train_mgtp(tiny_lstm(), train_set, val_set, config,
+                         str(tmp_path))
+    steps = outer_step_limit(config, len(train_set))
+    assert 1 <= steps < 50 and len(history['steps']) == steps
+    assert scenes_drawn(config, steps) >= 0.5 * len(train_set) > \
+        scenes_drawn(config, steps - 1)
+    assert 'val_minADE' in history['steps'][-1]  # the last step validates
 
 
 class DomainGuard(LSTMCVAE):
@@ -416,7 +438,7 @@ def test_new_options_are_validated_and_stored_only_when_set():
     config = MGTPConfig(task_sampling='proportional', lr_step=2,
                         domain_groups='merged', metamix_keep_variety=True)
     assert set(LATE_FIELDS) - set(stored_config(config, LATE_FIELDS)) == {
-        'lr_gamma', 'lr_decay'}
+        'lr_gamma', 'lr_decay', 'epochs'}
 
 
 def test_resume_with_the_parity_options_is_exact(crowds, tmp_path):

@@ -25,18 +25,19 @@ PACKAGE = 'metatra_pyg'
 LAYERS: Dict[str, Set[str]] = {
     'base': set(),
     'data': {'base'},
-    'datasets': {'base', 'data'},
+    'io': {'base', 'data'},
+    'datasets': {'base', 'data', 'io'},
     'nn': {'base', 'data'},
     'models': {'base', 'data', 'nn'},
     'analysis': {'base', 'data'},
     'engine': {'base', 'data', 'nn', 'models', 'analysis'},
     'meta': {'base', 'data', 'nn', 'models', 'analysis', 'engine'},
-    'app': {'base', 'data', 'datasets', 'nn', 'models', 'analysis', 'engine',
-            'meta'},
-    'entry': {'base', 'data', 'datasets', 'nn', 'models', 'analysis',
+    'app': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
+            'engine', 'meta'},
+    'entry': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
               'engine', 'meta', 'app'},
-    'cli': {'base', 'data', 'datasets', 'nn', 'models', 'analysis', 'engine',
-            'meta', 'app', 'entry'},
+    'cli': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
+            'engine', 'meta', 'app', 'entry'},
 }
 
 #: The layer of every module: a module takes the layer of its own name or,
@@ -46,6 +47,7 @@ MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg': 'base',
     'metatra_pyg.atomic': 'base',
     'metatra_pyg.data': 'data',
+    'metatra_pyg.io': 'io',
     'metatra_pyg.datasets': 'datasets',
     'metatra_pyg.nn': 'nn',
     'metatra_pyg.models': 'models',
@@ -167,6 +169,8 @@ def test_the_graph_sees_known_imports():
     assert 'metatra_pyg.viz' in GRAPH['metatra_pyg.predict']  # in a function
     assert 'metatra_pyg.data.relations' in GRAPH['metatra_pyg.data.scene']
     assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.cli']
+    assert 'metatra_pyg.io.text' in GRAPH['metatra_pyg.io.trajnet']
+    assert 'metatra_pyg.io.integrity' in GRAPH['metatra_pyg.datasets.base']
 
 
 def test_every_import_goes_down_the_layers():

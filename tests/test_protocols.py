@@ -168,14 +168,14 @@ def test_train_and_evaluate_on_trajnet(data_root, tmp_path, monkeypatch,
     # options of every command.
     options = cli._dataset_options
     monkeypatch.setattr(cli, '_dataset_options',
-                        lambda args: {**options(args), 'scenes': SCENES})
+                        lambda args: {**options(args), 'recordings': SCENES})
     config = tmp_path / 'tiny.json'
     config.write_text(json.dumps(TINY))
     run = tmp_path / 'run'
     cli.main(['train', '--dataset', 'sdd', '--root', root, '--protocol',
               'trajnet', '--config', str(config), '--out', str(run),
               '--threads', '1'])
-    train = SDD(root, 'train', scenes=SCENES)
+    train = SDD(root, 'train', recordings=SCENES)
     err = capsys.readouterr().err
     assert (f'trajnet: train {len(train)} windows, {train.num_agents()} '
             f'agents (gates, nexus); val ') in err
@@ -188,7 +188,7 @@ def test_train_and_evaluate_on_trajnet(data_root, tmp_path, monkeypatch,
               'trajnet', '--checkpoint', str(run / 'best.pt'), '--k', '2',
               '--json', str(out)])
     res = json.loads(out.read_text())['folds']['trajnet']
-    test = SDD(root, 'test', scenes=SCENES)
+    test = SDD(root, 'test', recordings=SCENES)
     assert res['num_windows'] == len(test) == 2
     cli.main(['plot', '--dataset', 'sdd', '--root', root, '--protocol',
               'trajnet', '--baseline', 'cv', '--num', '1', '--out',

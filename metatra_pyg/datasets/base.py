@@ -33,36 +33,14 @@ from tqdm import tqdm
 from metatra_pyg.atomic import atomic_save, remove_temp_files
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, scenes_from_tracks)
+from metatra_pyg.datasets.splits import SPLITS
+from metatra_pyg.io.integrity import file_sha256, verify_checksums
 
 #: Bump when the processed scene layout changes, so old caches are rebuilt.
 PROCESSED_VERSION = 2
 #: Marks the cache files of :meth:`TrajectoryDataset.save`; bump when what
 #: they hold besides the scenes changes.
 CACHE_FORMAT = 'metatra-pyg processed scenes 1'
-
-
-def sha256_of(path: str) -> str:
-    r"""The hex sha256 of a file."""
-    digest = hashlib.sha256()
-    with open(path, 'rb') as f:
-        for chunk in iter(lambda: f.read(1 << 20), b''):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
-_SHA256_MEMO: Dict[Tuple, str] = {}
-
-
-def file_sha256(path: str) -> str:
-    r"""The hex sha256 of a file, remembered for as long as the file's
-    inode, size and modification time stay the same (a dataset's three
-    splits hash the same raw files)."""
-    st = os.stat(path)
-    key = (osp.abspath(path), st.st_dev, st.st_ino, st.st_size,
-           st.st_mtime_ns)
-    if key not in _SHA256_MEMO:
-        _SHA256_MEMO[key] = sha256_of(path)
-    return _SHA256_MEMO[key]
 
 
 def _jsonable(obj: Any) -> Any:
@@ -124,19 +102,6 @@ class StaleCacheError(Exception):
     few words."""
 
 
-def verify_checksums(folder: str, checksums: Dict[str, str]) -> None:
-    r"""Raises :class:`TrackFormatError` naming the first file under
-    :obj:`folder` that is missing or whose sha256 differs."""
-    for name, expected in checksums.items():
-        path = osp.join(folder, name)
-        if not osp.isfile(path):
-            raise TrackFormatError('file is missing', path)
-        actual = sha256_of(path)
-        if actual != expected:
-            raise TrackFormatError(
-                f'sha256 mismatch: expected {expected}, got {actual}', path)
-
-
 def is_writable(folder: str) -> bool:
     r"""Whether :obj:`folder` (or its nearest existing parent) is meant to
     be written to: it has a write permission bit and a file can really be
@@ -173,6 +138,16 @@ class TrajectoryDataset(InMemoryDataset):
     the processed scenes), :meth:`read_tracks` and the classmethod
     :meth:`domain_tables`.
 
+    Every dataset class takes one constructor contract,
+    :obj:`Cls(root, split="train", *, target=None, obs_len=..., pred_len=...,
+    relations=None, transform=None, pre_transform=None, force_reload=False,
+    **dataset_options)`: :obj:`target` is the unseen domain of the
+    leave-one-domain-out protocol (:meth:`leave_one_domain_out`, with the
+    split rules of :mod:`metatra_pyg.datasets.splits`), :obj:`relations` the
+    relation rules (the dataset's defaults if :obj:`None`), and the
+    keyword-only :obj:`dataset_options` the dataset's own (e.g. :obj:`unit`,
+    :obj:`dt`, :obj:`min_agents`, :obj:`processed_dir`, :obj:`pre_filter`).
+
     The processed file is named after a hash of :attr:`config` and also
     records :attr:`config` and the sha256 of every raw file; it is read with
     :obj:`torch.load(weights_only=True)` only, and rebuilt (with a one-line
@@ -196,7 +171,7 @@ class TrajectoryDataset(InMemoryDataset):
             (see :func:`~metatra_pyg.data.sliding_windows`); :obj:`False`
             keeps the Social-GAN rule.
     """
-    splits = ('train', 'val', 'test')
+    splits = SPLITS
     #: Folder of the raw files under :obj:`root` (PyG's :obj:`"raw"`), or
     #: :obj:`None` for datasets whose published layout puts them in
     #: :obj:`root` itself.
@@ -284,6 +259,31 @@ class TrajectoryDataset(InMemoryDataset):
             tables may share a domain.
         """
         raise NotImplementedError
+
+    # -- the leave-one-domain-out protocol ---------------------------------
+    @classmethod
+    def leave_one_domain_out(cls, target: Optional[str], root: str,
+                             **kwargs: Any) -> Tuple['TrajectoryDataset',
+                                                     'TrajectoryDataset',
+                                                     'TrajectoryDataset']:
+        r"""The :obj:`(source_train, source_val, target_test)` datasets of
+        the fold that holds out :obj:`target` (:obj:`None`: the three splits
+        of the dataset's standard protocol, where it has one).
+
+        Args:
+            target (str, optional): The unseen domain.
+            root (str): The dataset root.
+            **kwargs: Further constructor options, given to every split.
+        """
+        return tuple(cls(root, split=split, target=target, **kwargs)
+                     for split in SPLITS)
+
+    @classmethod
+    def test_split(cls, target: Optional[str], root: str,
+                   **kwargs: Any) -> 'TrajectoryDataset':
+        r"""The test split of :meth:`leave_one_domain_out` alone, without
+        building or caching the source splits."""
+        return cls(root, split='test', target=target, **kwargs)
 
     # -- shared behaviour --------------------------------------------------
     @property

@@ -5,22 +5,20 @@
   over every pair of players on the court or pitch) and ``ball`` (every
   player to the ball and the ball to every player, as two edge types).
 * tables are resampled with
-  :func:`~metatra_pyg.datasets.tables.resample_tracks` (one table per
+  :func:`~metatra_pyg.datasets.resample.resample_tracks` (one table per
   gap-free segment), so that the windows of a dataset never span a gap, a
   clip boundary or a half-time break.
 * :class:`SportsDataset`: the dataset base of the sports with domains (a
   home team, a game): domain selection and the leave-one-domain-out
-  protocol.
+  protocol (:func:`~metatra_pyg.datasets.splits.protocol_domains`).
 """
 import math
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple, Union
+from typing import (Any, Callable, Dict, Optional, Sequence, Tuple, Union)
 
-from metatra_pyg.data import NeighborRelation, SceneSchema, TeamRelation
+from metatra_pyg.data import (NeighborRelation, RelationRule, SceneSchema,
+                              TeamRelation)
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.tables import LeaveOneDomainOut
-
-#: Agent id of the ball in every sports tracks table.
-BALL_ID = -1
+from metatra_pyg.datasets.splits import protocol_domains, split_bounds
 
 #: Node and relation types of every sports scene.
 SPORTS_SCHEMA = SceneSchema(
@@ -33,18 +31,7 @@ SPORTS_SCHEMA = SceneSchema(
     ))
 
 
-def split_bounds(fractions: Sequence[float]) -> Tuple[float, float]:
-    r"""Checks :obj:`(train, val, test)` fractions and returns the two cut
-    points :obj:`(train, train + val)` in :obj:`[0, 1]`."""
-    fractions = tuple(float(f) for f in fractions)
-    if (len(fractions) != 3 or min(fractions) < 0
-            or not math.isclose(sum(fractions), 1.0)):
-        raise ValueError(f'split_fractions must be three non-negative '
-                         f'numbers summing to 1 (got {fractions})')
-    return fractions[0], fractions[0] + fractions[1]
-
-
-class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
+class SportsDataset(TrajectoryDataset):
     r"""Base of the sports datasets whose scenes come from named domains
     (home teams, games), each split into train / val / test (by game or by
     time, as the subclass documents).
@@ -60,31 +47,35 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
     Args:
         root (str): Folder holding the source files.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        domains (str or Sequence[str], optional): The domains to keep (all of
-            :obj:`FOLDS` if :obj:`None`); not with :obj:`target`.
         target (str, optional): The held-out domain.
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
+        relations (Sequence[RelationRule], optional): Relation rules; those
+            of :data:`SPORTS_SCHEMA` if :obj:`None`.
+        transform, pre_transform, force_reload, processed_dir, pre_filter:
+            As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
+        domains (str or Sequence[str], optional): The domains to keep (all of
+            :obj:`FOLDS` if :obj:`None`); not with :obj:`target`.
         dt (float): Seconds per step the tracks are resampled to.
         split_fractions (Sequence[float]): Train, val and test fractions.
         min_agents (int): Fewest agents of a kept window.
-        processed_dir, transform, pre_transform, pre_filter, force_reload:
-            As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
     raw_folder = None  # the files lie in root itself
     FOLDS: Tuple[str, ...] = ()
+    node_types = SPORTS_SCHEMA.node_types
 
-    def __init__(self, root: str, split: str,
-                 domains: Union[str, Sequence[str], None] = None,
+    def __init__(self, root: str, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 5,
-                 pred_len: int = 10, dt: float = 0.4,
-                 split_fractions: Sequence[float] = (0.7, 0.1, 0.2),
-                 min_agents: int = 2, processed_dir: Optional[str] = None,
+                 pred_len: int = 10,
+                 relations: Optional[Sequence[RelationRule]] = None,
                  transform: Optional[Callable] = None,
                  pre_transform: Optional[Callable] = None,
-                 pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False) -> None:
-        self.check_target(target, self.FOLDS)
+                 force_reload: bool = False,
+                 domains: Union[str, Sequence[str], None] = None,
+                 dt: float = 0.4,
+                 split_fractions: Sequence[float] = (0.7, 0.1, 0.2),
+                 min_agents: int = 2, processed_dir: Optional[str] = None,
+                 pre_filter: Optional[Callable] = None) -> None:
         if target is not None and domains is not None:
             raise ValueError('give domains or target, not both')
         if isinstance(domains, str):
@@ -97,16 +88,13 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
         if not dt > 0:
             raise ValueError(f'dt must be positive (got {dt})')
         self.target = target
-        if target is None:
-            self.selected_domains = tuple(sorted(set(domains)))
-        elif split == 'test':
-            self.selected_domains = (target, )
-        else:
-            self.selected_domains = tuple(
-                sorted(set(self.FOLDS) - {target}))
+        self.selected_domains = tuple(sorted(set(
+            protocol_domains(domains, target, split))))
         self.dt = float(dt)
         self.split_fractions = tuple(float(f) for f in split_fractions)
         self.cuts = split_bounds(self.split_fractions)
+        self.relations = tuple(SPORTS_SCHEMA.relations if relations is None
+                               else relations)
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)
@@ -119,7 +107,7 @@ class SportsDataset(LeaveOneDomainOut, TrajectoryDataset):
 
     @property
     def schema(self) -> SceneSchema:
-        return SPORTS_SCHEMA
+        return SceneSchema(self.node_types, self.relations)
 
     def processing_options(self) -> Dict[str, Any]:
         return {**super().processing_options(), 'dt': self.dt,

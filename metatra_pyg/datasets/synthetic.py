@@ -22,9 +22,10 @@ from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
 
 import numpy as np
 
-from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneSchema,
-                              Tracks)
+from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
+                              SceneSchema, Tracks)
 from metatra_pyg.datasets.base import TrajectoryDataset
+from metatra_pyg.datasets.splits import protocol_domains
 
 #: Seconds between two recorded frames.
 DT = 0.4
@@ -369,38 +370,51 @@ class SyntheticCrowds(TrajectoryDataset):
     Args:
         root (str): Folder for the processed scenes.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
+        target (str, optional): The held-out domain (a name of
+            :obj:`domains`): :obj:`"test"` is then that domain alone,
+            :obj:`"train"` / :obj:`"val"` the other domains; without it,
+            every split simulates every domain.
+        obs_len (int): Observed steps.
+        pred_len (int): Predicted steps.
+        relations (Sequence[RelationRule], optional): Relation rules; those
+            of :data:`SCHEMA` if :obj:`None`.
+        transform, pre_transform, force_reload, processed_dir, pre_filter:
+            See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         domains (Sequence[str or CrowdParams], optional): The domains, by
             name of :data:`DOMAINS` or as parameters; all built-in domains if
             :obj:`None`.
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
         frames_per_split (Mapping[str, int]): Simulated frames of each
             domain, per split.
         seed (int): Base seed of the simulations.
         min_agents (int): Fewest agents of a kept window.
-        processed_dir, transform, pre_transform, pre_filter, force_reload:
-            See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
     #: The built-in target domains of :meth:`leave_one_domain_out`.
     FOLDS: Tuple[str, ...] = tuple(DOMAINS)
 
-    def __init__(self, root: str, split: str,
+    def __init__(self, root: str, split: str = 'train', *,
+                 target: Optional[str] = None, obs_len: int = 8,
+                 pred_len: int = 12,
+                 relations: Optional[Sequence[RelationRule]] = None,
+                 transform: Optional[Callable] = None,
+                 pre_transform: Optional[Callable] = None,
+                 force_reload: bool = False,
                  domains: Optional[Sequence[Union[str, CrowdParams]]] = None,
-                 obs_len: int = 8, pred_len: int = 12,
                  frames_per_split: Mapping[str, int] = FRAMES_PER_SPLIT,
                  seed: int = 0, min_agents: int = 2,
                  processed_dir: Optional[str] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False) -> None:
-        self.domain_params = resolve_domains(domains)
+                 pre_filter: Optional[Callable] = None) -> None:
+        params = resolve_domains(domains)
+        kept = protocol_domains([p.name for p in params], target, split)
+        self.domain_params = [p for p in params if p.name in kept]
+        self.target = target
         missing = set(self.splits) - set(frames_per_split)
         if missing:
             raise ValueError(f'frames_per_split lacks the splits '
                              f'{sorted(missing)}')
         self.frames_per_split = dict(frames_per_split)
         self.seed = seed
+        self.relations = tuple(SCHEMA.relations if relations is None
+                               else relations)
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)
@@ -418,7 +432,7 @@ class SyntheticCrowds(TrajectoryDataset):
 
     @property
     def schema(self) -> SceneSchema:
-        return SCHEMA
+        return SceneSchema(SCHEMA.node_types, self.relations)
 
     def processing_options(self) -> Dict[str, Any]:
         return {**super().processing_options(),
@@ -442,50 +456,6 @@ class SyntheticCrowds(TrajectoryDataset):
         read."""
         return [(p.name, generate_domain(p, num_frames, seed))
                 for p in resolve_domains(domains)]
-
-    @classmethod
-    def leave_one_domain_out(cls, target: str, root: str, **kwargs
-                             ) -> Tuple['SyntheticCrowds', 'SyntheticCrowds',
-                                        'SyntheticCrowds']:
-        r"""The leave-one-domain-out protocol over :obj:`domains` (all
-        built-in domains by default).
-
-        Args:
-            target (str): The held-out domain.
-            root (str): Folder for the processed scenes.
-            **kwargs: Further arguments of :class:`SyntheticCrowds`.
-
-        Returns:
-            Tuple[SyntheticCrowds, SyntheticCrowds, SyntheticCrowds]: The
-            train and val splits of the other domains, and the test split of
-            :obj:`target`.
-        """
-        sources, target_params = cls._fold_domains(
-            target, kwargs.pop('domains', None))
-        return (cls(root, 'train', domains=sources, **kwargs),
-                cls(root, 'val', domains=sources, **kwargs),
-                cls(root, 'test', domains=target_params, **kwargs))
-
-    @classmethod
-    def test_split(cls, target: str, root: str,
-                   **kwargs) -> 'SyntheticCrowds':
-        r"""The test split of :obj:`target` of :meth:`leave_one_domain_out`
-        alone, without simulating or caching the source splits."""
-        _, target_params = cls._fold_domains(target,
-                                             kwargs.pop('domains', None))
-        return cls(root, 'test', domains=target_params, **kwargs)
-
-    @staticmethod
-    def _fold_domains(target: str, domains) -> Tuple[List[CrowdParams],
-                                                     List[CrowdParams]]:
-        # The source and target parameters of the fold holding out target.
-        params = resolve_domains(domains)
-        names = [p.name for p in params]
-        if target not in names:
-            raise ValueError(f'unknown target domain {target!r} (domains: '
-                             f'{names})')
-        return ([p for p in params if p.name != target],
-                [p for p in params if p.name == target])
 
 
 def resolve_domains(domains: Optional[Sequence[Union[str, CrowdParams]]]

@@ -8,11 +8,13 @@ import pytest
 import torch
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.data import TrackFormatError, absolute
+from metatra_pyg.data import (GroupRelation, NeighborRelation,
+                              TrackFormatError, absolute)
 from metatra_pyg.datasets import eth_ucy
 from metatra_pyg.datasets.eth_ucy import (ETHUCY, FOLDS, RAW_URL,
                                           SCENE_DOMAIN, SHA256, fold_files,
-                                          read_social_gan_txt, scene_of)
+                                          scene_of)
+from metatra_pyg.io.social_gan import read_social_gan_txt
 
 PED = 'pedestrian'
 NEIGHBOR = (PED, 'neighbor', PED)
@@ -26,7 +28,7 @@ def eth_root(data_root):
 
 @pytest.fixture(scope='module')
 def hotel_test(eth_root, tmp_path_factory):
-    return ETHUCY(eth_root, 'hotel', 'test',
+    return ETHUCY(eth_root, 'test', target='hotel',
                   processed_dir=str(tmp_path_factory.mktemp('hotel')))
 
 
@@ -96,7 +98,7 @@ def test_unknown_fold_or_split(fold, split):
     with pytest.raises(ValueError, match='must be one of'):
         fold_files(fold, split)
     with pytest.raises(ValueError, match='must be one of'):
-        ETHUCY('unused_root', fold, split)
+        ETHUCY('unused_root', split, target=fold)
 
 
 # -- the reader -----------------------------------------------------------
@@ -240,8 +242,11 @@ def test_batching_with_and_without_groups(hotel_test):
 
 
 def test_options_change_the_cache(eth_root, hotel_test, tmp_path):
-    default = ETHUCY(eth_root, 'eth', 'test', processed_dir=str(tmp_path))
-    near = ETHUCY(eth_root, 'eth', 'test', neighbor_radius=1.0,
+    default = ETHUCY(eth_root, 'test', target='eth',
+                     processed_dir=str(tmp_path))
+    near = ETHUCY(eth_root, 'test', target='eth',
+                  relations=(NeighborRelation(1.0, name='neighbor'),
+                             GroupRelation(name='group')),
                   processed_dir=str(tmp_path))
     assert near.processed_file_names != default.processed_file_names
     assert len(near) == len(default) == 70
@@ -263,7 +268,7 @@ def test_leave_one_domain_out(eth_root, tmp_path, monkeypatch):
     train, val, test = ETHUCY.leave_one_domain_out(
         'univ', eth_root, obs_len=4, pred_len=8, processed_dir=str(tmp_path))
     assert (train.split, val.split, test.split) == ('train', 'val', 'test')
-    assert train.fold == val.fold == test.fold == 'univ'
+    assert train.target == val.target == test.target == 'univ'
     others = ['eth', 'hotel', 'uni_examples', 'zara1', 'zara2', 'zara3']
     assert train.domains == val.domains == others
     assert test.domains == ['univ']
@@ -292,7 +297,7 @@ def test_download_fetches_each_file(eth_root, tmp_path, monkeypatch):
         shutil.copy(osp.join(eth_root, 'raw', name), folder)
 
     monkeypatch.setattr(eth_ucy, 'download_url', fake_download_url)
-    dataset = ETHUCY(str(tmp_path), 'eth', 'test')
+    dataset = ETHUCY(str(tmp_path), 'test', target='eth')
     assert urls == [f'{RAW_URL}/all_data/biwi_eth.txt']
     assert RAW_URL.startswith('https://raw.githubusercontent.com/StanfordASL/'
                               'Trajectron-plus-plus/1031c7bd1a444273af378c1ec1'
@@ -307,7 +312,7 @@ def test_checksum_mismatch(eth_root, tmp_path):
     with open(osp.join(eth_root, 'raw', 'all_data', 'students003.txt')) as f:
         changed.write_text(f.read().replace('\t', ' ', 1))
     with pytest.raises(TrackFormatError, match='sha256 mismatch') as info:
-        ETHUCY(str(tmp_path), 'univ', 'test')
+        ETHUCY(str(tmp_path), 'test', target='univ')
     assert info.value.path == str(changed)
 
 
@@ -317,7 +322,7 @@ def test_missing_raw_file(eth_root, tmp_path, monkeypatch):
     monkeypatch.setattr(eth_ucy, 'download_url',
                         lambda url, folder: fetched.append(url))
     with pytest.raises(TrackFormatError, match='file is missing') as info:
-        ETHUCY(str(tmp_path), 'univ', 'test')
+        ETHUCY(str(tmp_path), 'test', target='univ')
     assert info.value.path == str(tmp_path / 'raw' / 'all_data' /
                                   'students003.txt')
     assert f'{RAW_URL}/all_data/students003.txt' in fetched
@@ -340,7 +345,7 @@ def test_no_window_spans_a_gap_so_even_spacing_changes_nothing(
     tracks = read_social_gan_txt(
         osp.join(eth_root, 'raw', 'all_data', 'biwi_hotel.txt'))
     assert (np.diff(np.unique(tracks.frame)) != 10).sum() == 26
-    even = ETHUCY(eth_root, 'hotel', 'test', even_spacing=True,
+    even = ETHUCY(eth_root, 'test', target='hotel', even_spacing=True,
                   processed_dir=str(tmp_path))
     assert even.processed_paths != hotel_test.processed_paths
     assert [int(d.start_frame) for d in even] == [

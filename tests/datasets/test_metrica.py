@@ -7,12 +7,13 @@ import pytest
 
 from metatra_pyg.data import SceneBuilder, TrackFormatError
 from metatra_pyg.data import scenes_from_tracks
-from metatra_pyg.datasets import metrica, verify_checksums
-from metatra_pyg.datasets.metrica import (GAMES, PITCH_SIZE, STAGED_SHA256,
-                                          Metrica, read_epts_metadata,
-                                          read_metrica_csv, read_metrica_epts)
+from metatra_pyg.datasets import metrica
+from metatra_pyg.datasets.metrica import GAMES, STAGED_SHA256, Metrica
+from metatra_pyg.datasets.resample import resample_tracks
 from metatra_pyg.datasets.sports import SPORTS_SCHEMA
-from metatra_pyg.datasets.tables import resample_tracks
+from metatra_pyg.io.epts import read_epts_metadata, read_metrica_epts
+from metatra_pyg.io.integrity import verify_checksums
+from metatra_pyg.io.metrica_csv import PITCH_SIZE, read_metrica_csv
 
 
 @pytest.fixture(scope='module')
@@ -133,7 +134,7 @@ def test_dataset_downloads_and_windows_a_game(tmp_path, excerpts,
     assert second['ball'].x.size(0) == 0  # the ball is NaN in period 2
     assert first['player', 'opponent', 'player'].edge_index.size(1) == 242
     # The last 20% of the game's frames (period 2) are its test split.
-    ds = Metrica(str(tmp_path), 'test', games='Sample_Game_1', obs_len=2,
+    ds = Metrica(str(tmp_path), 'test', domains='Sample_Game_1', obs_len=2,
                  pred_len=1, dt=0.04)
     assert ds[0].start_frame.item() == 145004 and len(ds) == 1
 
@@ -142,7 +143,7 @@ def test_unknown_checksums_and_known_ones(tmp_path, excerpts, monkeypatch):
     # Game 3's metadata has a known sha256; the excerpt's is different.
     monkeypatch.setattr(metrica, 'download_url', fake_download(excerpts, []))
     with pytest.raises(TrackFormatError, match='sha256 mismatch') as info:
-        Metrica(str(tmp_path), 'test', games='Sample_Game_3', obs_len=2,
+        Metrica(str(tmp_path), 'test', domains='Sample_Game_3', obs_len=2,
                 pred_len=1, dt=0.04)
     assert info.value.path.endswith('Sample_Game_3_metadata.xml')
     with pytest.raises(ValueError, match='unknown target'):
@@ -226,7 +227,7 @@ def test_bad_csv_rows(tmp_path, excerpts):
 
 def test_domain_tables_are_games(tmp_path, excerpts, monkeypatch):
     monkeypatch.setattr(metrica, 'download_url', fake_download(excerpts, []))
-    Metrica(str(tmp_path), 'test', games=['Sample_Game_1', 'Sample_Game_2'],
+    Metrica(str(tmp_path), 'test', domains=['Sample_Game_1', 'Sample_Game_2'],
             obs_len=2, pred_len=1, dt=0.04)  # fetches the CSV pairs
     for name in GAMES['Sample_Game_3']:
         fake_download(excerpts, [])(name, osp.join(tmp_path,

@@ -9,14 +9,16 @@ import numpy as np
 import pytest
 
 from metatra_pyg.data import TrackFormatError
-from metatra_pyg.datasets import sha256_of, verify_checksums
 from metatra_pyg.datasets import nba
-from metatra_pyg.datasets.nba import (CLIP_HEADER, CLIP_TABLE_SHA256,
-                                      FEET_TO_METERS, HOME_TEAMS,
-                                      STAGED_SHA256, NBA, NBAArrays,
-                                      check_sides, read_socialvae_clips,
-                                      split_games)
-from metatra_pyg.datasets.tables import resample_tracks
+from metatra_pyg.datasets.nba import (CLIP_TABLE_SHA256, HOME_TEAMS,
+                                      STAGED_SHA256, NBA, NBAArrays)
+from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.datasets.splits import rank_split
+from metatra_pyg.io import socialvae_nba
+from metatra_pyg.io.integrity import sha256_of, verify_checksums
+from metatra_pyg.io.socialvae_nba import (CLIP_HEADER, check_sides,
+                                          read_socialvae_clips)
+from metatra_pyg.io.sports import FEET_TO_METERS
 
 
 @pytest.fixture(scope='module')
@@ -79,7 +81,7 @@ def test_clip_names_match_games_json(clips, nba_root):
 def test_step_is_012_seconds_by_the_clip_clocks(clips):
     per_step = [(c.clock_start - c.clock_end) / (c.num_frames - 1)
                 for c in all_clips(clips)]
-    assert abs(np.median(per_step) - nba.SOCIALVAE_DT) < 0.002
+    assert abs(np.median(per_step) - socialvae_nba.SOCIALVAE_DT) < 0.002
 
 
 def test_positions_are_feet_converted_to_meters(clips, nba_root):
@@ -97,7 +99,8 @@ def test_positions_are_feet_converted_to_meters(clips, nba_root):
 
 def test_resampling_interpolates_on_the_dt_grid(clips):
     clip = clips['socialvae_clips_5home/score_test.csv.gz'][0]
-    out, = resample_tracks(clip.tracks, 0.4, nba.SOCIALVAE_FRAME_STEP)
+    out, = resample_tracks(clip.tracks, 0.4,
+                           socialvae_nba.SOCIALVAE_FRAME_STEP)
     span = (clip.num_frames - 1) * 0.12
     assert np.allclose(np.unique(out.frame),
                        40 * np.arange(int(span / 0.4 + 1e-6) + 1))
@@ -111,9 +114,9 @@ def test_resampling_interpolates_on_the_dt_grid(clips):
 
 def test_split_is_by_game_and_deterministic(clips):
     home_of = {c.game_id: c.home for c in all_clips(clips)}
-    split_of = split_games(home_of, (0.7, 0.8))
-    assert split_of == split_games(dict(reversed(home_of.items())),
-                                   (0.7, 0.8))
+    split_of = rank_split(home_of, (0.7, 0.8))
+    assert split_of == rank_split(dict(reversed(home_of.items())),
+                                  (0.7, 0.8))
     sizes = defaultdict(lambda: defaultdict(int))
     for game, split in split_of.items():
         sizes[home_of[game]][split] += 1
@@ -122,11 +125,11 @@ def test_split_is_by_game_and_deterministic(clips):
 
 
 def test_scenes_of_one_team(nba_root, clips):
-    ds = NBA(nba_root, 'test', home_team='NYK')
+    ds = NBA(nba_root, 'test', domains='NYK')
     assert ds.domains == ['NYK'] and len(ds) > 0
     home_of = {c.game_id: c.home for c in all_clips(clips)}
-    split_of = split_games(home_of, (0.7, 0.8))
-    games = {nba.parse_clip_name(s)[2] for s in ds._data.source}
+    split_of = rank_split(home_of, (0.7, 0.8))
+    games = {socialvae_nba.parse_clip_name(s)[2] for s in ds._data.source}
     assert games and all(split_of[g] == 'test' for g in games)
     scene = ds[0]
     assert scene['player'].x.shape == (10, 5, 4)
@@ -157,13 +160,13 @@ def test_leave_one_domain_out(nba_root, clips):
     assert set(test._data.source) == long_enough
 
     def game(ds):
-        return {nba.parse_clip_name(s)[2] for s in ds._data.source}
+        return {socialvae_nba.parse_clip_name(s)[2] for s in ds._data.source}
 
     assert not game(train) & game(val)
     with pytest.raises(ValueError, match='unknown target'):
         NBA.leave_one_domain_out('BOS', nba_root)
     with pytest.raises(ValueError, match='not both'):
-        NBA(nba_root, 'test', home_team='CLE', target='GSW')
+        NBA(nba_root, 'test', domains='CLE', target='GSW')
 
 
 def write_table(path, rows, header=CLIP_HEADER):
@@ -245,7 +248,7 @@ def test_download_rebuilds_the_staged_tables(tmp_path, nba_root,
     monkeypatch.setattr(nba, 'download_url', fake_download)
     root = tmp_path / 'nba'
     with pytest.raises(TrackFormatError, match='sha256 mismatch'):
-        NBA(str(root), 'test', home_team='CLE')
+        NBA(str(root), 'test', domains='CLE')
     assert sha256_of(str(root / 'socialvae_clips_5home/rebound_test.csv.gz')
                      ) == CLIP_TABLE_SHA256[
                          'socialvae_clips_5home/rebound_test.csv.gz']

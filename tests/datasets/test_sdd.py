@@ -10,12 +10,17 @@ import torch
 
 from metatra_pyg.data import TrackFormatError, sliding_windows
 from metatra_pyg.datasets import sdd
-from metatra_pyg.datasets.sdd import (
-    AGENT_CLASSES, LOCATIONS, RAW_DIR, RAW_VIDEO_SPLITS, SDD, SHA256,
-    TRAJNET_PIXELS, TRAJNET_SCENES, SDDAllAgents, gzip_like_gnu, location_of,
-    read_estimated_scales, read_pixel_ratios, read_raw_annotations,
-    read_trajnet_meters, read_trajnet_pixels, write_trajnet_pixels)
-from metatra_pyg.datasets.tables import split_by_time
+from metatra_pyg.datasets.sdd import (LOCATIONS, RAW_DIR, RAW_VIDEO_SPLITS,
+                                      SDD, SHA256, TRAJNET_PIXELS,
+                                      SDDAllAgents, location_of)
+from metatra_pyg.datasets.splits import split_by_time
+from metatra_pyg.io import sdd_raw
+from metatra_pyg.io.sdd_raw import (AGENT_CLASSES, gzip_like_gnu,
+                                    read_estimated_scales,
+                                    read_raw_annotations)
+from metatra_pyg.io.trajnet import (TRAJNET_SCENES, read_pixel_ratios,
+                                    read_trajnet_meters, read_trajnet_pixels,
+                                    write_trajnet_pixels)
 
 # Small subsets keep processing fast: 4 quad test scenes (12 windows), 3
 # TrajNet train scenes long enough for a validation share, 1 little scene.
@@ -133,7 +138,7 @@ def test_trajnet_window_counts(pixels):
 
 
 def test_sdd_scenes(sdd_root, pixels, cache):
-    test = SDD(sdd_root, 'test', scenes=SCENES, processed_dir=cache)
+    test = SDD(sdd_root, 'test', recordings=SCENES, processed_dir=cache)
     expected = [(location_of(s), pixels['test', s])
                 for s in TRAJNET_SCENES['test'] if s in SCENES]
     assert (len(test), test.num_agents()) == window_counts(expected) == (
@@ -155,8 +160,8 @@ def test_sdd_scenes(sdd_root, pixels, cache):
 
 
 def test_sdd_train_val_are_cut_in_time(sdd_root, cache):
-    train = SDD(sdd_root, 'train', scenes=SCENES, processed_dir=cache)
-    val = SDD(sdd_root, 'val', scenes=SCENES, processed_dir=cache)
+    train = SDD(sdd_root, 'train', recordings=SCENES, processed_dir=cache)
+    val = SDD(sdd_root, 'val', recordings=SCENES, processed_dir=cache)
     # nexus_4 is too short for a validation window (20 of its 83 frames).
     assert train.domains == ['gates', 'nexus'] and val.domains == ['gates']
     for source in {d.source for d in val}:
@@ -169,8 +174,8 @@ def test_sdd_train_val_are_cut_in_time(sdd_root, cache):
 
 
 def test_sdd_meters_match_pixels(sdd_root, cache):
-    px = SDD(sdd_root, 'test', scenes=['quad_1'], processed_dir=cache)
-    m = SDD(sdd_root, 'test', unit='m', scenes=['quad_1'],
+    px = SDD(sdd_root, 'test', recordings=['quad_1'], processed_dir=cache)
+    m = SDD(sdd_root, 'test', unit='m', recordings=['quad_1'],
             processed_dir=cache)
     ratio = read_pixel_ratios(osp.join(sdd_root, 'H_SDD.txt'))['quad_1']
     assert m[0].unit == 'm' and len(m) == len(px) == 2
@@ -184,7 +189,7 @@ def test_sdd_meters_match_pixels(sdd_root, cache):
 
 def test_sdd_leave_one_location_out(sdd_root, cache):
     train, val, test = SDD.leave_one_domain_out('quad', sdd_root,
-                                                scenes=SCENES,
+                                                recordings=SCENES,
                                                 processed_dir=cache)
     assert test.domains == ['quad']
     assert (len(test), test.num_agents()) == (12, 72)
@@ -193,8 +198,8 @@ def test_sdd_leave_one_location_out(sdd_root, cache):
     assert osp.basename(test.processed_paths[0]).startswith('loo-quad_px_')
     with pytest.raises(ValueError, match='unknown target'):
         SDD(sdd_root, 'test', target='zara', processed_dir=cache)
-    with pytest.raises(ValueError, match='unknown scenes'):
-        SDD(sdd_root, 'test', scenes=['quad_9'], processed_dir=cache)
+    with pytest.raises(ValueError, match='unknown recordings'):
+        SDD(sdd_root, 'test', recordings=['quad_9'], processed_dir=cache)
 
 
 # -- bad input ----------------------------------------------------------------
@@ -241,7 +246,7 @@ def test_checksum_mismatch_names_the_file(sdd_root, tmp_path):
     path.unlink()
     path.write_text('0 1 1.0 1.0')
     with pytest.raises(TrackFormatError, match='sha256 mismatch') as e:
-        SDD(str(tmp_path), 'test', scenes=['quad_0'])
+        SDD(str(tmp_path), 'test', recordings=['quad_0'])
     assert e.value.path == str(path)
 
 
@@ -250,7 +255,7 @@ def test_missing_raw_file_names_it(sdd_root, tmp_path, monkeypatch):
     (tmp_path / RAW_DIR / 'quad' / 'video0' / 'annotations.txt.gz').unlink()
     monkeypatch.setattr(SDDAllAgents, 'download', lambda self: None)
     with pytest.raises(TrackFormatError, match='file is missing') as e:
-        SDDAllAgents(str(tmp_path), 'test', videos=['quad/video0'])
+        SDDAllAgents(str(tmp_path), 'test', recordings=['quad/video0'])
     assert e.value.path.endswith('quad/video0/annotations.txt.gz')
 
 
@@ -280,7 +285,7 @@ def fake_download(sdd_root, urls):
 def test_sdd_download(sdd_root, tmp_path, monkeypatch):
     urls = []
     monkeypatch.setattr(sdd, 'download_url', fake_download(sdd_root, urls))
-    ds = SDD(str(tmp_path), 'test', scenes=['quad_0'])
+    ds = SDD(str(tmp_path), 'test', recordings=['quad_0'])
     assert len(ds) == 2 and len(urls) == 48
     assert all(u.startswith('https://raw.githubusercontent.com/xupei0610/'
                             'SocialVAE/eb23cbae562bac2c2dcf0d81529e6ab2ac28'
@@ -292,7 +297,7 @@ def test_sdd_download(sdd_root, tmp_path, monkeypatch):
 def test_sdd_all_agents_download(sdd_root, tmp_path, monkeypatch):
     urls = []
     monkeypatch.setattr(sdd, 'download_url', fake_download(sdd_root, urls))
-    ds = SDDAllAgents(str(tmp_path), 'test', videos=['quad/video3'])
+    ds = SDDAllAgents(str(tmp_path), 'test', recordings=['quad/video3'])
     assert len(ds) == 24 and len(urls) == 24
     assert all(u.startswith('https://raw.githubusercontent.com/crowdbotp/'
                             'OpenTraj/97ec1d5e1b579f26febeaa9083705952deac33'
@@ -332,7 +337,7 @@ def test_raw_tracks_are_cut_at_gaps(sdd_root):
     tracks = read_raw_annotations(path)
     # 27 tracks, one of them lost at every 12th frame; two tracks have a
     # gap, so 26 tracks give 28 segments.
-    track_ids = np.unique(tracks.agent // sdd.SEGMENT_ID_BASE)
+    track_ids = np.unique(tracks.agent // sdd_raw.SEGMENT_ID_BASE)
     assert len(track_ids) == 26 and len(np.unique(tracks.agent)) == 28
     for a in np.unique(tracks.agent):
         assert set(np.diff(np.sort(tracks.frame[tracks.agent == a]))) <= {12}
@@ -365,7 +370,8 @@ def test_bad_raw_annotations(tmp_path):
 
 
 def test_all_agents_dataset(sdd_root, cache):
-    test = SDDAllAgents(sdd_root, 'test', videos=VIDEOS, processed_dir=cache)
+    test = SDDAllAgents(sdd_root, 'test', recordings=VIDEOS,
+                        processed_dir=cache)
     assert test.domains == ['nexus', 'quad']
     assert (len(test), test.num_agents()) == (52, 804)
     assert len(test.schema.edge_types) == 12
@@ -384,16 +390,16 @@ def test_all_agents_dataset(sdd_root, cache):
 
 
 def test_all_agents_meters_and_leave_one_out(sdd_root, cache):
-    px = SDDAllAgents(sdd_root, 'test', videos=['quad/video3'],
+    px = SDDAllAgents(sdd_root, 'test', recordings=['quad/video3'],
                       processed_dir=cache)
-    m = SDDAllAgents(sdd_root, 'test', unit='m', videos=['quad/video3'],
+    m = SDDAllAgents(sdd_root, 'test', unit='m', recordings=['quad/video3'],
                      processed_dir=cache)
     scale = read_estimated_scales(osp.join(
         sdd_root, RAW_DIR, 'estimated_scales.yaml'))['quad/video3']
     torch.testing.assert_close(m[0].origin, px[0].origin * scale)
     train, val, test = SDDAllAgents.leave_one_domain_out(
-        'quad', sdd_root, videos=['quad/video0', 'quad/video3',
-                                  'gates/video6'], processed_dir=cache)
+        'quad', sdd_root, recordings=['quad/video0', 'quad/video3',
+                                      'gates/video6'], processed_dir=cache)
     assert test.domains == ['quad'] and len(test) == 48
     assert train.domains == ['gates'] == val.domains
     last_train = max(float(d.start_frame) for d in train) + 19 * 12

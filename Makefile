@@ -3,7 +3,8 @@
 # `make test` runs every test (those of the staged data are skipped when it
 # is not found); `make test-fast` leaves out the tests marked slow (more
 # than a few seconds each); `make test-all` runs every test and stops when
-# the staged data is missing; `make lint` runs flake8 (setup.cfg).
+# the staged data is missing; `make lint` runs flake8 (setup.cfg);
+# `make reproduce` re-scores the committed benchmark checkpoints.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -12,7 +13,7 @@ TORCH := torch==2.13.0
 METATRA_DATA ?= $(wildcard $(abspath ../shared/data))
 export METATRA_DATA
 
-.PHONY: install demo test test-fast test-all lint clean
+.PHONY: install demo test test-fast test-all lint reproduce clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +43,10 @@ $(BIN)/flake8: | $(BIN)/.installed
 
 lint: $(BIN)/flake8
 	$(BIN)/flake8 metatra_pyg tests benchmarks
+
+# Re-scores every committed benchmark checkpoint (benchmarks/README.md).
+reproduce: install
+	$(BIN)/python -m benchmarks.reproduce
 
 clean:
 	rm -rf $(VENV) reports

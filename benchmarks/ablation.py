@@ -23,8 +23,8 @@ committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 ``benchmarks/reproduce.py`` re-checks them), and the comparison goes to
 ``benchmarks/results/ablation.{json,md}``. Killed runs resume.
 
-    python benchmarks/ablation.py --jobs 2
-    python benchmarks/ablation.py --spec benchmarks/configs/long_budget.json \
+    python -m benchmarks.ablation --jobs 2
+    python -m benchmarks.ablation --spec benchmarks/configs/long_budget.json \
         --name long_budget --folds eth hotel --jobs 2
 """
 import argparse
@@ -35,8 +35,8 @@ import statistics
 import sys
 from types import SimpleNamespace
 
-from eth_ucy import (HERE, arm_config, commit, default_root, markdown,
-                     run_one, summarize)
+from benchmarks.eth_ucy import (HERE, arm_config, commit, default_root,
+                                markdown, run_one, summarize)
 
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 
@@ -46,8 +46,11 @@ COMPONENTS = ('ML', 'SPT', 'MM')
 
 def command_line() -> str:
     r"""The command that regenerates this benchmark's results: the one
-    that ran it, without ``--no-train``."""
-    return ' '.join(['python', osp.relpath(sys.argv[0])]
+    that ran it (:obj:`python -m benchmarks.<name> ...`), without
+    ``--no-train``."""
+    spec = getattr(sys.modules['__main__'], '__spec__', None)
+    program = ['-m', spec.name] if spec else [osp.relpath(sys.argv[0])]
+    return ' '.join(['python', *program]
                     + [a for a in sys.argv[1:] if a != '--no-train'])
 
 

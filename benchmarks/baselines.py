@@ -21,7 +21,7 @@ default) and with the windows that span a time gap dropped
 Run from the repository root (one thread; processed scenes are cached, see
 :func:`metatra_pyg.datasets.default_cache_dir`)::
 
-    METATRA_DATA=../shared/data .venv/bin/python benchmarks/baselines.py
+    METATRA_DATA=../shared/data .venv/bin/python -m benchmarks.baselines
 """
 import argparse
 import json

@@ -15,8 +15,8 @@ std over seeds, the budget and the commit), a markdown table beside it, and
 copies each selected checkpoint to ``benchmarks/checkpoints/eth_ucy_<name>/``
 for ``benchmarks/reproduce.py``.
 
-    python benchmarks/eth_ucy.py --seeds 0 1 2 --jobs 2
-    python benchmarks/eth_ucy.py --method mgtp \
+    python -m benchmarks.eth_ucy --seeds 0 1 2 --jobs 2
+    python -m benchmarks.eth_ucy --method mgtp \
         --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
 """
 import argparse
@@ -243,7 +243,7 @@ def main() -> None:
     args.runs = args.runs or osp.join('runs', f'eth_ucy_{args.name}')
     args.run_config = load_config(args.config)
     args.init = None  # fresh runs (ablation.py's arms may continue others)
-    args.command = (f'python benchmarks/eth_ucy.py --method {args.method} '
+    args.command = (f'python -m benchmarks.eth_ucy --method {args.method} '
                     f'--config {osp.relpath(args.config)} --name {args.name} '
                     f'--seeds {" ".join(map(str, args.seeds))} '
                     f'--weights-dtype {args.weights_dtype}')

@@ -20,7 +20,7 @@ outer step of C paths of J serial updates costs C x J serial updates; the
 benchmarks' equal-compute budgets are in these same CPU seconds. Writes
 ``benchmarks/results/mgtp_cost.{json,md}``.
 
-    python benchmarks/mgtp_cost.py
+    python -m benchmarks.mgtp_cost
 """
 import argparse
 import copy
@@ -29,7 +29,7 @@ import os.path as osp
 import statistics
 
 import torch
-from eth_ucy import HERE, arm_config, commit, default_root
+from benchmarks.eth_ucy import HERE, arm_config, commit, default_root
 
 from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.datasets.eth_ucy import ETHUCY
@@ -137,7 +137,7 @@ def main() -> None:
         'outer_step_c4_j4_relative_to_erm_step': {
             k: 16 * v / erm for k, v in figures.items() if k != 'erm_step'},
         'second_order_term': second_order,
-        'commit': commit(), 'command': 'python benchmarks/mgtp_cost.py'}
+        'commit': commit(), 'command': 'python -m benchmarks.mgtp_cost'}
     out = osp.join(HERE, 'results', 'mgtp_cost')
     with open(out + '.json', 'w') as f:
         json.dump(report, f, indent=1)

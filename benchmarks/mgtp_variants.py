@@ -12,7 +12,7 @@ benchmarks use is chosen from these source-validation figures alone.
 Writes ``benchmarks/results/mgtp_variants.{json,md,png}``; runs are
 resumable (``runs/mgtp_variants/<variant>``).
 
-    python benchmarks/mgtp_variants.py --jobs 2
+    python -m benchmarks.mgtp_variants --jobs 2
 """
 import argparse
 import json
@@ -20,7 +20,7 @@ import multiprocessing as mp
 import os.path as osp
 import platform
 
-from eth_ucy import HERE, arm_config, commit, default_root
+from benchmarks.eth_ucy import HERE, arm_config, commit, default_root
 
 from metatra_pyg.experiment import train_fold
 
@@ -83,7 +83,7 @@ def main() -> None:
                'threads_per_run': 1, 'machine': platform.processor() or
                platform.machine(), 'variants': results, 'spec': spec,
                'commit': commit(),
-               'command': 'python benchmarks/mgtp_variants.py --jobs 2'}
+               'command': 'python -m benchmarks.mgtp_variants --jobs 2'}
     out = osp.join(HERE, 'results', 'mgtp_variants')
     with open(out + '.json', 'w') as f:
         json.dump(summary, f, indent=1)

@@ -28,14 +28,14 @@ comparison goes to ``benchmarks/results/recipe.{json,md}``, with the source
 validation figures and the ``first`` row in ``recipe_selection.md``. Killed
 runs resume.
 
-    python benchmarks/recipe.py --jobs 2
+    python -m benchmarks.recipe --jobs 2
 """
 import json
 import os.path as osp
 import statistics
 
-from ablation import run_benchmark
-from eth_ucy import HERE
+from benchmarks.ablation import run_benchmark
+from benchmarks.eth_ucy import HERE
 
 #: The first recipe's runs at the same budget (the ablation's ERM arm).
 FIRST = 'eth_ucy_ablation_erm.json'

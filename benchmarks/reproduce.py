@@ -7,7 +7,7 @@ held-out scene with the protocol stored in the JSON, prints each figure next
 to the committed one, and exits with status 1 if any differs by more than
 ``--tolerance`` (meters).
 
-    METATRA_DATA=../shared/data python benchmarks/reproduce.py
+    METATRA_DATA=../shared/data python -m benchmarks.reproduce
 """
 import argparse
 import glob

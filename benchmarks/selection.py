@@ -26,7 +26,7 @@ thread. Writes ``benchmarks/results/selection.{json,md}`` and one JSON per
 run under ``benchmarks/results/selection_runs/`` (no checkpoints are
 committed: these runs only rank recipes). Killed runs resume.
 
-    python benchmarks/selection.py --jobs 2
+    python -m benchmarks.selection --jobs 2
 """
 import argparse
 import itertools
@@ -38,8 +38,8 @@ import statistics
 
 import torch
 
-from eth_ucy import EVAL, HERE, arm_config, commit, default_root
-from recipe import arm_rows
+from benchmarks.eth_ucy import EVAL, HERE, arm_config, commit, default_root
+from benchmarks.recipe import arm_rows
 
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
@@ -180,7 +180,7 @@ def main() -> None:
     summary = summarize(results, arms)
     arms = summary['arms']
     summary.update(spec=args.spec, commit=commit(),
-                   command='python benchmarks/selection.py',
+                   command='python -m benchmarks.selection',
                    evaluation=EVAL)
     with open(osp.join(HERE, 'results', 'selection.json'), 'w') as f:
         json.dump(summary, f, indent=1)

@@ -11,9 +11,9 @@ at 0.4 s). These arms were not used to choose any setting of the ablation.
 Each arm is an :mod:`eth_ucy` benchmark named ``sensitivity_<arm>``; the
 comparison goes to ``benchmarks/results/sensitivity.{json,md}``.
 
-    python benchmarks/sensitivity.py --jobs 2
+    python -m benchmarks.sensitivity --jobs 2
 """
-from ablation import run_benchmark
+from benchmarks.ablation import run_benchmark
 
 
 def label(arm: str) -> str:

@@ -14,9 +14,9 @@ Each arm is an :mod:`eth_ucy` benchmark named ``warm_start_<arm>``; the
 comparison goes to ``benchmarks/results/warm_start.{json,md}``. Run the
 ablation first.
 
-    python benchmarks/warm_start.py --jobs 2
+    python -m benchmarks.warm_start --jobs 2
 """
-from ablation import run_benchmark
+from benchmarks.ablation import run_benchmark
 
 
 def label(arm: str) -> str:

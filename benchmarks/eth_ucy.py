@@ -93,7 +93,7 @@ def collect(args, fold: str, seed: int, result: dict) -> dict:
         shutil.copy(best, ckpt_path)
     else:
         export_checkpoint(best, ckpt_path, getattr(torch, args.weights_dtype))
-        test = ETHUCY.leave_one_domain_out(fold, args.root)[2]
+        test = ETHUCY.test_split(fold, args.root)
         res = evaluate(load_model(ckpt_path), test, progress=False, **EVAL)
         result = {**result, 'weights_dtype': args.weights_dtype,
                   'minADE_float32': result['minADE'],
@@ -134,7 +134,7 @@ def run_one(job) -> Optional[dict]:
     step = 'epoch' if args.method == 'erm' else 'step'
     train_seconds = time.perf_counter() - start
     model = load_model(osp.join(run_dir, 'best.pt'))
-    test = ETHUCY.leave_one_domain_out(fold, args.root)[2]
+    test = ETHUCY.test_split(fold, args.root)
     res = evaluate(model, test, progress=False, **EVAL)
     result = {'fold': fold, 'seed': seed, 'minADE': res['minADE'],
               'minFDE': res['minFDE'], 'num_windows': res['num_windows'],

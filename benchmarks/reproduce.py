@@ -32,7 +32,7 @@ def reproduce(path: str, root: str, tolerance: float) -> bool:
     ok = True
     print(f'{name}: {summary["method"]}, protocol {summary["protocol"]}')
     for fold, entry in summary['folds'].items():
-        test = ETHUCY.leave_one_domain_out(fold, root)[2]
+        test = ETHUCY.test_split(fold, root)
         for run in entry['runs']:
             ckpt = osp.join(HERE, 'checkpoints', name,
                             f'{fold}_s{run["seed"]}.pt')

@@ -21,7 +21,7 @@ Lower means better aligned. Scenes are drawn at random, at most
 and the t-SNE picture of ``--plot FOLD SEED`` (scikit-learn's TSNE, the
 ``analysis`` extra) to ``benchmarks/results/figures/tsne_<fold>_s<seed>.png``.
 
-    METATRA_DATA=../shared/data python benchmarks/tsne.py
+    METATRA_DATA=../shared/data python -m benchmarks.tsne
 """
 import argparse
 import json
@@ -182,7 +182,7 @@ def main() -> None:
                    'seeds': args.seeds, 'scenes_per_domain': args.scenes,
                    'agents_per_domain': args.per_domain,
                    'domains': 'merged source scenes + target',
-                   'command': ' '.join(['python', 'benchmarks/tsne.py']
+                   'command': ' '.join(['python', '-m', 'benchmarks.tsne']
                                        + sys.argv[1:]),
                    'results': results}, f, indent=1)
     print(text)

@@ -15,7 +15,7 @@ import os
 import pickle
 import warnings
 from dataclasses import dataclass
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Callable, Dict, Mapping, Optional
 
 import torch
 
@@ -218,11 +218,16 @@ class ResumableRun:
         scheduler (optional): A learning-rate scheduler to checkpoint.
         is_main (bool): Whether this process writes (one of several
             distributed processes writes).
+        share (Callable, optional): Gives every process the main process's
+            value (e.g. :meth:`~metatra_pyg.train.DataShards.share`): then
+            only the main process reads :obj:`last.pt` on resume and sends
+            it to the others. By default every process reads it.
     """
     def __init__(self, out_dir: str, model: torch.nn.Module, optimizer,
                  config_key: str, config: Dict[str, Any], step_key: str,
                  step_name: str, extra: Optional[Dict] = None,
-                 scheduler=None, is_main: bool = True) -> None:
+                 scheduler=None, is_main: bool = True,
+                 share: Optional[Callable[[Any], Any]] = None) -> None:
         self.out_dir = out_dir
         self.model, self.optimizer, self.scheduler = model, optimizer, \
             scheduler
@@ -230,6 +235,7 @@ class ResumableRun:
             step_key
         self.extra = dict(extra or {})
         self.is_main = is_main
+        self.share = share
         self.last_path = os.path.join(out_dir, 'last.pt')
         self.best_path = os.path.join(out_dir, 'best.pt')
         self.steps, self.best = f'{step_name}s', f'best_{step_name}'
@@ -243,9 +249,13 @@ class ResumableRun:
         if self.is_main:
             for path in (self.last_path, self.best_path):
                 remove_temp_files(path)
-        if not os.path.isfile(self.last_path):
+        read = self.share is None or self.is_main
+        ckpt = (load_checkpoint(self.last_path) if read and
+                os.path.isfile(self.last_path) else None)
+        if self.share is not None:
+            ckpt = self.share(ckpt)
+        if ckpt is None:
             return 0
-        ckpt = load_checkpoint(self.last_path)
         if ckpt.get(self.config_key) != self.config:
             raise ValueError(f'{self.last_path} was written with another '
                              f'training config; use a new output folder')

@@ -80,6 +80,17 @@ def non_negative_float(text: str) -> float:
                    'a finite number >= 0')
 
 
+def device_name(text: str) -> str:
+    r"""An argparse type: a device name that this machine has (see
+    :func:`metatra_pyg.device.resolve_device`)."""
+    from metatra_pyg.device import resolve_device
+    try:
+        resolve_device(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     # Shows "(default: ...)" where there is a default worth showing.
     def _get_help_string(self, action):
@@ -170,6 +181,14 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
                    help='torch CPU threads')
 
 
+def _add_device_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--device', type=device_name, default='cpu',
+                   help='where the model runs: cpu, cuda (the current GPU), '
+                   'cuda:N, or auto (a GPU when CUDA is available, else the '
+                   'CPU); sampling on a GPU draws other samples than on the '
+                   'CPU')
+
+
 def _add_debug_arg(p: argparse.ArgumentParser,
                    default: Any = False) -> None:
     p.add_argument('--debug', action='store_true', default=default,
@@ -221,7 +240,7 @@ def _check_dataset_args(args) -> None:
     if protocol not in choices:
         _usage_error(f'--protocol {protocol!r} is not a protocol of '
                      f'{args.dataset}; choose from {", ".join(choices)}')
-    if not hasattr(args, 'fold'):
+    if not hasattr(args, 'fold') or getattr(args, 'print_config', False):
         return
     fold = args.fold
     if protocol != registry.LEAVE_ONE_OUT:
@@ -310,6 +329,12 @@ def _check_args(args) -> None:
     that would replace files."""
     if hasattr(args, 'dataset'):
         _check_dataset_args(args)
+    if getattr(args, 'checkpoint', None) is not None:
+        args.checkpoint = _checkpoint_file(args.checkpoint)
+    if args.command == 'train' and args.out is None and \
+            not args.print_config:
+        _usage_error('train needs --out (the run folder), unless '
+                     '--print-config')
     if args.command in ('evaluate', 'plot') and (
             args.baseline is None) == (args.checkpoint is None):
         _usage_error('give exactly one of --baseline, --checkpoint')
@@ -326,6 +351,17 @@ def _check_args(args) -> None:
         _check_outputs({'--output': args.output},
                        {'--input': args.input,
                         '--checkpoint': args.checkpoint}, args.overwrite)
+
+
+def _checkpoint_file(name_or_path: str) -> str:
+    r"""The checkpoint file of :obj:`--checkpoint`: a path, or the verified
+    local file of a pretrained model's name (:mod:`metatra_pyg.pretrained`);
+    an unknown model name is a usage error."""
+    from metatra_pyg.pretrained import UnknownModelError, checkpoint_path
+    try:
+        return checkpoint_path(name_or_path)
+    except UnknownModelError as e:
+        _usage_error(f'--checkpoint: {e}')
 
 
 def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
@@ -471,7 +507,8 @@ def evaluate_folds(dataset: str, root: str,
                    options: Dict, reduction: str = 'agent', horizons_s=(),
                    batch_size: int = 256, seed: int = 0,
                    progress: bool = True, check_finite: bool = False,
-                   protocol: str = registry.LEAVE_ONE_OUT) -> Dict:
+                   protocol: str = registry.LEAVE_ONE_OUT,
+                   device: Optional[str] = None) -> Dict:
     r"""Scores :obj:`model` on the test split of each fold of
     :obj:`protocol` (:obj:`fold_names` :obj:`[None]` for a standard
     protocol's fixed test split, reported under the protocol's name). Only
@@ -483,6 +520,8 @@ def evaluate_folds(dataset: str, root: str,
     With :obj:`check_finite`, a non-finite figure (e.g. a NaN minADE of a
     model with NaN weights) raises :class:`FloatingPointError` naming the
     fold and the figure, before anything is printed for that fold.
+    :obj:`device` is where the model samples (see
+    :func:`~metatra_pyg.evaluation.evaluate`).
     """
     from metatra_pyg.evaluation import evaluate
     out = {'dataset': dataset, 'k': k, 'folds': {}}
@@ -492,7 +531,8 @@ def evaluate_folds(dataset: str, root: str,
                                             **options)
         res = evaluate(model, test, k=k, batch_size=batch_size,
                        reduction=reduction, horizons_s=horizons_s,
-                       seed=seed, progress=progress, desc=name)
+                       seed=seed, progress=progress, desc=name,
+                       device=device)
         found = _non_finite(res) if check_finite else None
         if found:
             raise FloatingPointError(
@@ -555,7 +595,7 @@ def cmd_evaluate(args) -> None:
                             k, options, args.reduction, args.horizons,
                             args.batch_size, args.seed,
                             progress=sys.stderr.isatty(), check_finite=True,
-                            protocol=args.protocol)
+                            protocol=args.protocol, device=args.device)
     result['model'] = repr(model)
     if args.checkpoint:
         result['checkpoint'] = args.checkpoint
@@ -582,31 +622,86 @@ def cmd_train(args) -> None:
     config = _load_config(args.config)
     if args.epochs is not None:
         config['train']['epochs'] = args.epochs
+    if args.data_shards is not None:
+        config['train']['data_shards'] = args.data_shards
     mgtp = {'first_order': args.first_order, 'paths': args.C,
             'serial_steps': args.J, 'outer_steps': args.outer_steps,
             'metamix': args.metamix}
     config['mgtp'].update({k: v for k, v in mgtp.items() if v is not None})
     if args.max_seconds is not None:
         config = with_budget(config, args.method, args.max_seconds)
+    if args.print_config:
+        print(json.dumps(config, indent=1))
+        return
+    from metatra_pyg.process_group import launched_by_torchrun
+    if launched_by_torchrun():
+        _train_distributed(args, config)
+        return
+    _train(args, config)
+
+
+def _train(args, config: Dict, device: Optional[str] = None,
+           processes: Optional[Dict] = None) -> None:
+    r"""Runs :func:`~metatra_pyg.experiment.train_fold` for :obj:`train`
+    (in one process of several with :obj:`processes`, the
+    :obj:`paths`/:obj:`shards` of :func:`_train_distributed`; only the
+    first one prints)."""
+    from metatra_pyg.experiment import train_fold
+    processes = processes or {}
+    main = all(getattr(p, 'is_main', True) for p in processes.values())
     (fold, ) = _folds(args)
     options = _dataset_options(args)
     # Built (and cached) here to print the counts; train_fold loads them.
     train_set, val_set, _ = registry.protocol_splits(
         args.dataset, _root(args), args.protocol, fold, **options)
-    print(f'{fold_label(fold, args.protocol)}: train {_counts(train_set)} '
-          f'({", ".join(train_set.domains)}); val {_counts(val_set)}',
-          file=sys.stderr)
+    if main:
+        print(f'{fold_label(fold, args.protocol)}: train '
+              f'{_counts(train_set)} ({", ".join(train_set.domains)}); val '
+              f'{_counts(val_set)}', file=sys.stderr)
     del train_set, val_set
     # Under a standard protocol the fold is None: the dataset's fixed
     # splits (its constructor without target).
     history = train_fold(args.dataset, _root(args), fold, args.out, config,
                          method=args.method, seed=args.seed,
                          threads=args.threads, options=options,
-                         init=args.init)
+                         init=args.init, device=device or args.device,
+                         progress=main, **processes)
+    if not main:
+        return
     step = 'epoch' if args.method == 'erm' else 'step'
     print(f'best {step} {history["best_" + step]}: source-val minADE '
           f'{history["best_val_minADE"]:.3f}; checkpoint '
           f'{osp.join(args.out, "best.pt")}', file=sys.stderr)
+
+
+def _train_distributed(args, config: Dict) -> None:
+    r"""``train`` as one of the processes of a :obj:`torchrun` launch:
+    data-parallel ERM (:class:`~metatra_pyg.train.DistributedShards`; at
+    least one data shard per process) or MGTP's parallel paths
+    (:class:`~metatra_pyg.meta.distributed.DistributedPaths`)."""
+    import torch.distributed as dist
+
+    from metatra_pyg.meta.distributed import DistributedPaths
+    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.process_group import init_distributed
+    from metatra_pyg.train import DistributedShards
+    device = init_distributed(device=args.device)
+    try:
+        world = dist.get_world_size()
+        if args.method == 'erm':
+            shards = config['train'].get('data_shards', 1)
+            if shards < world:
+                if args.data_shards is not None:
+                    _usage_error(f'--data-shards {shards}: {world} '
+                                 f'processes need at least {world}')
+                config['train']['data_shards'] = shards = world
+            processes = {'shards': DistributedShards(shards)}
+        else:
+            processes = {'paths': DistributedPaths(config['mgtp'].get(
+                'paths', MGTPConfig.paths))}
+        _train(args, config, str(device), processes)
+    finally:
+        dist.destroy_process_group()
 
 
 def cmd_demo(args) -> None:
@@ -620,7 +715,8 @@ def cmd_predict(args) -> None:
     from metatra_pyg.predict import predict_tracks, write_prediction_csv
     torch.set_num_threads(args.threads)
     result = predict_tracks(args.checkpoint, args.input, k=args.k,
-                            all_windows=args.all_windows, seed=args.seed)
+                            all_windows=args.all_windows, seed=args.seed,
+                            device=args.device)
     _check_args(args)  # again: the files may have changed meanwhile
     write_prediction_csv(result, args.output)
     print(f'wrote {args.output}: {len(result.scenes)} window(s), '
@@ -650,6 +746,15 @@ def cmd_plot(args) -> None:
                              k=args.k, seed=args.seed)
     for path in paths:
         print(f'wrote {path}', file=sys.stderr)
+
+
+CHECKPOINT_HELP = ('a trained model (best.pt), or the name of a pretrained '
+                   'model, e.g. eth_ucy/zara1 (see metatra-pyg models)')
+
+
+def cmd_models(args) -> None:
+    from metatra_pyg.pretrained import available_models, models_table
+    print(models_table(list(available_models().values())))
 
 
 def _subcommand(sub, name: str, help: str) -> argparse.ArgumentParser:
@@ -689,7 +794,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--fold', help=_fold_help(True))
     p.add_argument('--baseline', choices=['cv', 'cvm-s'],
                    help='score a baseline (constant velocity, CVM-S)')
-    p.add_argument('--checkpoint', help='a trained model (best.pt)')
+    p.add_argument('--checkpoint', help=CHECKPOINT_HELP)
     p.add_argument('--k', type=positive_int,
                    help='samples per agent (default: 1 for cv, 20 otherwise)')
     p.add_argument('--sigma', type=non_negative_float, default=25.0,
@@ -703,6 +808,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--batch-size', type=positive_int, default=256,
                    help='scenes per batch')
     _add_run_args(p)
+    _add_device_arg(p)
     p.add_argument('--json', help='write the results here (default: to '
                    'stdout, unless --csv is given)')
     p.add_argument('--csv', help='write one row per fold here ('
@@ -718,9 +824,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset_args(p)
     _add_protocol_arg(p)
     p.add_argument('--fold', help=_fold_help(False))
-    p.add_argument('--out', required=True, help='run folder')
+    p.add_argument('--out', help='run folder (required, unless '
+                   '--print-config)')
     p.add_argument('--config', help='JSON run config (see '
-                   'metatra_pyg.experiment.DEFAULT_CONFIG)')
+                   'metatra_pyg.experiment.DEFAULT_CONFIG; without it, '
+                   'the README\'s recipe, metatra_pyg/configs/default.json)')
+    p.add_argument('--print-config', action='store_true',
+                   help='print the effective run config (the defaults, '
+                   '--config and the flags that override it) as JSON and '
+                   'exit')
     p.add_argument('--method', default='erm', choices=['erm', 'mgtp'],
                    help='plain training on the union of the source domains, '
                    'or MGTP meta-learning')
@@ -740,7 +852,12 @@ def build_parser() -> argparse.ArgumentParser:
                    'at equal compute)')
     p.add_argument('--init', help='start from the weights of this '
                    'checkpoint (a run on the same fold)')
+    p.add_argument('--data-shards', type=positive_int,
+                   help='override train.data_shards (erm): shards of every '
+                   'batch, each with its own seed; under torchrun at least '
+                   'the number of processes (by default that number)')
     _add_run_args(p)
+    _add_device_arg(p)
     p.set_defaults(func=cmd_train)
 
     from metatra_pyg.datasets.synthetic import DOMAINS
@@ -758,8 +875,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _subcommand(sub, 'predict', 'K futures of the agents of a tracks '
                     'CSV (frame,agent,x,y[,class]) with a trained model')
-    p.add_argument('--checkpoint', required=True,
-                   help='a trained model (best.pt)')
+    p.add_argument('--checkpoint', required=True, help=CHECKPOINT_HELP)
     p.add_argument('--input', required=True, help='tracks CSV with header')
     p.add_argument('--output', required=True,
                    help='CSV of window_start,agent,sample,step,frame,x,y '
@@ -772,6 +888,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='predict from every window, not only the last '
                    'obs_len frames')
     _add_run_args(p)
+    _add_device_arg(p)
     p.set_defaults(func=cmd_predict)
 
     p = _subcommand(sub, 'plot', 'PNGs of test scenes of a fold: past, K '
@@ -779,7 +896,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataset_args(p)
     _add_protocol_arg(p)
     p.add_argument('--fold', help=_fold_help(False))
-    p.add_argument('--checkpoint', help='a trained model (best.pt)')
+    p.add_argument('--checkpoint', help=CHECKPOINT_HELP)
     p.add_argument('--baseline', choices=['cv', 'cvm-s'],
                    help='plot a baseline (constant velocity, CVM-S)')
     p.add_argument('--sigma', type=non_negative_float, default=25.0,
@@ -794,6 +911,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='folder of the PNGs')
     _add_run_args(p)
     p.set_defaults(func=cmd_plot)
+
+    p = _subcommand(sub, 'models', 'the pretrained models that '
+                    '--checkpoint takes by name: those shipped with the '
+                    'package and those of the manifests in $METATRA_MODELS '
+                    '(JSON files, separated by ' + repr(os.pathsep) + ')')
+    p.set_defaults(func=cmd_models)
     return parser
 
 

@@ -6,12 +6,13 @@ A predictor is anything with ``sample(batch, k, generator=None)`` returning
 follow it.
 """
 import time
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Union
 
 import torch
 from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
+from metatra_pyg.device import device_generator, optional_device
 from metatra_pyg.metrics import ErrorAccumulator, Protocol, concat_node_types
 
 
@@ -37,7 +38,8 @@ def horizon_steps(seconds: Sequence[float], dt: float,
 def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
              reduction: str = 'agent', horizons_s: Sequence[float] = (),
              node_types: Optional[Sequence[str]] = None, seed: int = 0,
-             progress: bool = True, desc: str = 'evaluate') -> Dict:
+             progress: bool = True, desc: str = 'evaluate',
+             device: Union[str, torch.device, None] = None) -> Dict:
     r"""Best-of-K figures of :obj:`model` on :obj:`dataset`.
 
     Args:
@@ -52,6 +54,12 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
             over the agents of these types of a scene.
         seed (int): Seed of the sampling generator.
         progress (bool): Show a tqdm bar on stderr.
+        desc (str): The label of the bar.
+        device (str or torch.device, optional): Where the model samples
+            (:func:`~metatra_pyg.device.resolve_device`; a model is moved
+            there); by default where the model's weights are (the CPU for
+            the baselines). The sampling generator lives there too, so a
+            CUDA run draws other samples than a CPU run with the same seed.
 
     Returns:
         Dict: :obj:`num_windows`, :obj:`num_agents`, :obj:`minADE`,
@@ -66,13 +74,17 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
     node_types = list(node_types or dataset.schema.node_types)
     acc = ErrorAccumulator(reduction,
                            horizon_steps(horizons_s, dt, pred_len))
-    generator = torch.Generator().manual_seed(seed)
+    device = optional_device(device, model)
+    generator = device_generator(device, seed)
     if isinstance(model, torch.nn.Module):
-        model.eval()
+        model.to(device).eval()
     start = time.perf_counter()
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
     for batch in tqdm(loader, desc=desc, disable=not progress, leave=False):
-        samples = model.sample(batch, k, generator=generator)
+        samples = model.sample(batch.to(device), k, generator=generator)
+        if device.type != 'cpu':  # the metrics run on the CPU
+            batch = batch.cpu()
+            samples = {nt: s.cpu() for nt, s in samples.items()}
         # All node types at once: reduction="scene" is the joint minimum
         # over every agent of a scene.
         joint = concat_node_types(samples, batch, node_types)

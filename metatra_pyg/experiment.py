@@ -26,6 +26,7 @@ from metatra_pyg.checkpoint import (TrainingProtocol, load_checkpoint,
                                     model_entry)
 from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.datasets import registry
+from metatra_pyg.device import resolve_device
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.models.metatra import MetaTra
@@ -137,7 +138,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
                threads: int = 2, options: Optional[Dict] = None,
                progress: bool = True, device: str = 'cpu',
                paths=None, init: Optional[str] = None,
-               validation_domain: Optional[str] = None) -> Dict:
+               validation_domain: Optional[str] = None,
+               shards=None) -> Dict:
     r"""Trains the configured backbone on the source domains of
     :obj:`fold` with ERM or MGTP (selecting on the source validation split)
     and returns the training history. Resumes when :obj:`out_dir` holds a
@@ -154,7 +156,9 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
         threads (int): torch CPU threads.
         options (Dict, optional): Dataset constructor options.
         progress (bool): Show progress bars.
-        device (str): Where MGTP runs (ERM runs on the CPU).
+        device (str): Where to train (:obj:`"cpu"`, :obj:`"cuda"`,
+            :obj:`"cuda:N"`, :obj:`"auto"`; see
+            :func:`~metatra_pyg.device.resolve_device`).
         paths (optional): The MGTP paths of this process (a
             :class:`~metatra_pyg.meta.PathGroup`; a
             :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
@@ -169,6 +173,9 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
             domain is removed from the training scenes, and only its
             validation scenes validate; :obj:`None` validates on every
             source domain's validation split.
+        shards (optional): The ERM data shards of this process (a
+            :class:`~metatra_pyg.train.DistributedShards` in a
+            data-parallel run, see :func:`~metatra_pyg.train.train`).
     """
     if method not in METHODS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
@@ -183,7 +190,7 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
     model = build_model(config, train_set)
     if init is not None:
         load_initial_weights(model, init, fold)
-    model = model.to(device)
+    model = model.to(resolve_device(device))
     extra = {'dataset': dataset, 'fold': fold, 'options': options,
              'method': method, 'config': json.dumps(config),
              'source_domains': train_set.domains,
@@ -195,7 +202,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
         train_config = TrainConfig(**{**config['train'], 'seed': seed,
                                       'threads': threads,
                                       'progress': progress})
-        return train(model, train_set, val_set, train_config, out_dir, extra)
+        return train(model, train_set, val_set, train_config, out_dir, extra,
+                     shards=shards)
     mgtp_config = MGTPConfig(**{**config['mgtp'], 'seed': seed,
                                 'threads': threads, 'progress': progress})
     if paths is not None:  # every process starts from rank 0's weights

@@ -40,7 +40,9 @@ from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
 from metatra_pyg.datasets.tables import read_lines
 from metatra_pyg.datasets.track_files import TrackFileFormat
+from metatra_pyg.device import device_generator, optional_device
 from metatra_pyg.models.prediction import Prediction
+from metatra_pyg.pretrained import checkpoint_path
 
 #: The columns every input CSV has; :obj:`"class"` is optional.
 REQUIRED_COLUMNS = ('frame', 'agent', 'x', 'y')
@@ -315,12 +317,15 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
                    tracks: Union[str, Tracks], k: int = 20,
                    all_windows: bool = False,
                    protocol: Optional[TrainingProtocol] = None,
-                   seed: int = 0, batch_size: int = 64) -> TrackPrediction:
+                   seed: int = 0, batch_size: int = 64,
+                   device: Union[str, torch.device, None] = None
+                   ) -> TrackPrediction:
     r"""Predicts :obj:`k` futures of every fully observed agent.
 
     Args:
-        model_or_checkpoint (str or torch.nn.Module): A checkpoint path or a
-            learned model (with :obj:`config` and :meth:`predict`, e.g.
+        model_or_checkpoint (str or torch.nn.Module): A checkpoint path, the
+            name of a pretrained model (e.g. :obj:`"eth_ucy/zara1"`, see
+            :mod:`metatra_pyg.pretrained`) or a learned model (with :obj:`config` and :meth:`predict`, e.g.
             :class:`~metatra_pyg.models.MetaTra`).
         tracks (str or Tracks): A tracks CSV (see the module docstring) or a
             validated table.
@@ -332,14 +337,20 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
             a model).
         seed (int): Seed of the sampling.
         batch_size (int): Scenes per forward pass.
+        device (str or torch.device, optional): Where the model runs
+            (:func:`~metatra_pyg.device.resolve_device`); by default where
+            a given model is, the CPU for a checkpoint. The sampling
+            generator lives there too (CUDA draws other samples than the
+            CPU).
 
     Returns:
         TrackPrediction: The futures, scenes and skipped agents (the skipped
         agents are also reported on stderr).
     """
     if isinstance(model_or_checkpoint, str):
-        model = load_model(model_or_checkpoint)
-        protocol = protocol or checkpoint_protocol(model_or_checkpoint)
+        path = checkpoint_path(model_or_checkpoint)
+        model = load_model(path)
+        protocol = protocol or checkpoint_protocol(path)
     elif protocol is None:
         raise ValueError('pass the TrainingProtocol with a model')
     else:
@@ -357,13 +368,15 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
     domain = osp.basename(tracks.source)
     scenes = [observed_scene(w, builder, domain) for w in windows]
 
-    generator = torch.Generator().manual_seed(seed)
+    device = optional_device(device, model)
+    model.to(device)
+    generator = device_generator(device, seed)
     samples, batches, offset = defaultdict(list), defaultdict(list), 0
     for batch in DataLoader(scenes, batch_size=batch_size):
-        pred = model.predict(batch, k, generator)
+        pred = model.predict(batch.to(device), k, generator)
         for nt in pred.node_types:
-            samples[nt].append(pred[nt])
-            batches[nt].append(pred.batch[nt] + offset)
+            samples[nt].append(pred[nt].cpu())
+            batches[nt].append(pred.batch[nt].cpu() + offset)
         offset += batch.num_graphs
     prediction = Prediction({nt: torch.cat(v, dim=1)
                              for nt, v in samples.items()},

@@ -27,6 +27,25 @@ training set, and the draws come from the same per-epoch generator, so
 resuming stays exact. :obj:`TrainConfig.domain_groups` says what a domain is
 (as MGTP's :obj:`MGTPConfig.domain_groups`, see
 :func:`metatra_pyg.data.domains.resolve_domain_groups`).
+
+Devices: the model trains where its weights are, or on :obj:`device`
+(:func:`train`); batches are moved there. A resumed CUDA run restores the
+CPU random state only, so it is not bit-identical to an uninterrupted one.
+
+Data-parallel training (:obj:`TrainConfig.data_shards`, :class:`DataShards`,
+:class:`DistributedShards`): the scenes of every step's batch are cut into
+:obj:`S` shards (scenes :obj:`s, s + S, ...`); the loss of each is computed
+under its own seed (:func:`shard_seed`, so that the CVAE's noise does not
+depend on which process draws it) and weighted by its share of the batch's
+agents, because the loss is a mean over agents. Their gradients summed are
+the gradient of the batch. :obj:`W` processes (:obj:`torchrun`) compute the
+shards :obj:`rank, rank + W, ...` and sum the gradients with one
+all-reduce, so a :obj:`W`-process run gives the parameters of the
+single-process run with the same :obj:`S` (to the float rounding of the
+sum). Every process draws the same batches and augmentations; the first
+process validates and writes the checkpoints, and a resumed run reads
+:obj:`last.pt` there and sends it to the others. :obj:`S = 1` (the default)
+is the plain loop of one batch per step.
 """
 import json
 import math
@@ -38,13 +57,21 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
+import torch.distributed as dist
+from torch import Tensor
+from torch.utils.data import DataLoader as SceneListLoader
 from torch.utils.data import WeightedRandomSampler
+from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
 from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
+from metatra_pyg.device import optional_device
 from metatra_pyg.evaluation import evaluate
+from metatra_pyg.process_group import (all_reduce_sum, all_reduce_total,
+                                       broadcast_object,
+                                       broadcast_parameters)
 
 
 @dataclass
@@ -76,6 +103,10 @@ class TrainConfig:
         max_seconds (float): Budget of training CPU seconds (0: none); the
             epoch in which it runs out ends early and is the last (see
             :func:`within_budget`).
+        data_shards (int): Shards of every step's batch, each with its own
+            seed, their gradients weighted by their agents (see the module
+            docstring); at least the number of processes of a
+            data-parallel run. 1: one batch per step.
         val_k (int): Samples per agent in validation.
         val_every (int): Epochs between validations.
         seed (int): Seed of initialisation, shuffling and sampling.
@@ -94,6 +125,7 @@ class TrainConfig:
     sampling: str = 'proportional'
     domain_groups: Optional[Union[str, Dict[str, Any]]] = None
     max_seconds: float = 0.0
+    data_shards: int = 1
     val_k: int = 20
     val_every: int = 1
     seed: int = 0
@@ -112,13 +144,17 @@ class TrainConfig:
                 raise ValueError('domain_groups only matters with '
                                  'sampling="domain_balanced"')
             check_domain_groups(self.domain_groups)
+        if isinstance(self.data_shards, bool) or not isinstance(
+                self.data_shards, int) or self.data_shards < 1:
+            raise ValueError(f'data_shards must be an integer >= 1 (got '
+                             f'{self.data_shards!r})')
 
 
 LR_SCHEDULES = ('step', 'cosine')
 SAMPLINGS = ('proportional', 'domain_balanced')
 #: :class:`TrainConfig` fields added after runs were checkpointed: stored in
 #: checkpoints only when not at their defaults (see :func:`stored_config`).
-LATE_FIELDS = ('sampling', 'domain_groups')
+LATE_FIELDS = ('sampling', 'domain_groups', 'data_shards')
 
 
 def stored_config(config, late_fields: Sequence[str]) -> Dict[str, Any]:
@@ -145,21 +181,25 @@ def domain_weights(train_set, domain_groups=None) -> torch.Tensor:
     return weights
 
 
-def epoch_loader(train_set, config: TrainConfig, epoch: int) -> DataLoader:
+def epoch_loader(train_set, config: TrainConfig, epoch: int,
+                 collate: bool = True):
     r"""The batches of training epoch :obj:`epoch` (0-based), drawn with a
     generator seeded from :obj:`config.seed` and :obj:`epoch` (see the
     module docstring): a shuffled pass for ``"proportional"``,
     :obj:`len(train_set)` scenes drawn with :func:`domain_weights` for
-    ``"domain_balanced"``."""
+    ``"domain_balanced"``. With :obj:`collate` off, each batch is the list
+    of its scenes (the same scenes in the same order)."""
     shuffle = torch.Generator().manual_seed(config.seed * 100003 + epoch)
+    loader = DataLoader if collate else SceneListLoader
+    extra = {} if collate else {'collate_fn': list}
     if config.sampling == 'proportional':
-        return DataLoader(train_set, batch_size=config.batch_size,
-                          shuffle=True, generator=shuffle)
+        return loader(train_set, batch_size=config.batch_size,
+                      shuffle=True, generator=shuffle, **extra)
     sampler = WeightedRandomSampler(
         domain_weights(train_set, config.domain_groups), len(train_set),
         replacement=True, generator=shuffle)
-    return DataLoader(train_set, batch_size=config.batch_size,
-                      sampler=sampler)
+    return loader(train_set, batch_size=config.batch_size, sampler=sampler,
+                  **extra)
 
 
 def lr_scheduler(optimizer: torch.optim.Optimizer, config: TrainConfig):
@@ -225,8 +265,182 @@ def validate(model: torch.nn.Module, val_set, k: int, batch_size: int,
         torch.set_rng_state(rng)
 
 
+class DataShards:
+    r"""The shards of every step's batch that this process computes, and
+    how their gradients are summed. In a single process: all :obj:`S`
+    shards, summed by autograd (:class:`DistributedShards` spreads them
+    over processes).
+
+    Args:
+        num_shards (int): :obj:`S`, :obj:`TrainConfig.data_shards`.
+    """
+    def __init__(self, num_shards: int = 1) -> None:
+        if num_shards < 1:
+            raise ValueError(f'num_shards must be >= 1 (got {num_shards})')
+        self.num_shards = num_shards
+
+    @property
+    def shards(self) -> range:
+        r"""The shard indices this process computes."""
+        return range(self.num_shards)
+
+    @property
+    def is_main(self) -> bool:
+        r"""Whether this process validates, writes checkpoints and shows
+        progress."""
+        return True
+
+    def sum_gradients(self, model: torch.nn.Module, loss: float) -> float:
+        r"""Sums the gradients of :obj:`model` and the weighted loss
+        :obj:`loss` over the processes; returns the loss of the batch."""
+        return loss
+
+    def total(self, seconds: float) -> float:
+        r"""The CPU seconds all processes spent (the same figure everywhere,
+        so that they all stop at the same step of a budget)."""
+        return seconds
+
+    def share(self, value: Any) -> Any:
+        r"""The main process's :obj:`value` in every process."""
+        return value
+
+    def broadcast(self, model: torch.nn.Module) -> None:
+        r"""Gives every process the main one's weights (nothing to do in a
+        single process)."""
+
+    def __repr__(self) -> str:
+        return f'{self.__class__.__name__}({self.num_shards})'
+
+
+class DistributedShards(DataShards):
+    r"""The shards of this process in an initialised process group
+    (:func:`metatra_pyg.process_group.init_distributed`).
+
+    Args:
+        num_shards (int): :obj:`S` (at least the world size).
+        group (dist.ProcessGroup, optional): The group (the default one if
+            :obj:`None`).
+    """
+    def __init__(self, num_shards: int,
+                 group: Optional[dist.ProcessGroup] = None) -> None:
+        super().__init__(num_shards)
+        if not dist.is_initialized():
+            raise RuntimeError('torch.distributed is not initialised; call '
+                               'init_distributed() (or run under torchrun)')
+        self.group = group
+        self.rank = dist.get_rank(group)
+        self.world_size = dist.get_world_size(group)
+        if self.world_size > num_shards:
+            raise ValueError(f'{self.world_size} processes for {num_shards} '
+                             f'data shards (train.data_shards): every '
+                             f'process needs at least one shard')
+
+    @property
+    def shards(self) -> range:
+        return range(self.rank, self.num_shards, self.world_size)
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    def sum_gradients(self, model: torch.nn.Module, loss: float) -> float:
+        r"""All-reduces (sums) the gradients, which parameters have one and
+        the loss in one flat buffer. A parameter without a gradient in
+        every process keeps none (as in a single process)."""
+        params = list(model.parameters())
+        ref = params[0]
+        parts = {f'g{i}': p.grad if p.grad is not None else
+                 torch.zeros_like(p) for i, p in enumerate(params)}
+        parts['has_grad'] = torch.tensor(
+            [p.grad is not None for p in params], dtype=ref.dtype,
+            device=ref.device)
+        parts['loss'] = torch.tensor([loss], dtype=ref.dtype,
+                                     device=ref.device)
+        summed = all_reduce_sum(parts, self.group)
+        for i, p in enumerate(params):
+            p.grad = summed[f'g{i}'] if summed['has_grad'][i] > 0 else None
+        return float(summed['loss'])
+
+    def total(self, seconds: float) -> float:
+        return all_reduce_total(seconds, self.group)
+
+    def share(self, value: Any) -> Any:
+        return broadcast_object(value, 0, self.group)
+
+    def broadcast(self, model: torch.nn.Module) -> None:
+        broadcast_parameters(model, group=self.group)
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}({self.num_shards}, '
+                f'rank={self.rank}, world_size={self.world_size})')
+
+
+def num_agents(scene: HeteroData) -> int:
+    r"""The agents of a scene (or batch): nodes of every type."""
+    return sum(scene[nt].num_nodes for nt in scene.node_types)
+
+
+def shard_seed(seed: int, epoch: int, step: int, shard: int) -> int:
+    r"""The seed of shard :obj:`shard` of step :obj:`step` (0-based) of
+    epoch :obj:`epoch` of a run seeded :obj:`seed` (the same in every
+    process)."""
+    return int(np.random.SeedSequence([seed, epoch, step, shard])
+               .generate_state(1, np.uint64)[0])
+
+
+def sharded_backward(model: torch.nn.Module, scenes: Sequence[HeteroData],
+                     shards: DataShards, key: Tuple[int, int, int],
+                     device: torch.device) -> float:
+    r"""Accumulates into :obj:`model`'s gradients those of this process's
+    shards of :obj:`scenes` (see the module docstring): shard :obj:`s`
+    holds scenes :obj:`s, s + S, ...`, runs under
+    :func:`shard_seed` :obj:`(*key, s)` and its loss is weighted by its
+    agents over the batch's. Gradients are then summed over the processes.
+
+    Args:
+        model (torch.nn.Module): A model with :obj:`loss(batch)`, a mean
+            over agents.
+        scenes (Sequence[HeteroData]): The step's batch, the same in every
+            process.
+        shards (DataShards): Which shards this process computes.
+        key (Tuple[int, int, int]): Seed, epoch and step.
+        device (torch.device): Where the model is.
+
+    Returns:
+        float: The loss of the batch (the agent-weighted mean of the
+        shards' losses).
+    """
+    count = shards.num_shards
+    total = sum(num_agents(scene) for scene in scenes)
+    rng_devices = [device] if device.type == 'cuda' else []
+    loss_sum = 0.0
+    for s in shards.shards:
+        part = list(scenes[s::count])
+        if not part:
+            continue
+        batch = Batch.from_data_list(part).to(device)
+        weight = num_agents(batch) / total
+        with torch.random.fork_rng(devices=rng_devices):
+            torch.manual_seed(shard_seed(*key, s))
+            loss = model.loss(batch)
+            check_finite_loss(loss, key[1])
+            (loss * weight).backward()
+        loss_sum += float(loss.detach()) * weight
+    return shards.sum_gradients(model, loss_sum)
+
+
+def check_finite_loss(loss: Tensor, epoch: int) -> None:
+    r"""Raises :class:`FloatingPointError` if :obj:`loss` is not finite."""
+    if not torch.isfinite(loss):
+        raise FloatingPointError(
+            f'non-finite training loss at epoch {epoch + 1}; '
+            f'lower --lr or check the data')
+
+
 def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
-          out_dir: str, extra: Optional[Dict] = None) -> Dict:
+          out_dir: str, extra: Optional[Dict] = None,
+          device: Union[str, torch.device, None] = None,
+          shards: Optional[DataShards] = None) -> Dict:
     r"""Trains :obj:`model` (in place), resuming from :obj:`out_dir`.
 
     Args:
@@ -239,53 +453,74 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
             :obj:`history.json` go.
         extra (Dict, optional): JSON-able facts stored in the checkpoints
             (e.g. dataset, fold).
+        device (str or torch.device, optional): Where to train
+            (:func:`~metatra_pyg.device.resolve_device`: :obj:`"cpu"`,
+            :obj:`"cuda"`, ...); the model is moved there. By default where
+            the model is.
+        shards (DataShards, optional): The data shards of this process
+            (:class:`DistributedShards` in a data-parallel run); by default
+            all :obj:`config.data_shards` shards in this process.
 
     Returns:
         Dict: The history: per epoch the mean training loss, validation
         figures and seconds, plus the best epoch.
     """
     torch.set_num_threads(config.threads)
-    os.makedirs(out_dir, exist_ok=True)
+    device = optional_device(device, model)
+    model.to(device)
+    if shards is None:
+        shards = DataShards(config.data_shards)
+    elif shards.num_shards != config.data_shards:
+        raise ValueError(f'{shards!r} for a config of data_shards='
+                         f'{config.data_shards}')
+    main = shards.is_main
+    if main:
+        os.makedirs(out_dir, exist_ok=True)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     scheduler = lr_scheduler(optimizer, config)
     run = ResumableRun(out_dir, model, optimizer, 'train_config',
                        stored_config(config, LATE_FIELDS), 'epoch', 'epoch',
-                       extra, scheduler)
+                       extra, scheduler, is_main=main, share=shards.share)
     start_epoch = run.resume()
     if start_epoch == 0:
         seed_everything(config.seed)
+    shards.broadcast(model)
     spent, step_cost = spent_seconds(run.history['epochs'])
+    sharded = config.data_shards > 1
 
     for epoch in range(start_epoch, config.epochs):
         if not within_budget(spent, step_cost, config.max_seconds):
             break
         start = time.perf_counter()
         model.train()
-        loader = epoch_loader(train_set, config, epoch)
+        loader = epoch_loader(train_set, config, epoch, collate=not sharded)
         total, count = 0.0, 0
         bar = tqdm(loader, desc=f'epoch {epoch + 1}/{config.epochs}',
-                   disable=not config.progress, leave=False)
+                   disable=not (config.progress and main), leave=False)
         clock = cpu_seconds()  # batch collation counts too
-        for batch in bar:
+        for step, batch in enumerate(bar):
             if not within_budget(spent, step_cost, config.max_seconds):
                 break
             optimizer.zero_grad()
-            loss = model.loss(batch)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(
-                    f'non-finite training loss at epoch {epoch + 1}; '
-                    f'lower --lr or check the data')
-            loss.backward()
+            if sharded:
+                value = sharded_backward(model, batch, shards,
+                                         (config.seed, epoch, step), device)
+                graphs = len(batch)
+            else:
+                loss = model.loss(batch.to(device))
+                check_finite_loss(loss, epoch)
+                loss.backward()
+                value, graphs = float(loss.detach()), batch.num_graphs
             if config.grad_clip > 0:
                 torch.nn.utils.clip_grad_norm_(model.parameters(),
                                                config.grad_clip)
             optimizer.step()
             now = cpu_seconds()
-            step_cost, clock = now - clock, now
+            step_cost, clock = shards.total(now - clock), now
             spent += step_cost
-            total += float(loss.detach()) * batch.num_graphs
-            count += batch.num_graphs
+            total += value * graphs
+            count += graphs
             bar.set_postfix(loss=f'{total / count:.4f}')
         if scheduler is not None:
             scheduler.step()
@@ -295,10 +530,12 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
             spent, step_cost, config.max_seconds)
         val = None
         if (epoch + 1) % config.val_every == 0 or last:
-            val = validate(model, val_set, config.val_k,
-                           max(config.batch_size, 128), config.seed)
+            if main:
+                val = validate(model, val_set, config.val_k,
+                               max(config.batch_size, 128), config.seed)
+            val = shards.share(val)
         record['seconds'] = time.perf_counter() - start
         run.record(epoch, record, val)
-        if config.progress:
+        if config.progress and main:
             tqdm.write(json.dumps(record))
     return run.finish()

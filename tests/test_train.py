@@ -229,5 +229,6 @@ def test_options_at_their_defaults_are_not_stored():
     assert not set(LATE_FIELDS) & set(stored)  # checkpoints as before
     assert stored == {k: v for k, v in asdict(TrainConfig()).items()
                       if k not in LATE_FIELDS}
-    config = TrainConfig(sampling='domain_balanced', domain_groups='merged')
+    config = TrainConfig(sampling='domain_balanced', domain_groups='merged',
+                         data_shards=2)
     assert stored_config(config, LATE_FIELDS) == asdict(config)

@@ -25,7 +25,6 @@ runs several paths. On CPU the same command runs :obj:`W` gloo processes
 (set :obj:`OMP_NUM_THREADS` so that :obj:`W` times it fits the cores).
 """
 import argparse
-import os
 from typing import Dict, List, Optional
 
 import torch
@@ -34,6 +33,10 @@ from torch import Tensor
 
 from metatra_pyg.experiment import load_config, train_fold
 from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup
+# Re-exported: the process-group helpers were defined here first.
+from metatra_pyg.process_group import (all_reduce_sum,  # noqa: F401
+                                       all_reduce_total, broadcast_parameters,
+                                       init_distributed)
 
 
 class DistributedPaths(PathGroup):
@@ -68,50 +71,21 @@ class DistributedPaths(PathGroup):
     def average(self, totals: Dict[str, Tensor]) -> Dict[str, Tensor]:
         r"""All-reduces the per-process sums (one flat buffer) and divides
         by :obj:`C`."""
-        names = list(totals)
-        values = [totals[n] for n in names]
-        flat = torch.cat([v.reshape(-1) for v in values])
-        dist.all_reduce(flat, op=dist.ReduceOp.SUM, group=self.group)
-        parts = flat.split([v.numel() for v in values])
-        return {n: p.view_as(v) / self.num_paths
-                for n, p, v in zip(names, parts, values)}
+        return {n: t / self.num_paths for n, t in
+                all_reduce_sum(totals, self.group).items()}
 
     def total(self, seconds: float) -> float:
         r"""All-reduces (sums) the CPU seconds of the processes."""
-        value = torch.tensor([seconds], dtype=torch.float64)
-        dist.all_reduce(value, op=dist.ReduceOp.SUM, group=self.group)
-        return float(value)
+        return all_reduce_total(seconds, self.group)
 
     def broadcast(self, model: torch.nn.Module) -> None:
         r"""Copies rank 0's weights to every process
         (:func:`broadcast_parameters`)."""
-        broadcast_parameters(model)
+        broadcast_parameters(model, group=self.group)
 
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.num_paths}, '
                 f'rank={self.rank}, world_size={self.world_size})')
-
-
-def init_distributed(backend: Optional[str] = None) -> torch.device:
-    r"""Initialises the default process group from the :obj:`torchrun`
-    environment (:obj:`RANK`, :obj:`WORLD_SIZE`, :obj:`MASTER_ADDR`, ...)
-    and returns this process's device: :obj:`cuda:LOCAL_RANK` with NCCL
-    when CUDA is available, else the CPU with gloo."""
-    if backend is None:
-        backend = 'nccl' if torch.cuda.is_available() else 'gloo'
-    if backend == 'nccl':
-        device = torch.device('cuda', int(os.environ.get('LOCAL_RANK', 0)))
-        torch.cuda.set_device(device)
-    else:
-        device = torch.device('cpu')
-    dist.init_process_group(backend)
-    return device
-
-
-def broadcast_parameters(model: torch.nn.Module, src: int = 0) -> None:
-    r"""Copies rank :obj:`src`'s weights to every process."""
-    for tensor in model.state_dict().values():
-        dist.broadcast(tensor, src)
 
 
 def main(argv: Optional[List[str]] = None) -> None:

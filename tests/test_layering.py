@@ -45,6 +45,8 @@ LAYERS: Dict[str, Set[str]] = {
 MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg': 'base',
     'metatra_pyg.atomic': 'base',
+    'metatra_pyg.device': 'base',
+    'metatra_pyg.process_group': 'base',
     'metatra_pyg.data': 'data',
     'metatra_pyg.datasets': 'datasets',
     'metatra_pyg.nn': 'nn',
@@ -59,6 +61,7 @@ MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg.meta': 'meta',
     'metatra_pyg.experiment': 'app',
     'metatra_pyg.predict': 'app',
+    'metatra_pyg.pretrained': 'app',
     'metatra_pyg.demo': 'entry',
     # the torchrun entry point (python -m metatra_pyg.meta.distributed)
     # runs metatra_pyg.experiment, so it sits above it

@@ -9,9 +9,12 @@ from torch_geometric.loader import DataLoader
 from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.data import NeighborRelation, SceneSchema, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.train import (LATE_FIELDS, TrainConfig, domain_weights,
-                               epoch_loader, stored_config, train)
+from metatra_pyg.train import (LATE_FIELDS, DataShards, DistributedShards,
+                               TrainConfig, domain_weights, epoch_loader,
+                               num_agents, sharded_backward, stored_config,
+                               train)
 
+from gloo import run_gloo
 from killable import Killable
 
 
@@ -232,3 +235,133 @@ def test_options_at_their_defaults_are_not_stored():
     config = TrainConfig(sampling='domain_balanced', domain_groups='merged',
                          data_shards=2)
     assert stored_config(config, LATE_FIELDS) == asdict(config)
+
+
+# -- data shards and data-parallel ERM ---------------------------------------
+def test_sharded_gradients_are_the_batch_gradient(crowds):
+    # Shards of unequal agent counts: weighting each shard's mean loss by
+    # its agents gives the gradient of the batch's mean over agents; the
+    # plain mean of the shard losses would not.
+    from torch_geometric.data import Batch
+    parts = crowds[0].domain_indices().values()
+    scenes = [crowds[0][int(i)] for idx in parts for i in idx[:2]][:7]
+    assert len({sum(map(num_agents, scenes[s::2])) for s in range(2)}) == 2
+    torch.manual_seed(0)
+    model = TinyModel().eval()  # no dropout: deterministic
+    loss = model.loss(Batch.from_data_list(scenes))
+    loss.backward()
+    loss = float(loss.detach())
+    full = [p.grad.clone() for p in model.parameters()]
+    for num_shards in (2, 3):
+        model.zero_grad()
+        value = sharded_backward(model, scenes, DataShards(num_shards),
+                                 (0, 0, 0), torch.device('cpu'))
+        assert value == pytest.approx(loss, abs=1e-6)
+        for p, g in zip(model.parameters(), full):
+            assert torch.allclose(p.grad, g, atol=1e-6)
+    with torch.no_grad():
+        shard_losses = [float(model.loss(Batch.from_data_list(
+            scenes[s::2]))) for s in range(2)]
+    assert abs(sum(shard_losses) / 2 - loss) > 1e-4
+
+
+def test_data_shards_must_cover_the_processes():
+    with pytest.raises(ValueError, match='data_shards must be an integer'):
+        TrainConfig(data_shards=0)
+    with pytest.raises(RuntimeError, match='not initialised'):
+        DistributedShards(2)
+    with pytest.raises(ValueError, match='data_shards=1'):
+        train(TinyModel(), [], [], TrainConfig(progress=False),
+              'unused', shards=DataShards(2))
+
+
+SHARDED = dict(epochs=2, batch_size=6, lr=1e-2, data_shards=2, val_k=2,
+               threads=1, progress=False)
+
+
+def tiny_lstm_cvae(cls=None):
+    from metatra_pyg.models.lstm_cvae import LSTMCVAE
+    torch.manual_seed(0)
+    return (cls or LSTMCVAE)(['pedestrian'], obs_len=4, pred_len=3,
+                             hidden_channels=8, latent_dim=3)
+
+
+def small_splits(crowds):
+    return crowds[0][:18], crowds[1][:12]
+
+
+def data_parallel_worker(rank, root, kwargs, out_dir):
+    from metatra_pyg.datasets import SyntheticCrowds
+    splits = SyntheticCrowds.leave_one_domain_out('plaza', root, **kwargs)
+    shards = DistributedShards(2)
+    assert list(shards.shards) == [rank]
+    model = tiny_lstm_cvae()
+    if rank == 1:  # rank 0's weights reach every process
+        torch.nn.init.constant_(next(model.parameters()), 7.0)
+    history = train(model, *small_splits(splits), TrainConfig(**SHARDED),
+                    out_dir, shards=shards)
+    return {'state': model.state_dict(), 'history': history}
+
+
+@pytest.mark.slow
+def test_two_processes_train_as_one_and_resume_from_rank_0(
+        crowds, crowds_root, crowds_kwargs, tmp_path):
+    train_set, val_set = small_splits(crowds)
+    config = TrainConfig(**SHARDED)
+    single = tiny_lstm_cvae()
+    history = train(single, train_set, val_set, config, str(tmp_path / 'one'))
+    # A single-process run killed in epoch 2 is resumed by two processes.
+    killed = tiny_lstm_cvae(Killable)
+    killed.fail_at = 2 * 3 + 1  # the first shard of epoch 2
+    with pytest.raises(KeyboardInterrupt):
+        train(killed, train_set, val_set, config, str(tmp_path / 'two'))
+    results = run_gloo(data_parallel_worker, 2, tmp_path, crowds_root,
+                       crowds_kwargs, str(tmp_path / 'two'))
+    for result in results:
+        for name, value in single.state_dict().items():
+            assert torch.allclose(result['state'][name], value,
+                                  atol=1e-6), name
+        assert result['history']['best_epoch'] == history['best_epoch']
+    for name, value in load_checkpoint(str(tmp_path / 'two' / 'last.pt'))[
+            'state_dict'].items():
+        assert torch.allclose(value, single.state_dict()[name], atol=1e-6)
+
+
+def test_sharded_training_in_one_process_resumes_exactly(crowds, tmp_path):
+    train_set, val_set = small_splits(crowds)
+    config = TrainConfig(**SHARDED)
+    full = tiny_lstm_cvae()
+    train(full, train_set, val_set, config, str(tmp_path / 'full'))
+    killed = tiny_lstm_cvae(Killable)
+    killed.fail_at = 2 * 3 + 2  # inside epoch 2
+    with pytest.raises(KeyboardInterrupt):
+        train(killed, train_set, val_set, config, str(tmp_path / 'resumed'))
+    resumed = tiny_lstm_cvae()
+    train(resumed, train_set, val_set, config, str(tmp_path / 'resumed'))
+    for a, b in zip(full.state_dict().values(),
+                    resumed.state_dict().values()):
+        assert torch.equal(a, b)
+    # One shard per step is another run (its own seeds), not the same one.
+    plain = tiny_lstm_cvae()
+    train(plain, train_set, val_set, TrainConfig(**{**SHARDED,
+                                                   'data_shards': 1}),
+          str(tmp_path / 'plain'))
+    assert not torch.equal(next(plain.parameters()),
+                           next(full.parameters()))
+
+
+def test_train_takes_a_device(tmp_path):
+    data = Lines(str(tmp_path / 'd'))
+    val = Lines(str(tmp_path / 'd'), 'val')
+    config = TrainConfig(epochs=1, batch_size=8, val_k=1, progress=False,
+                         threads=1)
+    torch.manual_seed(1)
+    a = TinyModel()
+    train(a, data, val, config, str(tmp_path / 'a'), device='cpu')
+    torch.manual_seed(1)
+    b = TinyModel()
+    train(b, data, val, config, str(tmp_path / 'b'))
+    assert torch.equal(next(a.parameters()), next(b.parameters()))
+    with pytest.raises(ValueError, match="device 'tpu'"):
+        train(TinyModel(), data, val, config, str(tmp_path / 'c'),
+              device='tpu')

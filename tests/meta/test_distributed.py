@@ -1,9 +1,6 @@
-import os.path as osp
-
 import pytest
 import torch
-import torch.distributed as dist
-import torch.multiprocessing as mp
+from gloo import run_gloo
 
 from metatra_pyg.datasets import SyntheticCrowds
 from metatra_pyg.meta.distributed import DistributedPaths
@@ -30,34 +27,24 @@ def train_steps(train_set, paths=None):
     return model.state_dict()
 
 
-def worker(rank, world_size, init_file, root, kwargs, out):
-    torch.set_num_threads(1)
-    dist.init_process_group('gloo', init_method=f'file://{init_file}',
-                            rank=rank, world_size=world_size)
-    try:
-        paths = DistributedPaths(2)
-        assert list(paths.paths) == [rank]
-        weights = torch.nn.Linear(2, 2)
-        torch.nn.init.constant_(weights.weight, float(rank))
-        paths.broadcast(weights)  # rank 0's weights everywhere
-        assert torch.equal(weights.weight, torch.zeros(2, 2))
-        train_set = SyntheticCrowds.leave_one_domain_out('plaza', root,
-                                                         **kwargs)[0]
-        state = train_steps(train_set, paths)
-        torch.save(state, osp.join(out, f'rank{rank}.pt'))
-    finally:
-        dist.destroy_process_group()
+def worker(rank, root, kwargs):
+    paths = DistributedPaths(2)
+    assert list(paths.paths) == [rank]
+    weights = torch.nn.Linear(2, 2)
+    torch.nn.init.constant_(weights.weight, float(rank))
+    paths.broadcast(weights)  # rank 0's weights everywhere
+    assert torch.equal(weights.weight, torch.zeros(2, 2))
+    train_set = SyntheticCrowds.leave_one_domain_out('plaza', root,
+                                                     **kwargs)[0]
+    return train_steps(train_set, paths)
 
 
 @pytest.mark.slow
 def test_two_processes_match_the_single_process_run(crowds, crowds_root,
                                                     crowds_kwargs, tmp_path):
     single = train_steps(crowds[0])
-    mp.spawn(worker, args=(2, str(tmp_path / 'init'), crowds_root,
-                           crowds_kwargs,
-                           str(tmp_path)), nprocs=2, join=True)
-    for rank in range(2):
-        state = torch.load(tmp_path / f'rank{rank}.pt', weights_only=True)
+    states = run_gloo(worker, 2, tmp_path, crowds_root, crowds_kwargs)
+    for state in states:
         for name, value in single.items():
             assert torch.allclose(state[name], value, atol=1e-6), name
 

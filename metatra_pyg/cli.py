@@ -386,6 +386,41 @@ def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
     return CVMS(pred_len, args.sigma), options
 
 
+def _model_defaults(model_cls: type) -> Dict[str, Any]:
+    # The constructor arguments of a backbone that a run config's "model"
+    # section sets (the others come from the data), with their defaults.
+    return {k: None if p.default is inspect.Parameter.empty else p.default
+            for k, p in inspect.signature(model_cls).parameters.items()
+            if k not in ('node_types', 'edge_types', 'obs_len', 'pred_len')}
+
+
+#: Training options that come from flags (--seed, --threads) rather than
+#: from the run config; :func:`effective_config` leaves them out.
+FLAG_OPTIONS = ('seed', 'threads', 'progress')
+
+
+def effective_config(config: Dict) -> Dict:
+    r"""A run config (:func:`~metatra_pyg.experiment.merge_config`) with
+    every default spelled out: the backbone's constructor arguments, every
+    field of the ``train`` and ``mgtp`` sections but
+    :data:`FLAG_OPTIONS`, and the three ``augment`` switches. What
+    ``train --print-config`` prints; it reads back with ``--config``."""
+    import dataclasses
+
+    from metatra_pyg import models
+    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.train import TrainConfig
+    out = {'backbone': config['backbone'],
+           'model': {**_model_defaults(getattr(models, config['backbone'])),
+                     **config['model']}}
+    for section, cls in (('train', TrainConfig), ('mgtp', MGTPConfig)):
+        out[section] = {k: v for k, v in dataclasses.asdict(
+            cls(**config[section])).items() if k not in FLAG_OPTIONS}
+    out['augment'] = {'rotate': False, 'flip': False, 'scale': None,
+                      **config['augment']}
+    return out
+
+
 def _load_config(path: Optional[str]) -> Dict:
     r"""The run config of :obj:`--config` (:obj:`None`: the defaults),
     with one-line errors naming the file and the line (bad JSON), section
@@ -425,11 +460,7 @@ def _load_config(path: Optional[str]) -> Dict:
             model_cls, torch.nn.Module):
         raise ValueError(f'{where}: unknown backbone {backbone!r}; '
                          f'expected "MetaTra" or "LSTMCVAE"')
-    model_keys = {k: None if p.default is inspect.Parameter.empty
-                  else p.default
-                  for k, p in inspect.signature(model_cls).parameters.items()
-                  if k not in ('node_types', 'edge_types', 'obs_len',
-                               'pred_len')}
+    model_keys = _model_defaults(model_cls)
     fields = {'train': TrainConfig, 'mgtp': MGTPConfig}
     for section, values in override.items():
         if section == 'backbone':
@@ -631,7 +662,7 @@ def cmd_train(args) -> None:
     if args.max_seconds is not None:
         config = with_budget(config, args.method, args.max_seconds)
     if args.print_config:
-        print(json.dumps(config, indent=1))
+        print(json.dumps(effective_config(config), indent=1))
         return
     from metatra_pyg.process_group import launched_by_torchrun
     if launched_by_torchrun():
@@ -830,9 +861,10 @@ def build_parser() -> argparse.ArgumentParser:
                    'metatra_pyg.experiment.DEFAULT_CONFIG; without it, '
                    'the README\'s recipe, metatra_pyg/configs/default.json)')
     p.add_argument('--print-config', action='store_true',
-                   help='print the effective run config (the defaults, '
-                   '--config and the flags that override it) as JSON and '
-                   'exit')
+                   help='print the effective run config as JSON (the '
+                   'defaults, --config and the flags that override it, '
+                   'every option spelled out; --seed and --threads apart) '
+                   'and exit')
     p.add_argument('--method', default='erm', choices=['erm', 'mgtp'],
                    help='plain training on the union of the source domains, '
                    'or MGTP meta-learning')

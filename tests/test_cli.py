@@ -1,11 +1,13 @@
 import json
+import os
 import os.path as osp
 
 import numpy as np
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import model_entry, save_checkpoint
+from metatra_pyg.checkpoint import (load_checkpoint, model_entry,
+                                    save_checkpoint)
 from metatra_pyg.predict import TrainingProtocol
 from metatra_pyg.cli import main
 from metatra_pyg.data import TrackFormatError
@@ -183,3 +185,145 @@ def test_evaluate_csv_beside_json(tmp_path, capsys):
     capsys.readouterr()
     main(argv[:-4] + ['--fold', 'station'])
     assert json.loads(capsys.readouterr().out)['folds']['station']
+
+
+# -- pretrained models, devices, the run config, data-parallel training ------
+ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
+
+
+def test_models_lists_the_shipped_models(capsys, monkeypatch):
+    from metatra_pyg.pretrained import MANIFESTS_VARIABLE, sha256_of
+    monkeypatch.delenv(MANIFESTS_VARIABLE, raising=False)
+    main(['models'])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:6] == ['name', 'dataset', 'fold', 'protocol',
+                                    'size', 'sha256']
+    rows = {line.split()[0]: line.split() for line in lines[1:]}
+    assert list(rows) == ['eth_ucy/eth', 'eth_ucy/hotel', 'eth_ucy/univ',
+                          'eth_ucy/zara1', 'eth_ucy/zara2']
+    name, dataset, fold, protocol, size, unit, sha, path = rows[
+        'eth_ucy/zara1']
+    assert (dataset, fold, protocol, unit) == ('eth_ucy', 'zara1', 'loo',
+                                               'KiB')
+    assert sha == sha256_of(path) and path.endswith('eth_ucy_zara1.pt')
+
+
+def test_predict_and_evaluate_with_a_model_name(tmp_path, tracks_csv,
+                                                capsys):
+    out = tmp_path / 'pred.csv'
+    main(['predict', '--checkpoint', 'eth_ucy/zara1', '--input', tracks_csv,
+          '--output', str(out), '--k', '2', '--device', 'cpu'])
+    table = np.loadtxt(out, delimiter=',', skiprows=1)
+    assert table.shape == (2 * 2 * 12, 7) and np.isfinite(table).all()
+    # A pretrained model scores any dataset with its protocol's schema.
+    mine = tmp_path / 'mine'
+    mine.mkdir()
+    rows = [f'{10 * f}\t{a}\t{0.4 * f:.3f}\t{a:.1f}'
+            for a in range(3) for f in range(60)]
+    (mine / 'plaza.txt').write_text('\n'.join(rows) + '\n')
+    main(['evaluate', '--checkpoint', 'eth_ucy/zara1', '--dataset', 'files',
+          '--root', str(mine), '--dt', '0.4', '--unit', 'm', '--k', '2',
+          '--device', 'cpu', '--json', str(tmp_path / 'r.json')])
+    result = json.loads((tmp_path / 'r.json').read_text())
+    assert result['checkpoint'].endswith('eth_ucy_zara1.pt')
+    assert np.isfinite(result['folds']['plaza']['minADE'])
+
+
+def test_evaluate_on_the_cpu_device_is_the_default(tmp_path, capsys):
+    from metatra_pyg.models.baselines import CVMS
+    from metatra_pyg.evaluation import evaluate
+    from metatra_pyg.datasets import SyntheticCrowds
+    test = SyntheticCrowds.leave_one_domain_out(
+        'plaza', str(tmp_path), frames_per_split=SMALL)[2]
+    a = evaluate(CVMS(12), test, progress=False)
+    b = evaluate(CVMS(12), test, progress=False, device='cpu')
+    assert (a['minADE'], a['minFDE']) == (b['minADE'], b['minFDE'])
+
+
+def published_recipe():
+    # The run config of the README's ERM benchmark, as its JSON records it.
+    with open(osp.join(ROOT, 'benchmarks', 'results',
+                       'eth_ucy_dualtt_erm.json')) as f:
+        return json.load(f)['config']
+
+
+def test_train_defaults_are_the_published_recipe(capsys):
+    from metatra_pyg.cli import effective_config
+    from metatra_pyg.experiment import merge_config
+    main(['train', '--print-config'])
+    config = json.loads(capsys.readouterr().out)
+    assert config == effective_config(merge_config(published_recipe()))
+    for section, values in published_recipe().items():
+        if isinstance(values, dict):
+            assert values.items() <= config[section].items(), section
+    # The README's words about the recipe.
+    model, train = config['model'], config['train']
+    assert (model['hidden_channels'], model['num_layers'],
+            model['latent_dim'], model['variety_k'], model['input_frame'],
+            model['edge_features']) == (64, 1, 16, 20, 'heading', True)
+    assert (train['lr'], train['lr_step'], train['lr_gamma'],
+            train['batch_size'], train['grad_clip'], train['max_seconds']
+            ) == (1e-3, 5, 0.5, 32, 1.0, 240.0)
+    assert config['augment'] == {'rotate': True, 'flip': False,
+                                 'scale': [0.7, 2.0]}
+    with open(osp.join(ROOT, 'README.md')) as f:
+        readme = f.read()
+    assert ('Adam 1e-3 halved every 5 epochs, 32-scene batches, gradients\n'
+            '  clipped at 1.0') in readme
+    assert '**Budget: 240 s of training CPU time per run' in readme
+
+
+def test_print_config_shows_the_overrides(tmp_path, capsys):
+    path = tmp_path / 'c.json'
+    path.write_text('{"model": {"hidden_channels": 8}}')
+    main(['train', '--config', str(path), '--epochs', '3', '--max-seconds',
+          '10', '--data-shards', '2', '--print-config'])
+    config = json.loads(capsys.readouterr().out)
+    assert config['model']['hidden_channels'] == 8
+    assert config['model']['latent_dim'] == 16  # the rest: the defaults
+    assert (config['train']['epochs'], config['train']['max_seconds'],
+            config['train']['data_shards']) == (3, 10.0, 2)
+    assert 'seed' not in config['train']  # --seed sets it
+    # What it prints reads back as a run config, to the same effect.
+    path.write_text(json.dumps(config))
+    main(['train', '--config', str(path), '--print-config'])
+    assert json.loads(capsys.readouterr().out) == config
+
+
+TORCHRUN_CONFIG = {'model': {'hidden_channels': 8, 'latent_dim': 4,
+                             'heads': 1},
+                   'train': {'epochs': 1, 'batch_size': 4,
+                             'max_seconds': 0}}
+
+
+@pytest.mark.slow
+def test_torchrun_train_equals_one_process(tmp_path):
+    import subprocess
+    import sys
+    mine = tmp_path / 'mine'
+    mine.mkdir()
+    for name, speed in (('plaza', 0.3), ('station', 0.5), ('hall', 0.4)):
+        rows = [f'{10 * f}\t{a}\t{speed * f + 0.01 * a * f:.3f}\t{a:.1f}'
+                for a in range(3) for f in range(100)]
+        (mine / f'{name}.txt').write_text('\n'.join(rows) + '\n')
+    config = tmp_path / 'tiny.json'
+    config.write_text(json.dumps(TORCHRUN_CONFIG))
+    args = ['train', '--dataset', 'files', '--root', str(mine), '--dt',
+            '0.4', '--unit', 'm', '--fold', 'plaza', '--obs-len', '4',
+            '--pred-len', '3', '--config', str(config), '--threads', '1']
+    main(args + ['--out', str(tmp_path / 'one'), '--data-shards', '2'])
+    env = {**os.environ, 'OMP_NUM_THREADS': '1',
+           'PYTHONPATH': os.pathsep.join([ROOT] + sys.path)}
+    done = subprocess.run(
+        [sys.executable, '-m', 'torch.distributed.run', '--standalone',
+         '--nproc_per_node', '2', '-m', 'metatra_pyg.cli'] + args +
+        ['--out', str(tmp_path / 'two')], env=env, capture_output=True,
+        text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stderr.count('best epoch 1: source-val minADE') == 1
+    one = load_checkpoint(str(tmp_path / 'one' / 'last.pt'))
+    two = load_checkpoint(str(tmp_path / 'two' / 'last.pt'))
+    assert two['train_config']['data_shards'] == 2
+    assert one['train_config'] == two['train_config']
+    for name, value in one['state_dict'].items():
+        assert torch.allclose(two['state_dict'][name], value, atol=1e-6)

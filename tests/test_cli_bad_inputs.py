@@ -81,6 +81,14 @@ def base(tmp_path_factory):
         'model_key.json': '{"model": {"hidden": 8}}\n',
         'backbone.json': '{"backbone": "Transformer"}\n',
         'augment.json': '{"augment": {"mirror": true}}\n',
+        'manifest_bad.json': '{"models": [\n',
+        'manifest_key.json': json.dumps({'models': [{
+            'name': 'mine/tiny', 'dataset': 'synthetic', 'fold': 'plaza',
+            'protocol': 'loo', 'file': 'best.pt'}]}),
+        'manifest_sha.json': json.dumps({'models': [{
+            'name': 'mine/tiny', 'dataset': 'synthetic', 'fold': 'plaza',
+            'protocol': 'loo', 'url': f'file://{d}/best.pt',
+            'sha256': '0' * 64}]}),
     }
     for name, text in texts.items():
         (d / name).write_text(text)
@@ -253,6 +261,26 @@ CASES = [
      'argument --epochs'),
     ('demo-target-unknown', ['demo', '--target', 'mall'], USAGE,
      "argument --target: invalid choice: 'mall'"),
+    ('device-unknown', PREDICT + ['--device', 'tpu'], USAGE,
+     "argument --device: device 'tpu': expected one of cpu, cuda, auto or "
+     "cuda:N"),
+    ('device-bad-index', TRAIN + ['--device', 'cuda:x'], USAGE,
+     "argument --device: device 'cuda:x': expected one of"),
+    ('evaluate-device-unknown', FILES + ['--device', 'gpu'], USAGE,
+     "argument --device: device 'gpu'"),
+    ('model-unknown', predict(checkpoint='eth_ucy/zara9'), USAGE,
+     "--checkpoint: 'eth_ucy/zara9' is neither a checkpoint file nor a "
+     "known model name (metatra-pyg models lists them: eth_ucy/eth, "),
+    ('evaluate-model-unknown', ['evaluate', '--checkpoint', 'nba/CLE'],
+     USAGE, "--checkpoint: 'nba/CLE' is neither a checkpoint file"),
+    ('plot-model-unknown', PLOT[:1] + ['--checkpoint', 'eth_ucy/all']
+     + PLOT[3:], USAGE, "--checkpoint: 'eth_ucy/all' is neither"),
+    ('data-shards-zero', TRAIN + ['--data-shards', '0'], USAGE,
+     'argument --data-shards: must be an integer >= 1'),
+    ('train-no-out', TRAIN[:7], USAGE,
+     'train needs --out (the run folder), unless --print-config'),
+    ('models-extra-argument', ['models', 'eth_ucy'], USAGE,
+     'unrecognized arguments: eth_ucy'),
     # -- bad data (exit code 1) --------------------------------------------
     ('input-missing', predict(input='{d}/nope.csv'), DATA,
      '{d}/nope.csv: file is missing'),
@@ -464,3 +492,32 @@ def test_config_errors_name_the_file_without_quotes(base, capsys):
         assert json.dumps(str(path))[1:-1] in err
     finally:
         path.unlink()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason='CUDA is available')
+@pytest.mark.parametrize('argv', [PREDICT, TRAIN, FILES])
+def test_cuda_without_cuda_is_one_line(base, capsys, argv):
+    assert_one_line_error(base, argv + ['--device', 'cuda'], USAGE,
+                          "argument --device: device 'cuda': CUDA is not "
+                          "available", capsys)
+
+
+@pytest.mark.parametrize('manifest, argv, match', [
+    ('manifest_bad.json', ['models'], 'manifest_bad.json:2:1: not valid '
+     'JSON'),
+    ('manifest_key.json', ['models'], 'manifest_key.json: model 1 '
+     '(mine/tiny): needs "sha256"'),
+    ('nope.json', ['models'], 'nope.json: no such model manifest'),
+    ('manifest_bad.json', predict(checkpoint='mine/tiny'),
+     'manifest_bad.json:2:1: not valid JSON'),
+    ('manifest_sha.json', predict(checkpoint='mine/tiny'),
+     'model mine/tiny ({d}/manifest_sha.json): the download of '
+     'file://{d}/best.pt has sha256 '),
+])
+def test_bad_model_manifests_are_one_line(base, capsys, monkeypatch,
+                                          manifest, argv, match):
+    from metatra_pyg.pretrained import MANIFESTS_VARIABLE
+    monkeypatch.setenv(MANIFESTS_VARIABLE, str(base / 'in' / manifest))
+    err = assert_one_line_error(base, argv, DATA, match, capsys)
+    if manifest == 'manifest_sha.json':
+        assert err.rstrip().endswith('; refusing it (not kept)')

@@ -649,7 +649,7 @@ def cmd_evaluate(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from metatra_pyg.experiment import train_fold, with_budget
+    from metatra_pyg.experiment import with_budget
     config = _load_config(args.config)
     if args.epochs is not None:
         config['train']['epochs'] = args.epochs

@@ -325,7 +325,8 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
     Args:
         model_or_checkpoint (str or torch.nn.Module): A checkpoint path, the
             name of a pretrained model (e.g. :obj:`"eth_ucy/zara1"`, see
-            :mod:`metatra_pyg.pretrained`) or a learned model (with :obj:`config` and :meth:`predict`, e.g.
+            :mod:`metatra_pyg.pretrained`) or a learned model (with
+            :obj:`config` and :meth:`predict`, e.g.
             :class:`~metatra_pyg.models.MetaTra`).
         tracks (str or Tracks): A tracks CSV (see the module docstring) or a
             validated table.

@@ -343,9 +343,8 @@ def test_sharded_training_in_one_process_resumes_exactly(crowds, tmp_path):
         assert torch.equal(a, b)
     # One shard per step is another run (its own seeds), not the same one.
     plain = tiny_lstm_cvae()
-    train(plain, train_set, val_set, TrainConfig(**{**SHARDED,
-                                                   'data_shards': 1}),
-          str(tmp_path / 'plain'))
+    plain_config = TrainConfig(**{**SHARDED, 'data_shards': 1})
+    train(plain, train_set, val_set, plain_config, str(tmp_path / 'plain'))
     assert not torch.equal(next(plain.parameters()),
                            next(full.parameters()))
 

@@ -335,6 +335,10 @@ def _check_args(args) -> None:
             not args.print_config:
         _usage_error('train needs --out (the run folder), unless '
                      '--print-config')
+    if args.command == 'train' and args.method != 'erm' and \
+            args.data_shards is not None:
+        _usage_error('--data-shards is for --method erm (MGTP spreads its '
+                     'parallel paths, --C, over the processes)')
     if args.command in ('evaluate', 'plot') and (
             args.baseline is None) == (args.checkpoint is None):
         _usage_error('give exactly one of --baseline, --checkpoint')

@@ -304,7 +304,7 @@ def test_torchrun_train_equals_one_process(tmp_path):
     mine.mkdir()
     for name, speed in (('plaza', 0.3), ('station', 0.5), ('hall', 0.4)):
         rows = [f'{10 * f}\t{a}\t{speed * f + 0.01 * a * f:.3f}\t{a:.1f}'
-                for a in range(3) for f in range(100)]
+                for a in range(3) for f in range(60)]
         (mine / f'{name}.txt').write_text('\n'.join(rows) + '\n')
     config = tmp_path / 'tiny.json'
     config.write_text(json.dumps(TORCHRUN_CONFIG))

@@ -277,6 +277,8 @@ CASES = [
      + PLOT[3:], USAGE, "--checkpoint: 'eth_ucy/all' is neither"),
     ('data-shards-zero', TRAIN + ['--data-shards', '0'], USAGE,
      'argument --data-shards: must be an integer >= 1'),
+    ('data-shards-mgtp', TRAIN + ['--method', 'mgtp', '--data-shards', '2'],
+     USAGE, '--data-shards is for --method erm'),
     ('train-no-out', TRAIN[:7], USAGE,
      'train needs --out (the run folder), unless --print-config'),
     ('models-extra-argument', ['models', 'eth_ucy'], USAGE,

@@ -229,14 +229,12 @@ def test_predict_and_evaluate_with_a_model_name(tmp_path, tracks_csv,
     assert np.isfinite(result['folds']['plaza']['minADE'])
 
 
-def test_evaluate_on_the_cpu_device_is_the_default(tmp_path, capsys):
+def test_evaluate_on_the_cpu_device_is_the_default(crowds):
     from metatra_pyg.models.baselines import CVMS
     from metatra_pyg.evaluation import evaluate
-    from metatra_pyg.datasets import SyntheticCrowds
-    test = SyntheticCrowds.leave_one_domain_out(
-        'plaza', str(tmp_path), frames_per_split=SMALL)[2]
-    a = evaluate(CVMS(12), test, progress=False)
-    b = evaluate(CVMS(12), test, progress=False, device='cpu')
+    test = crowds[2]
+    a = evaluate(CVMS(3), test, progress=False)
+    b = evaluate(CVMS(3), test, progress=False, device='cpu')
     assert (a['minADE'], a['minFDE']) == (b['minADE'], b['minFDE'])
 
 

@@ -16,8 +16,19 @@ from torch import Tensor
 
 Pair = Tuple[str, str]
 #: torch.cdist without the matrix-product shortcut, whose rounding could
-#: move a pair across the radius.
+#: move a pair across the radius (and would differ between chunks).
 _EXACT = 'donot_use_mm_for_euclid_dist'
+#: Agents related at once by the distance-based rules: memory is
+#: :obj:`O(CHUNK_SIZE * N * T_obs)`, never :obj:`O(N^2 T_obs)`.
+CHUNK_SIZE = 256
+
+
+def _chunks(num_agents: int, chunk_size: int) -> List[Tuple[int, int]]:
+    # The (lo, hi) row ranges of the chunks of num_agents agents.
+    if chunk_size < 1:
+        raise ValueError(f'chunk_size must be >= 1 (got {chunk_size})')
+    return [(lo, min(lo + chunk_size, num_agents))
+            for lo in range(0, num_agents, chunk_size)]
 
 
 class RelationRule:
@@ -48,7 +59,8 @@ class RelationRule:
         return [(s, self.name, d) for s, d in pairs]
 
     def __call__(self, obs_pos: Tensor, node_type: Sequence[str],
-                 team: Tensor, dt: float) -> List[Tensor]:
+                 team: Tensor, dt: float,
+                 chunk_size: int = CHUNK_SIZE) -> List[Tensor]:
         r"""Relates the agents of one window.
 
         Args:
@@ -56,6 +68,9 @@ class RelationRule:
             node_type (Sequence[str]): Node type of each agent, length N.
             team (Tensor): Team of each agent (:obj:`-1` unknown), :obj:`[N]`.
             dt (float): Seconds per step.
+            chunk_size (int): Agents compared with all others at once by
+                the distance-based rules (memory :obj:`O(chunk_size * N *
+                T_obs)`); the edges do not depend on it.
 
         Returns:
             List[Tensor]: For each observed frame, an :obj:`edge_index` of
@@ -97,7 +112,8 @@ class NeighborRelation(RelationRule):
     def params(self) -> Dict[str, Any]:
         return {**super().params(), 'radius': self.radius}
 
-    def __call__(self, obs_pos, node_type, team, dt):
+    def __call__(self, obs_pos, node_type, team, dt,
+                 chunk_size: int = CHUNK_SIZE):
         n, t = obs_pos.shape[:2]
         if math.isinf(self.radius):
             full = torch.ones(n, n, dtype=torch.bool)
@@ -105,16 +121,24 @@ class NeighborRelation(RelationRule):
             dst, src = full.nonzero(as_tuple=True)
             # The same pairs at every frame (one tensor, filtered once).
             return [self._keep_pairs(torch.stack([src, dst]), node_type)] * t
-        # The distances within each frame ([T, N, N], exact Euclidean):
-        # pairs sorted by target, then source, as radius_edges sorts them.
+        # The exact Euclidean distances within each frame, chunk_size
+        # targets at a time ([T, chunk, N]): pairs sorted by target, then
+        # source, as radius_edges sorts them.
         frames = obs_pos.transpose(0, 1).contiguous()
-        close = torch.cdist(frames, frames, compute_mode=_EXACT) <= \
-            self.radius
-        close[:, torch.arange(n), torch.arange(n)] = False
-        when, dst, src = close.nonzero(as_tuple=True)
-        counts = torch.bincount(when, minlength=t).tolist()
-        edges = torch.stack([src, dst]).split(counts, dim=1)
-        return [self._keep_pairs(e, node_type) for e in edges]
+        per_frame: List[List[Tensor]] = [[] for _ in range(t)]
+        for lo, hi in _chunks(n, chunk_size):
+            close = torch.cdist(frames[:, lo:hi], frames,
+                                compute_mode=_EXACT) <= self.radius
+            rows = torch.arange(lo, hi)
+            close[:, rows - lo, rows] = False
+            when, dst, src = close.nonzero(as_tuple=True)
+            counts = torch.bincount(when, minlength=t).tolist()
+            for parts, e in zip(per_frame, torch.stack(
+                    [src, dst + lo]).split(counts, dim=1)):
+                parts.append(e)
+        return [self._keep_pairs(torch.cat(parts, dim=1) if parts else
+                                 torch.empty(2, 0, dtype=torch.long),
+                                 node_type) for parts in per_frame]
 
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.name!r}, '
@@ -146,22 +170,40 @@ class GroupRelation(RelationRule):
         return {**super().params(), 'radius': self.radius,
                 'velocity_tolerance': self.velocity_tolerance}
 
-    def groups(self, obs_pos: Tensor, dt: float) -> List[List[int]]:
-        r"""The groups (of size at least 2) as lists of agent indices."""
+    def groups(self, obs_pos: Tensor, dt: float,
+               chunk_size: int = CHUNK_SIZE) -> List[List[int]]:
+        r"""The groups (of size at least 2) as lists of agent indices.
+
+        Args:
+            obs_pos (Tensor): Observed positions, shape :obj:`[N, T_obs, 2]`.
+            dt (float): Seconds per step.
+            chunk_size (int): Agents compared with all others at once
+                (memory :obj:`O(chunk_size * N * T_obs)`; the groups do
+                not depend on it).
+        """
         n, t = obs_pos.shape[:2]
-        dist = (obs_pos[:, None] - obs_pos[None]).norm(dim=-1).mean(-1)
         vel = (obs_pos[:, -1] - obs_pos[:, 0]) / (max(t - 1, 1) * dt)
-        vdiff = torch.cdist(vel, vel)
-        link = (dist <= self.radius) & (vdiff <= self.velocity_tolerance)
+        links = []
+        for lo, hi in _chunks(n, chunk_size):
+            # Mean distance over the frames and velocity difference of
+            # the agents lo..hi to every agent: [chunk, N].
+            dist = (obs_pos[lo:hi, None] - obs_pos[None]).norm(
+                dim=-1).mean(-1)
+            vdiff = torch.cdist(vel[lo:hi], vel, compute_mode=_EXACT)
+            link = (dist <= self.radius) & (vdiff <= self.velocity_tolerance)
+            i, j = link.nonzero(as_tuple=True)
+            keep = i + lo < j
+            links.append(torch.stack([i[keep] + lo, j[keep]], dim=1))
         graph = nx.Graph()
         graph.add_nodes_from(range(n))
-        pairs = link.nonzero()
-        graph.add_edges_from(pairs[pairs[:, 0] < pairs[:, 1]].tolist())
+        if links:
+            graph.add_edges_from(torch.cat(links).tolist())
         return [sorted(c) for c in nx.connected_components(graph)
                 if len(c) > 1]
 
-    def __call__(self, obs_pos, node_type, team, dt):
-        pairs = [(s, d) for g in self.groups(obs_pos, dt)
+    def __call__(self, obs_pos, node_type, team, dt,
+                 chunk_size: int = CHUNK_SIZE):
+        pairs = [(s, d) for g in self.groups(obs_pos, dt, chunk_size)
                  for s in g for d in g if s != d]
         edge_index = (torch.tensor(pairs, dtype=torch.long).t()
                       if pairs else torch.empty(2, 0, dtype=torch.long))
@@ -195,10 +237,12 @@ class TeamRelation(RelationRule):
         return {**super().params(), 'same': self.same,
                 'radius': self.near.radius}
 
-    def __call__(self, obs_pos, node_type, team, dt):
+    def __call__(self, obs_pos, node_type, team, dt,
+                 chunk_size: int = CHUNK_SIZE):
         out: List[Tensor] = []
         done: Dict[int, Tensor] = {}  # frames sharing pairs share the result
-        for edge_index in self.near(obs_pos, node_type, team, dt):
+        for edge_index in self.near(obs_pos, node_type, team, dt,
+                                    chunk_size):
             if id(edge_index) not in done:
                 src, dst = team[edge_index[0]], team[edge_index[1]]
                 keep = (src >= 0) & (dst >= 0) & ((src == dst) == self.same)

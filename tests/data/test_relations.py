@@ -1,0 +1,100 @@
+import networkx as nx
+import pytest
+import torch
+
+from metatra_pyg.data import GroupRelation, NeighborRelation
+from metatra_pyg.data.relations import TeamRelation
+
+EXACT = 'donot_use_mm_for_euclid_dist'
+
+
+def scene(n, t=6, seed=0):
+    # Positions on a 0.5 m grid: many distances equal the radii exactly
+    # (chunk boundaries meet pairs on the boundary of the radius).
+    gen = torch.Generator().manual_seed(seed)
+    start = torch.randint(0, 12, (n, 1, 2), generator=gen).float() * 0.5
+    step = torch.randint(-1, 2, (n, 1, 2), generator=gen).float() * 0.25
+    return start + step * torch.arange(t).view(1, t, 1)
+
+
+def unchunked_neighbors(pos, radius):
+    # The [T, N, N] distances of before the chunking.
+    n, t = pos.shape[:2]
+    frames = pos.transpose(0, 1).contiguous()
+    close = torch.cdist(frames, frames, compute_mode=EXACT) <= radius
+    close[:, torch.arange(n), torch.arange(n)] = False
+    when, dst, src = close.nonzero(as_tuple=True)
+    counts = torch.bincount(when, minlength=t).tolist()
+    return list(torch.stack([src, dst]).split(counts, dim=1))
+
+
+def unchunked_groups(pos, dt, radius, tolerance):
+    # The N x N x T x 2 computation of before the chunking.
+    n, t = pos.shape[:2]
+    dist = (pos[:, None] - pos[None]).norm(dim=-1).mean(-1)
+    vel = (pos[:, -1] - pos[:, 0]) / ((t - 1) * dt)
+    link = (dist <= radius) & (torch.cdist(vel, vel, compute_mode=EXACT)
+                               <= tolerance)
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    pairs = link.nonzero()
+    graph.add_edges_from(pairs[pairs[:, 0] < pairs[:, 1]].tolist())
+    return [sorted(c) for c in nx.connected_components(graph) if len(c) > 1]
+
+
+@pytest.mark.parametrize('chunk_size', [1, 7, 16, 37, 38, 1000])
+def test_neighbors_chunked_equal_unchunked(chunk_size):
+    pos = scene(37)
+    rule = NeighborRelation(1.0)
+    want = unchunked_neighbors(pos, 1.0)
+    got = rule(pos, ['pedestrian'] * 37, torch.full((37, ), -1), 0.4,
+               chunk_size=chunk_size)
+    assert len(got) == len(want) == pos.size(1)
+    assert sum(e.size(1) for e in want) > 0
+    for g, w in zip(got, want):
+        assert torch.equal(g, w)
+
+
+@pytest.mark.parametrize('chunk_size', [1, 5, 16, 37, 1000])
+def test_groups_chunked_equal_unchunked(chunk_size):
+    pos = scene(37, seed=3)
+    rule = GroupRelation(1.0, 0.7)
+    want = unchunked_groups(pos, 0.4, 1.0, 0.7)
+    assert want and any(len(g) > 2 for g in want)
+    assert rule.groups(pos, 0.4, chunk_size) == want
+    edges = rule(pos, ['pedestrian'] * 37, torch.full((37, ), -1), 0.4,
+                 chunk_size=chunk_size)
+    assert torch.equal(edges[0], rule(pos, ['pedestrian'] * 37,
+                                      torch.full((37, ), -1), 0.4)[0])
+
+
+def test_team_relation_passes_the_chunk_size():
+    pos = scene(20, seed=5)
+    team = torch.arange(20) % 2
+    rule = TeamRelation('teammate', True, radius=1.5)
+    a = rule(pos, ['player'] * 20, team, 0.4, chunk_size=3)
+    b = rule(pos, ['player'] * 20, team, 0.4, chunk_size=20)
+    assert all(torch.equal(x, y) for x, y in zip(a, b))
+
+
+def test_bad_chunk_size_and_empty_window():
+    with pytest.raises(ValueError, match='chunk_size'):
+        GroupRelation().groups(scene(4), 0.4, chunk_size=0)
+    empty = torch.empty(0, 8, 2)
+    assert GroupRelation().groups(empty, 0.4) == []
+    assert [e.shape for e in NeighborRelation(1.0)(empty, [], empty[:, 0, 0],
+                                                   0.4)] == [(2, 0)] * 8
+
+
+def test_large_window_groups():
+    # 1,200 agents: the unchunked group relation would hold a
+    # 1200 x 1200 x 8 x 2 float tensor (92 MB); chunked, each step holds
+    # CHUNK_SIZE x 1200 x 8 x 2 (20 MB). Pairs of agents 0.5 m apart, 3 m
+    # from every other pair, are the groups.
+    n = 1200
+    cell = torch.arange(n) // 2
+    pos = torch.stack([cell % 40 * 3.0, cell // 40 * 3.0], dim=-1)
+    pos[1::2, 1] += 0.5
+    pos = pos[:, None].repeat(1, 8, 1)
+    groups = GroupRelation(1.0, 0.5).groups(pos, 0.4)
+    assert groups == [[i, i + 1] for i in range(0, n, 2)]

@@ -91,6 +91,23 @@ def device_name(text: str) -> str:
     return text
 
 
+def class_map(text: str) -> Dict[str, str]:
+    r"""An argparse type: :obj:`label=node_type[,label=node_type...]`, the
+    node type of each label of a track file's class column."""
+    out: Dict[str, str] = {}
+    for item in text.split(','):
+        label, sep, node_type = (part.strip() for part in item.partition(
+            '='))
+        if not sep or not label or not node_type:
+            raise argparse.ArgumentTypeError(
+                f'expected label=node_type pairs separated by commas, got '
+                f'{item.strip()!r}')
+        if out.setdefault(label, node_type) != node_type:
+            raise argparse.ArgumentTypeError(f'label {label!r} is mapped '
+                                             f'twice')
+    return out
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     # Shows "(default: ...)" where there is a default worth showing.
     def _get_help_string(self, action):
@@ -171,6 +188,33 @@ def _add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--dt', type=positive_float,
                    help='seconds per step, for the datasets without a '
                    'fixed step (' + ', '.join(_datasets_taking('dt')) + ')')
+    p.add_argument('--min-agents', type=positive_int,
+                   help='fewest agents of a kept window (default: the '
+                   'dataset\'s, 2 for most: the Social-GAN rule)')
+    own = ', '.join(_datasets_taking('source_dt'))
+    p.add_argument('--source-dt', type=positive_float,
+                   help='seconds per unit of the frame column of your '
+                   f'files ({own}): resample them to --dt (default: a time '
+                   'column is in seconds; frames are taken as --dt apart)')
+    p.add_argument('--class-map', type=class_map, dest='classes',
+                   metavar='LABEL=TYPE,...',
+                   help='node type of each label of the class column of '
+                   f'your files ({own})')
+    p.add_argument('--files', nargs='+',
+                   help=f'the track files under --root to read ({own}; '
+                   'default: every track file there)')
+
+
+#: The dataset flags, by constructor option.
+DATASET_OPTIONS = ('obs_len', 'pred_len', 'unit', 'dt', 'min_agents',
+                   'source_dt', 'classes', 'files')
+#: The dataset flags that domain_tables (stats, the folds of your files)
+#: also takes.
+TABLE_OPTIONS = ('unit', 'dt', 'source_dt', 'classes', 'files')
+
+
+def _given_options(args, names) -> Dict:
+    return {name: getattr(args, name, None) for name in names}
 
 
 def _add_run_args(p: argparse.ArgumentParser) -> None:
@@ -197,16 +241,15 @@ def _add_debug_arg(p: argparse.ArgumentParser,
 
 
 def _dataset_options(args) -> Dict:
-    return registry.accepted_options(args.dataset, {
-        'obs_len': args.obs_len, 'pred_len': args.pred_len,
-        'unit': args.unit, 'dt': args.dt})
+    return registry.accepted_options(args.dataset,
+                                     _given_options(args, DATASET_OPTIONS))
 
 
 def _stats_options(args) -> Dict:
     # The options domain_tables takes (a subset of the dataset's); those
     # not given are the dataset's defaults (domain_tables of your own files
     # has none).
-    given = {'unit': args.unit, 'dt': args.dt}
+    given = _given_options(args, TABLE_OPTIONS)
     taken = registry.accepted_options(args.dataset, dict.fromkeys(given, 0))
     return {k: registry.default_option(args.dataset, k) if given[k] is None
             else given[k] for k in taken}
@@ -220,12 +263,12 @@ def _check_dataset_args(args) -> None:
     r"""Usage errors of the dataset flags, found without reading data: a
     flag the dataset does not take (e.g. :obj:`--dt` where the step is
     fixed), a unit it does not offer, an unknown fold name."""
-    given = {'obs_len': args.obs_len, 'pred_len': args.pred_len,
-             'unit': args.unit, 'dt': args.dt}
+    given = _given_options(args, DATASET_OPTIONS)
     taken = registry.accepted_options(args.dataset, given)
     for option, value in given.items():
         if value is not None and option not in taken:
-            flag = '--' + option.replace('_', '-')
+            flag = '--' + {'classes': 'class-map'}.get(
+                option, option.replace('_', '-'))
             what = {'dt': 'a fixed step', 'unit': 'a fixed unit'}.get(
                 option, f'no {flag}')
             _usage_error(f'{flag}: the dataset {args.dataset} has {what}; '
@@ -347,6 +390,10 @@ def _check_args(args) -> None:
                 getattr(args, flag, None) is not None:
             _check_out_folder('--' + flag.replace('_', '-'),
                               getattr(args, flag))
+    if args.command == 'stats':
+        _check_outputs({f'--out ({kind})': path for kind, path in
+                        _stats_outputs(args).items()}, {}, args.overwrite,
+                       _root(args))
     if args.command == 'evaluate':
         _check_outputs({'--json': args.json, '--csv': args.csv},
                        {'--checkpoint': args.checkpoint}, args.overwrite,
@@ -371,7 +418,10 @@ def _checkpoint_file(name_or_path: str) -> str:
 def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
     r"""The model of :obj:`--checkpoint` or :obj:`--baseline`, and the
     dataset options to score it with: the command line's, on top of those
-    the checkpoint was trained with when it names the same dataset."""
+    the checkpoint was trained with when it names the same dataset. The
+    checkpoint's :obj:`extra` is left in :obj:`args.trained` (:obj:`None`
+    for a baseline)."""
+    args.trained = None
     if (args.baseline is None) == (args.checkpoint is None):
         _usage_error('give exactly one of --baseline, --checkpoint')
     options = _dataset_options(args)
@@ -379,6 +429,7 @@ def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
         from metatra_pyg.checkpoint import load_checkpoint, load_model
         model = load_model(args.checkpoint)
         extra = load_checkpoint(args.checkpoint).get('extra', {})
+        args.trained = extra if isinstance(extra, dict) else {}
         if isinstance(extra, dict) and extra.get('dataset') == args.dataset:
             options = {**extra.get('options', {}), **options}
         return model, options
@@ -502,22 +553,31 @@ def _load_config(path: Optional[str]) -> Dict:
         raise ValueError(f'{where}: {error_message(e)}') from e
 
 
+def _stats_outputs(args) -> Dict[str, str]:
+    # The files of stats by what they are: per domain under loo (the file
+    # names of before), per split otherwise.
+    name = args.dataset if args.protocol == registry.LEAVE_ONE_OUT else \
+        f'{args.dataset}_{args.protocol}'
+    return {kind: osp.join(args.out, f'{name}_stats.{kind}')
+            for kind in ('json', 'png')}
+
+
 def cmd_stats(args) -> None:
     from metatra_pyg import stats
     tables = registry.protocol_tables(args.dataset, _root(args),
                                       args.protocol, **_stats_options(args))
     result = stats.domain_statistics(tables)
-    # Per domain under loo (the file names of before); per split otherwise.
     per_domain = args.protocol == registry.LEAVE_ONE_OUT
     print(stats.format_table(result, 'domain' if per_domain else 'split'))
+    _check_args(args)  # again: the files may have changed meanwhile
     os.makedirs(args.out, exist_ok=True)
-    name = args.dataset if per_domain else f'{args.dataset}_{args.protocol}'
-    stats.save_statistics(result, osp.join(args.out, f'{name}_stats.json'))
-    png = osp.join(args.out, f'{name}_stats.png')
+    paths = _stats_outputs(args)
+    stats.save_statistics(result, paths['json'])
     title = args.dataset if per_domain else \
         f'{args.dataset}, {args.protocol} splits'
-    stats.plot_statistics(result, png, title=title)
-    print(f'wrote {png}', file=sys.stderr)
+    stats.plot_statistics(result, paths['png'], title=title)
+    for path in paths.values():
+        print(f'wrote {path}', file=sys.stderr)
 
 
 def _non_finite(value: Any, key: str = '') -> Optional[Tuple[str, Any]]:
@@ -543,7 +603,8 @@ def evaluate_folds(dataset: str, root: str,
                    batch_size: int = 256, seed: int = 0,
                    progress: bool = True, check_finite: bool = False,
                    protocol: str = registry.LEAVE_ONE_OUT,
-                   device: Optional[str] = None) -> Dict:
+                   device: Optional[str] = None,
+                   trained: Optional[Dict] = None) -> Dict:
     r"""Scores :obj:`model` on the test split of each fold of
     :obj:`protocol` (:obj:`fold_names` :obj:`[None]` for a standard
     protocol's fixed test split, reported under the protocol's name). Only
@@ -552,22 +613,34 @@ def evaluate_folds(dataset: str, root: str,
     (:obj:`protocol["split"]`); the counts and figures of each fold are
     printed on stderr.
 
-    With :obj:`check_finite`, a non-finite figure (e.g. a NaN minADE of a
-    model with NaN weights) raises :class:`FloatingPointError` naming the
-    fold and the figure, before anything is printed for that fold.
+    With :obj:`check_finite`, a non-finite prediction raises
+    :class:`FloatingPointError` naming the window and the agent, and a
+    non-finite figure (e.g. of NaN ground truth) naming the fold and the
+    figure, before anything is printed for that fold. With :obj:`trained`
+    (a checkpoint's :obj:`extra`), a one-line warning on stderr says when
+    a fold's test domains were in its training data or the step or unit
+    differ from its training protocol
+    (:func:`~metatra_pyg.evaluation.checkpoint_warnings`).
     :obj:`device` is where the model samples (see
     :func:`~metatra_pyg.evaluation.evaluate`).
     """
-    from metatra_pyg.evaluation import evaluate
+    from metatra_pyg.evaluation import checkpoint_warnings, evaluate
     out = {'dataset': dataset, 'k': k, 'folds': {}}
     for fold in fold_names:
         name = fold_label(fold, protocol)
         test = registry.protocol_test_split(dataset, root, protocol, fold,
                                             **options)
+        if trained is not None and len(test):
+            fixed = protocol != registry.LEAVE_ONE_OUT and \
+                trained.get('fold') is None
+            for warning in checkpoint_warnings(
+                    trained, dataset, test.domains, float(test[0].dt),
+                    test[0].unit, fixed_split=fixed):
+                print(f'warning: {name}: {warning}', file=sys.stderr)
         res = evaluate(model, test, k=k, batch_size=batch_size,
                        reduction=reduction, horizons_s=horizons_s,
                        seed=seed, progress=progress, desc=name,
-                       device=device)
+                       device=device, check_finite=check_finite)
         found = _non_finite(res) if check_finite else None
         if found:
             raise FloatingPointError(
@@ -630,7 +703,8 @@ def cmd_evaluate(args) -> None:
                             k, options, args.reduction, args.horizons,
                             args.batch_size, args.seed,
                             progress=sys.stderr.isatty(), check_finite=True,
-                            protocol=args.protocol, device=args.device)
+                            protocol=args.protocol, device=args.device,
+                            trained=args.trained)
     result['model'] = repr(model)
     if args.checkpoint:
         result['checkpoint'] = args.checkpoint
@@ -751,7 +825,8 @@ def cmd_predict(args) -> None:
     torch.set_num_threads(args.threads)
     result = predict_tracks(args.checkpoint, args.input, k=args.k,
                             all_windows=args.all_windows, seed=args.seed,
-                            device=args.device)
+                            device=args.device, source_dt=args.source_dt,
+                            classes=args.classes)
     _check_args(args)  # again: the files may have changed meanwhile
     write_prediction_csv(result, args.output)
     print(f'wrote {args.output}: {len(result.scenes)} window(s), '
@@ -818,6 +893,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', default='reports/stats',
                    help='folder for the JSON and PNG (per domain under '
                    '--protocol loo, per split under the others)')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace the JSON and PNG files if they exist')
     p.set_defaults(func=cmd_stats)
 
     p = _subcommand(sub, 'evaluate', 'best-of-K minADE/minFDE on the '
@@ -912,7 +989,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = _subcommand(sub, 'predict', 'K futures of the agents of a tracks '
                     'CSV (frame,agent,x,y[,class]) with a trained model')
     p.add_argument('--checkpoint', required=True, help=CHECKPOINT_HELP)
-    p.add_argument('--input', required=True, help='tracks CSV with header')
+    p.add_argument('--input', required=True,
+                   help='track file: CSV with a header (frame or time, '
+                   'agent, x, y[, class]) or whitespace-separated frame '
+                   'agent x y [class] without one')
     p.add_argument('--output', required=True,
                    help='CSV of window_start,agent,sample,step,frame,x,y '
                    '(never the input or the checkpoint)')
@@ -923,6 +1003,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--all-windows', action='store_true',
                    help='predict from every window, not only the last '
                    'obs_len frames')
+    p.add_argument('--source-dt', type=positive_float,
+                   help='seconds per unit of the frame column: resample '
+                   'the tracks to the model\'s step (default: a time '
+                   'column is in seconds; frames are taken as one model '
+                   'step apart)')
+    p.add_argument('--class-map', type=class_map, dest='classes',
+                   metavar='LABEL=TYPE,...',
+                   help='node type of each label of the class column '
+                   '(default: the labels are the model\'s node types)')
     _add_run_args(p)
     _add_device_arg(p)
     p.set_defaults(func=cmd_predict)

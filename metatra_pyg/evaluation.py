@@ -6,9 +6,10 @@ A predictor is anything with ``sample(batch, k, generator=None)`` returning
 follow it.
 """
 import time
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, Mapping, Optional, Sequence, Union
 
 import torch
+from torch import Tensor
 from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
@@ -34,12 +35,86 @@ def horizon_steps(seconds: Sequence[float], dt: float,
     return steps
 
 
+def checkpoint_warnings(trained: Mapping, dataset: str,
+                        domains: Sequence[str], dt: float, unit: str,
+                        fixed_split: bool = False) -> List[str]:
+    r"""Why figures of a checkpoint on a test set may mislead, one line
+    each: the test domains were in its training data, or the test data's
+    step or unit is not the one it was trained with.
+
+    Args:
+        trained (Mapping): The checkpoint's :obj:`extra` (what training
+            stored: :obj:`dataset`, :obj:`fold`, :obj:`source_domains`,
+            :obj:`protocol` with :obj:`dt` and :obj:`unit`).
+        dataset (str): The name of the test set's dataset.
+        domains (Sequence[str]): The domains of the test set.
+        dt (float): Seconds per step of the test set.
+        unit (str): Unit of the test set.
+        fixed_split (bool): Whether the test set is the fixed test split of
+            the standard protocol the checkpoint was trained under (whose
+            domains are meant to be shared with the training split).
+    """
+    out = []
+    seen = sorted(set(domains) & set(trained.get('source_domains') or ()))
+    if trained.get('dataset') == dataset and seen and not fixed_split:
+        held_out = trained.get('fold')
+        out.append(f'the test domain(s) {", ".join(seen)} were in the '
+                   f'training data of the checkpoint ({dataset}, held out: '
+                   f'{held_out or "none"}); these figures are not of '
+                   f'unseen domains')
+    protocol = trained.get('protocol') or {}
+    if 'dt' in protocol and abs(float(protocol['dt']) - dt) > 1e-9:
+        out.append(f'the test data has steps of {dt:g} s, the checkpoint '
+                   f'was trained on steps of {float(protocol["dt"]):g} s')
+    if 'unit' in protocol and protocol['unit'] != unit:
+        out.append(f'the test data is in {unit!r}, the checkpoint was '
+                   f'trained in {protocol["unit"]!r}')
+    return out
+
+
+def check_finite_samples(samples: Dict[str, Tensor], batch, where: str,
+                         first_window: int = 0) -> None:
+    r"""Raises :class:`FloatingPointError` at the first agent of
+    :obj:`batch` with a sample that is not finite.
+
+    Args:
+        samples (Dict[str, Tensor]): Per node type, :obj:`[K, N, T, 2]`.
+        batch: The scene batch they were sampled for.
+        where (str): What the scenes are (a file, a fold), first in the
+            message.
+        first_window (int): Index of the batch's first scene, to number the
+            windows.
+
+    Raises:
+        FloatingPointError: In one line naming the window (its index,
+            domain and first frame) and the agent (node type and id).
+    """
+    for nt, value in samples.items():
+        bad = ~torch.isfinite(value).flatten(2).all(-1).all(0)
+        if not bad.any():
+            continue
+        i = int(bad.nonzero()[0])
+        store = batch[nt]
+        scene = int(store.batch[i]) if 'batch' in store else 0
+        agent = int(store.agent_id[i]) if 'agent_id' in store else i
+        domain = batch.domain if isinstance(batch.domain, str) else \
+            batch.domain[scene]
+        start = float(batch.start_frame.view(-1)[scene])
+        found = value[:, i][~torch.isfinite(value[:, i])][0].item()
+        raise FloatingPointError(
+            f'{where}: the predicted future of {nt} agent {agent} in window '
+            f'{first_window + scene} ({domain}, from frame {start:g}) is '
+            f'{found} (NaN weights, or coordinates too large for the '
+            f'model?)')
+
+
 @torch.inference_mode()
 def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
              reduction: str = 'agent', horizons_s: Sequence[float] = (),
              node_types: Optional[Sequence[str]] = None, seed: int = 0,
              progress: bool = True, desc: str = 'evaluate',
-             device: Union[str, torch.device, None] = None) -> Dict:
+             device: Union[str, torch.device, None] = None,
+             check_finite: bool = False) -> Dict:
     r"""Best-of-K figures of :obj:`model` on :obj:`dataset`.
 
     Args:
@@ -54,7 +129,11 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
             over the agents of these types of a scene.
         seed (int): Seed of the sampling generator.
         progress (bool): Show a tqdm bar on stderr.
-        desc (str): The label of the bar.
+        desc (str): What is evaluated (e.g. the fold), for the bar and the
+            errors.
+        check_finite (bool): Raise :class:`FloatingPointError` naming the
+            window and agent of a sample that is not finite
+            (:func:`check_finite_samples`), instead of scoring it.
         device (str or torch.device, optional): Where the model samples
             (:func:`~metatra_pyg.device.resolve_device`; a model is moved
             there); by default where the model's weights are (the CPU for
@@ -80,8 +159,12 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
         model.to(device).eval()
     start = time.perf_counter()
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    scored = 0
     for batch in tqdm(loader, desc=desc, disable=not progress, leave=False):
         samples = model.sample(batch.to(device), k, generator=generator)
+        if check_finite:
+            check_finite_samples(samples, batch, desc, scored)
+        scored += batch.num_graphs
         if device.type != 'cpu':  # the metrics run on the CPU
             batch = batch.cpu()
             samples = {nt: s.cpu() for nt, s in samples.items()}

@@ -1,29 +1,40 @@
 r"""Predicting the futures of a user's own tracks with a trained model.
 
-Input: a CSV file with a header naming the columns :obj:`frame`,
-:obj:`agent`, :obj:`x`, :obj:`y` (any order) and optionally :obj:`class`
-(the node type of each agent, one of the model's node types; without it
-every agent gets the model's only node type). Frames must be evenly spaced;
-consecutive frames are taken to be one step of the training data apart.
+Input: a track file, read by the same reader as ``--dataset files``
+(:class:`~metatra_pyg.datasets.track_files.TrackFileFormat`: CSV with a
+header or whitespace-separated without one, found from the first line;
+UTF-8 with or without a byte order mark; columns :obj:`frame` (or
+:obj:`time` in seconds), :obj:`agent`, :obj:`x`, :obj:`y` and optionally
+:obj:`class`, whose labels are the model's node types or are mapped to them
+by :obj:`classes`; without it every agent gets the model's only node type).
+With :obj:`source_dt` (seconds per frame unit) or a :obj:`time` column, the
+tracks are resampled to the model's step, on a grid ending at the last
+frame (one table per gap-free segment); otherwise the frames must be
+evenly spaced integer ids more than 1 apart, and consecutive frames are
+taken to be one step of the training data apart.
 
 For the last :obj:`obs_len` frames (or every window of :obj:`obs_len`
 consecutive frames), the agents present at all of them form one
 *observed-only* scene graph (:obj:`y` is NaN) built with the relation rules
 of the dataset the model was trained on (:class:`TrainingProtocol`, stored in
 the checkpoint); agents
-present at only some of the frames are skipped and reported on stderr.
+present at only some of the frames are skipped and reported on stderr. A
+prediction that is not finite (e.g. NaN weights, or coordinates too large
+for the model) raises :class:`FloatingPointError` naming the window and the
+agent.
 
 Output (:func:`write_prediction_csv`): one row per window, agent, sample and
 predicted step, :obj:`window_start,agent,sample,step,frame,x,y`, where
 :obj:`window_start` is the first observed frame, :obj:`step` counts from 1
 and :obj:`frame` is the last observed frame plus :obj:`step` times the
-file's frame spacing; :obj:`x, y` are absolute, in the file's unit.
+frame spacing (in the file's frame unit); :obj:`x, y` are absolute, in the
+file's unit.
 """
 import os
 import os.path as osp
 import sys
 from collections import defaultdict
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -38,14 +49,12 @@ from metatra_pyg.checkpoint import (TrainingProtocol,
                                     checkpoint_protocol, load_model)
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
-from metatra_pyg.datasets.tables import read_lines
 from metatra_pyg.datasets.track_files import TrackFileFormat
 from metatra_pyg.device import device_generator, optional_device
+from metatra_pyg.evaluation import check_finite_samples
 from metatra_pyg.models.prediction import Prediction
 from metatra_pyg.pretrained import checkpoint_path
 
-#: The columns every input CSV has; :obj:`"class"` is optional.
-REQUIRED_COLUMNS = ('frame', 'agent', 'x', 'y')
 #: The columns of the output CSV.
 PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
                       'y')
@@ -62,49 +71,64 @@ def check_schema(model: torch.nn.Module, schema: SceneSchema) -> None:
                          f'not match the model types {expected}')
 
 
-def read_tracks_csv(path: str, dt: float, unit: str,
-                    node_types: Sequence[str] = ('pedestrian', )) -> Tracks:
-    r"""Reads a tracks CSV (see the module docstring) with
-    :class:`~metatra_pyg.datasets.track_files.TrackFileFormat`.
+def track_format(protocol: TrainingProtocol,
+                 source_dt: Optional[float] = None,
+                 classes: Optional[Mapping[str, str]] = None
+                 ) -> TrackFileFormat:
+    r"""The reader of track files for a model of :obj:`protocol`.
+
+    Args:
+        protocol (TrainingProtocol): The model's training protocol.
+        source_dt (float, optional): Seconds per unit of the frame column.
+        classes (Mapping[str, str], optional): Node type of each label of
+            the class column; by default the labels are the node types.
+
+    Raises:
+        ValueError: If :obj:`classes` maps a label to a node type the model
+            does not predict.
+    """
+    node_types = list(protocol.schema.node_types)
+    classes = dict(classes) if classes else {nt: nt for nt in node_types}
+    unknown = sorted(set(classes.values()) - set(node_types))
+    if unknown:
+        raise ValueError(f'the class map names node type(s) '
+                         f'{", ".join(unknown)}; the model predicts '
+                         f'{", ".join(node_types)}')
+    fmt = TrackFileFormat(protocol.dt, protocol.unit, classes=classes,
+                          source_dt=source_dt,
+                          default_type=node_types[0]
+                          if len(node_types) == 1 else None)
+    return fmt
+
+
+def read_tracks(path: str, protocol: TrainingProtocol,
+                source_dt: Optional[float] = None,
+                classes: Optional[Mapping[str, str]] = None
+                ) -> List[Tracks]:
+    r"""Reads a track file (see the module docstring) for a model of
+    :obj:`protocol`, at its step.
 
     Args:
         path (str): The file (:obj:`.gz` is decompressed).
-        dt (float): Seconds between consecutive frames.
-        unit (str): Unit of x and y.
-        node_types (Sequence[str]): The labels the :obj:`class` column may
-            hold; without that column there must be exactly one.
+        protocol (TrainingProtocol): The model's step, unit and node types.
+        source_dt (float, optional): Seconds per unit of the frame column.
+        classes (Mapping[str, str], optional): See :func:`track_format`.
 
     Returns:
-        Tracks: The validated table, :obj:`R` rows (:obj:`xy` of shape
-        :obj:`[R, 2]`).
+        List[Tracks]: The validated tables, each :obj:`R` rows (:obj:`xy` of
+        shape :obj:`[R, 2]`): one per gap-free segment when resampled (on a
+        grid ending at each segment's last frame), else the file's.
 
     Raises:
-        TrackFormatError: Naming file and line, on a missing or unknown
-            column, a row that is not numbers, a non-integer agent id, a
-            non-finite value, a duplicate row or an unknown class.
+        TrackFormatError: Naming file and line (see
+            :meth:`~metatra_pyg.datasets.track_files.TrackFileFormat.read`).
     """
-    lines = read_lines(path)
-    if not lines:
-        raise TrackFormatError('file is empty', path)
-    header_line, header = lines[0]
-    columns = [c.strip().strip('"').lower() for c in header.split(',')]
-    missing = [c for c in REQUIRED_COLUMNS if c not in columns]
-    unknown = [c for c in columns if c not in REQUIRED_COLUMNS + ('class', )]
-    if missing or unknown or len(set(columns)) != len(columns):
-        raise TrackFormatError(
-            f'header {header!r} must name the columns '
-            f'{",".join(REQUIRED_COLUMNS)} once each, plus optionally class',
-            path, header_line)
-    if len(lines) == 1:
-        raise TrackFormatError('no rows after the header', path)
-    has_class = 'class' in columns
-    if not has_class and len(node_types) != 1:
-        raise TrackFormatError(f'no class column; the model predicts node '
-                               f'types {list(node_types)}', path, header_line)
-    fmt = TrackFileFormat(dt, unit, columns, delimiter=',', header=True,
-                          classes={nt: nt for nt in node_types}
-                          if has_class else None)
-    return replace(fmt.read(path), default_type=node_types[0])
+    fmt = track_format(protocol, source_dt, classes)
+    tables = fmt.to_protocol(fmt.read(path), align_last=True)
+    if not tables:
+        raise TrackFormatError('no agent has rows at two consecutive '
+                               'frames to resample', path)
+    return tables
 
 
 def frame_spacing(tracks: Tracks) -> float:
@@ -314,11 +338,13 @@ def write_prediction_csv(result: TrackPrediction, path: str,
 
 
 def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
-                   tracks: Union[str, Tracks], k: int = 20,
+                   tracks: Union[str, Tracks, Sequence[Tracks]], k: int = 20,
                    all_windows: bool = False,
                    protocol: Optional[TrainingProtocol] = None,
                    seed: int = 0, batch_size: int = 64,
-                   device: Union[str, torch.device, None] = None
+                   device: Union[str, torch.device, None] = None,
+                   source_dt: Optional[float] = None,
+                   classes: Optional[Mapping[str, str]] = None
                    ) -> TrackPrediction:
     r"""Predicts :obj:`k` futures of every fully observed agent.
 
@@ -328,8 +354,9 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
             :mod:`metatra_pyg.pretrained`) or a learned model (with
             :obj:`config` and :meth:`predict`, e.g.
             :class:`~metatra_pyg.models.MetaTra`).
-        tracks (str or Tracks): A tracks CSV (see the module docstring) or a
-            validated table.
+        tracks (str, Tracks or Sequence[Tracks]): A track file (see the
+            module docstring), or validated tables at the model's step
+            (e.g. the segments :func:`read_tracks` returns).
         k (int): Samples per agent.
         all_windows (bool): Predict from every window of :obj:`obs_len`
             frames, not only the last one.
@@ -343,10 +370,18 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
             a given model is, the CPU for a checkpoint. The sampling
             generator lives there too (CUDA draws other samples than the
             CPU).
+        source_dt (float, optional): Seconds per unit of the file's frame
+            column (resample to the model's step).
+        classes (Mapping[str, str], optional): Node type of each label of
+            the file's class column (see :func:`track_format`).
 
     Returns:
         TrackPrediction: The futures, scenes and skipped agents (the skipped
         agents are also reported on stderr).
+
+    Raises:
+        FloatingPointError: If a prediction is not finite, naming the file,
+            the window and the agent.
     """
     if isinstance(model_or_checkpoint, str):
         path = checkpoint_path(model_or_checkpoint)
@@ -359,14 +394,25 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
     check_schema(model, protocol.schema)
     obs_len, pred_len = model.config['obs_len'], model.config['pred_len']
     if isinstance(tracks, str):
-        tracks = read_tracks_csv(tracks, protocol.dt, protocol.unit,
-                                 protocol.schema.node_types)
-    step = frame_spacing(tracks)
-    windows, skipped = observed_windows(tracks, obs_len, all_windows)
+        tables = read_tracks(tracks, protocol, source_dt, classes)
+    else:
+        tables = [tracks] if isinstance(tracks, Tracks) else list(tracks)
+    # The segments long enough to observe (the last one unless all_windows;
+    # observed_windows explains why when there is none).
+    usable = [t for t in tables
+              if len(np.unique(t.frame)) >= obs_len] or tables[-1:]
+    usable = usable if all_windows else usable[-1:]
+    windows, skipped = [], []
+    for table in usable:
+        step = frame_spacing(table)
+        found, missing = observed_windows(table, obs_len, all_windows)
+        windows += found
+        skipped += missing
+    source = usable[-1].source
     for message in describe_skipped(skipped, obs_len):
-        print(f'{tracks.source}: {message}', file=sys.stderr)
+        print(f'{source}: {message}', file=sys.stderr)
     builder = SceneBuilder(protocol.schema, obs_len, pred_len)
-    domain = osp.basename(tracks.source)
+    domain = osp.basename(source)
     scenes = [observed_scene(w, builder, domain) for w in windows]
 
     device = optional_device(device, model)
@@ -375,6 +421,7 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
     samples, batches, offset = defaultdict(list), defaultdict(list), 0
     for batch in DataLoader(scenes, batch_size=batch_size):
         pred = model.predict(batch.to(device), k, generator)
+        check_finite_samples(pred.samples, batch, source, offset)
         for nt in pred.node_types:
             samples[nt].append(pred[nt].cpu())
             batches[nt].append(pred.batch[nt].cpu() + offset)

@@ -8,11 +8,13 @@ counts only when the two frames are adjacent in the table's list of distinct
 frames, so track gaps do not produce fake jumps.
 """
 import json
+import math
 from collections import defaultdict
-from typing import Dict, Iterable, List, Tuple
+from typing import Any, Dict, Iterable, List, Tuple
 
 import numpy as np
 
+from metatra_pyg.atomic import atomic_write
 from metatra_pyg.data import Tracks
 
 STATISTICS = ('density', 'speed', 'acceleration')
@@ -112,7 +114,19 @@ def plot_statistics(stats: Dict[str, Dict[str, float]], path: str,
     plt.close(fig)
 
 
+def _finite_or_none(value: Any) -> Any:
+    # The value with every non-finite float replaced by None (JSON null).
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    return value
+
+
 def save_statistics(stats: Dict, path: str) -> None:
-    r"""Writes :func:`domain_statistics` as JSON."""
-    with open(path, 'w') as f:
-        json.dump(stats, f, indent=1)
+    r"""Writes :func:`domain_statistics` as JSON, atomically; a statistic
+    that is not defined (e.g. the speed of a domain where no agent has two
+    consecutive frames, NaN) is written as :obj:`null`, never as a bare
+    :obj:`NaN`."""
+    text = json.dumps(_finite_or_none(stats), indent=1, allow_nan=False)
+    atomic_write(path, lambda f: f.write(text.encode()))

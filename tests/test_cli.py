@@ -81,8 +81,7 @@ def test_predict_command_bad_input(tmp_path, checkpoint, capsys):
         main(argv)
     assert e.value.code == 1
     assert capsys.readouterr().err == f'error: {bad}:1: header ' \
-        "'frame,agent,x' must name the columns frame,agent,x,y once each, " \
-        'plus optionally class\n'
+        "'frame,agent,x': name 'y' exactly once\n"
     with pytest.raises(TrackFormatError, match='bad.csv:1: header'):
         main(argv + ['--debug'])  # the traceback
 

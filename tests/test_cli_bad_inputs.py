@@ -347,7 +347,7 @@ CASES = [
      "augment.json: unknown augment keys ['mirror']"),
     ('files-root-missing', CV + ['--dataset', 'files', '--root',
                                  '{d}/nope'], DATA,
-     '{d}/nope: No such file or directory'),
+     '{d}/nope: no such folder'),
     ('files-root-no-tracks', CV + ['--dataset', 'files', '--root',
                                    '{d}/no_tracks'], DATA, 'no track files'),
     ('files-root-nan', ['stats', '--dataset', 'files', '--root',
@@ -377,12 +377,14 @@ def test_plot_index_outside_the_test_scenes(base, capsys):
     assert err.endswith(' test scenes of plaza\n')
 
 
-def test_non_finite_results_are_an_error_naming_the_fold(base, capsys):
+def test_non_finite_predictions_are_an_error_naming_window_and_agent(
+        base, capsys):
     argv = ['evaluate', '--checkpoint', '{d}/nan_weights.pt', '--dataset',
             'synthetic', '--root', '{o}/syn', '--fold', 'plaza', '--json',
             '{o}/nan.json', '--csv', '{o}/nan.csv']
     assert_one_line_error(base, argv, DATA,
-                          "fold 'plaza': minADE is nan", capsys)
+                          'plaza: the predicted future of pedestrian agent 4 '
+                          'in window 0 (plaza, from frame 0) is nan', capsys)
     assert not (base / 'out' / 'nan.json').exists()
 
 

@@ -3,14 +3,14 @@ import pytest
 import torch
 
 from metatra_pyg.checkpoint import model_entry, save_checkpoint
-from metatra_pyg.data import TrackFormatError
+from metatra_pyg.data import SceneSchema, TrackFormatError
 from metatra_pyg.datasets.synthetic import SCHEMA, SyntheticCrowds
 from metatra_pyg.models import MetaTra, Prediction
 from metatra_pyg.models.baselines import ConstantVelocity
 from metatra_pyg.predict import (PREDICTION_COLUMNS, TrainingProtocol,
                                  check_schema, checkpoint_protocol,
                                  plot_predictions,
-                                 predict_tracks, read_tracks_csv,
+                                 predict_tracks, read_tracks,
                                  write_prediction_csv)
 
 OBS, PRED = 8, 12
@@ -149,7 +149,7 @@ def fractional_id(lines):
 
 
 @pytest.mark.parametrize('edit, match, line', [
-    (drop_column, 'must name the columns', 1),
+    (drop_column, "name 'y' exactly once", 1),
     (set_nan, 'non-finite value', 5),
     (lambda lines: lines[:11], 'the model observes 8', None),
     (lambda lines: [s for s in lines if not s.startswith('130,')],
@@ -175,13 +175,14 @@ def test_classes(tmp_path):
     path = tmp_path / 'sport.csv'
     path.write_text('frame,agent,x,y,class\n' + ''.join(
         ','.join(map(str, r)) + '\n' for r in rows))
-    tracks = read_tracks_csv(str(path), 0.4, 'm', ('player', 'ball'))
+    sports = TrainingProtocol(SceneSchema(('player', 'ball'), ()), 0.4, 'm')
+    (tracks, ) = read_tracks(str(path), sports)
     assert tracks.type_of(3) == 'player' and tracks.type_of(7) == 'ball'
     with pytest.raises(TrackFormatError, match="class 'player' is not"):
-        read_tracks_csv(str(path), 0.4, 'm', ('pedestrian', ))
+        read_tracks(str(path), PROTOCOL)
     plain = write_csv(tmp_path / 'plain.csv', walker_rows())
     with pytest.raises(TrackFormatError, match='no class column'):
-        read_tracks_csv(plain, 0.4, 'm', ('player', 'ball'))
+        read_tracks(plain, sports)
 
 
 def test_training_protocol_round_trip_and_schema_check(tmp_path):

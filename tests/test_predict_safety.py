@@ -26,7 +26,8 @@ def files(tmp_path):
                      'extra': {'protocol': TrainingProtocol(
                          SCHEMA, 0.4, 'm').to_dict()}}, str(checkpoint))
     tracks = tmp_path / 'tracks.csv'
-    rows = [f'{i},{a},{0.4 * i + a},0.0' for i in range(10) for a in (1, 2)]
+    rows = [f'{10 * i},{a},{0.4 * i + a},0.0' for i in range(10)
+            for a in (1, 2)]
     tracks.write_text('frame,agent,x,y\n' + '\n'.join(rows) + '\n')
     return {'checkpoint': checkpoint, 'input': tracks,
             'bytes': {p: p.read_bytes() for p in (checkpoint, tracks)}}

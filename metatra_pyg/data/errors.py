@@ -12,6 +12,7 @@ class TrackFormatError(ValueError):
     """
     def __init__(self, message: str, path: Optional[str] = None,
                  line: Optional[int] = None) -> None:
+        self.message = message
         self.path = path
         self.line = line
         where = ''

@@ -30,6 +30,10 @@ class Tracks:
         line (np.ndarray, optional): Source line of each row, shape
             :obj:`[R]`, for error messages.
         default_type (str): Node type of agents not in :obj:`agent_type`.
+        frame_seconds (float, optional): Seconds per unit of :obj:`frame`
+            when the source says so (e.g. a track file's :obj:`source_dt`);
+            :obj:`None` when consecutive frames are merely taken to be
+            :obj:`dt` apart.
     """
     frame: np.ndarray
     agent: np.ndarray
@@ -41,6 +45,7 @@ class Tracks:
     team: Dict[int, int] = field(default_factory=dict)
     line: Optional[np.ndarray] = None
     default_type: str = 'pedestrian'
+    frame_seconds: Optional[float] = None
 
     def __post_init__(self) -> None:
         self.frame = np.asarray(self.frame, dtype=np.float64)
@@ -103,4 +108,5 @@ class Tracks:
         rows = np.asarray(rows)
         return Tracks(self.frame[rows], self.agent[rows], self.xy[rows],
                       self.dt, self.unit, self.source, self.agent_type,
-                      self.team, self.line[rows], self.default_type)
+                      self.team, self.line[rows], self.default_type,
+                      self.frame_seconds)

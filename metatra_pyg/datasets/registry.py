@@ -16,7 +16,7 @@ import os.path as osp
 from typing import Dict, List, Optional, Tuple, Type
 
 from metatra_pyg.data import Tracks
-from metatra_pyg.datasets.base import TrajectoryDataset
+from metatra_pyg.datasets.base import TrajectoryDataset, default_cache_dir
 
 #: name -> (module, class, folder under the data root)
 DATASETS: Dict[str, Tuple[str, str, str]] = {
@@ -57,11 +57,14 @@ def dataset_class(name: str) -> Type[TrajectoryDataset]:
 
 
 def default_root(name: str) -> str:
-    r""":obj:`$METATRA_DATA/<folder>` when set, else
-    :obj:`datasets/<folder>` (the project's default data root)."""
+    r""":obj:`$METATRA_DATA/<folder>` when set, else :obj:`<folder>` in the
+    user's cache (:obj:`datasets/<folder>` under
+    :func:`~metatra_pyg.datasets.base.default_cache_dir`); never the
+    current directory."""
     folder = DATASETS[name][2]
-    base = os.environ.get('METATRA_DATA')
-    return osp.join(base, folder) if base else osp.join('datasets', folder)
+    base = os.environ.get('METATRA_DATA') or osp.join(default_cache_dir(),
+                                                      'datasets')
+    return osp.join(base, folder)
 
 
 def folds(name: str, root: Optional[str] = None,

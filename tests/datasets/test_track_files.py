@@ -55,13 +55,14 @@ def test_worked_example(tmp_path):
 def test_without_resampling(tmp_path):
     path = tmp_path / 'hall.txt'
     path.write_text('\n'.join(f'{10 * f} 3 {0.5 * f} 1.0' for f in range(25)))
-    ds = TrackFiles(str(tmp_path), ['hall.txt'], dt=0.4, unit='m')
+    ds = TrackFiles(str(tmp_path), ['hall.txt'], dt=0.4, unit='m',
+                    min_agents=1)
     assert len(ds) == 6 and ds.domains == ['hall']
     assert ds[0].node_types == ['pedestrian']
 
 
 def write_walk(path, frames=60, agents=2):
-    rows = [f'{f} {a} {0.3 * f} {a:.1f}' for f in range(frames)
+    rows = [f'{10 * f} {a} {0.3 * f} {a:.1f}' for f in range(frames)
             for a in range(agents)]
     text = '\n'.join(rows) + '\n'
     if str(path).endswith('.gz'):
@@ -145,7 +146,7 @@ def test_bad_options(tmp_path):
     with pytest.raises(ValueError, match='unknown column'):
         TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
                    columns=('frame', 'agent', 'x', 'y', 'speed'))
-    with pytest.raises(ValueError, match='go together'):
+    with pytest.raises(ValueError, match='needs classes'):
         TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
                    columns=('frame', 'agent', 'x', 'y', 'class'))
     with pytest.raises(ValueError, match='give relations'):
@@ -189,15 +190,16 @@ def test_resampling_cuts_at_gaps_and_drops_uneven_windows(tmp_path):
     parts = fmt.to_protocol(raw)
     assert [p.frame[[0, -1]].tolist() for p in parts] == [[0, 96],
                                                           [150, 246]]
-    ds = TrackFiles(str(tmp_path), ['gap.txt'], 0.4, 'm', source_dt=0.1)
+    ds = TrackFiles(str(tmp_path), ['gap.txt'], 0.4, 'm', source_dt=0.1,
+                    min_agents=1)
     assert len(ds) == 2 * (25 - 20 + 1)
     # Without resampling, consecutive annotated frames pair up, and only
     # even_spacing keeps windows from spanning the gap.
     (tmp_path / 'every4.txt').write_text('\n'.join(
         r for r, f in zip(rows, frames) if f % 4 == 2) + '\n')
-    even = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm')
+    even = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm', min_agents=1)
     plain = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm',
-                       even_spacing=False)
+                       even_spacing=False, min_agents=1)
     assert len(plain) - len(even) == 19 and len(even) == 2 * 6
 
 

@@ -142,8 +142,8 @@ def scene_time(checkpoint: str, num_agents: int, folder: str,
         predict_tracks(model, tracks_path, k=K, protocol=protocol,
                        source_dt=protocol.dt)
 
-    tracks = read_tracks(tracks_path, protocol, source_dt=protocol.dt)
-    (window, ), _ = observed_windows(tracks, obs_len)
+    tables = read_tracks(tracks_path, protocol, source_dt=protocol.dt)
+    (window, ), _ = observed_windows(tables[-1], obs_len)
     builder = SceneBuilder(protocol.schema, obs_len, pred_len)
     batch = Batch.from_data_list([observed_scene(window, builder, 'x')])
     generator = torch.Generator().manual_seed(0)

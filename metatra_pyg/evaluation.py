@@ -6,7 +6,7 @@ A predictor is anything with ``sample(batch, k, generator=None)`` returning
 follow it.
 """
 import time
-from typing import Dict, List, Mapping, Optional, Sequence, Union
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import torch
 from torch import Tensor
@@ -101,11 +101,42 @@ def check_finite_samples(samples: Dict[str, Tensor], batch, where: str,
             batch.domain[scene]
         start = float(batch.start_frame.view(-1)[scene])
         found = value[:, i][~torch.isfinite(value[:, i])][0].item()
+        far = _farthest_agent(batch, scene)
+        unit = batch.unit if isinstance(batch.unit, str) else \
+            batch.unit[scene]
+        cause = 'NaN weights, or coordinates too large for the model?'
+        if far is not None and far[1] > FAR_OFFSET:
+            cause = (f'agent {far[0]} is observed {far[1]:.3g} {unit} from '
+                     f'the scene origin: coordinates too large for the '
+                     f'model')
         raise FloatingPointError(
             f'{where}: the predicted future of {nt} agent {agent} in window '
             f'{first_window + scene} ({domain}, from frame {start:g}) is '
-            f'{found} (NaN weights, or coordinates too large for the '
-            f'model?)')
+            f'{found} ({cause})')
+
+
+#: Observed offsets from the scene origin beyond which
+#: :func:`check_finite_samples` blames the coordinates (in the data's unit).
+FAR_OFFSET = 1e6
+
+
+def _farthest_agent(batch, scene: int) -> Optional[Tuple[int, float]]:
+    # (agent id, largest observed |coordinate| relative to the origin) of
+    # the agent of the scene that is observed farthest from its origin.
+    best = None
+    for nt in batch.node_types:
+        store = batch[nt]
+        if 'x' not in store or 'agent_id' not in store or \
+                store.num_nodes == 0:
+            continue
+        mine = store.batch == scene if 'batch' in store else \
+            torch.ones(store.num_nodes, dtype=torch.bool)
+        offset = store.x[mine][..., :2].abs().flatten(1).amax(1)
+        if offset.numel():
+            j = int(offset.argmax())
+            if best is None or float(offset[j]) > best[1]:
+                best = (int(store.agent_id[mine][j]), float(offset[j]))
+    return best
 
 
 @torch.inference_mode()

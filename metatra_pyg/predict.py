@@ -331,10 +331,22 @@ def write_prediction_csv(result: TrackPrediction, path: str,
     if not overwrite and osp.lexists(path):
         raise FileExistsError(f'{path}: the output exists')
     table = result.table()
-    atomic_write(osp.realpath(path), lambda f: np.savetxt(
-        f, table, delimiter=',',
-        fmt=['%.12g', '%d', '%d', '%d', '%.12g', '%.7g', '%.7g'],
-        header=','.join(PREDICTION_COLUMNS), comments=''))
+    atomic_write(osp.realpath(path), lambda f: _write_rows(f, table))
+
+
+#: The format of a row of :func:`write_prediction_csv`.
+_ROW_FORMAT = '%.12g,%d,%d,%d,%.12g,%.7g,%.7g\n'
+
+
+def _write_rows(f, table: np.ndarray, rows_per_write: int = 65536) -> None:
+    # The header and the rows of table [R, 7], formatted a block of rows at
+    # a time by one %-format (as np.savetxt formats each row, but without
+    # a Python call per row).
+    f.write((','.join(PREDICTION_COLUMNS) + '\n').encode())
+    for lo in range(0, len(table), rows_per_write):
+        block = table[lo:lo + rows_per_write]
+        f.write(((_ROW_FORMAT * len(block)) % tuple(block.ravel().tolist())
+                 ).encode())
 
 
 def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],

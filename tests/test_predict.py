@@ -211,3 +211,67 @@ def test_plot_predictions(tmp_path):
     for p in paths:
         with open(p, 'rb') as f:
             assert f.read(8) == b'\x89PNG\r\n\x1a\n'
+
+
+def test_10_hz_csv_is_resampled_to_the_model_step(tmp_path):
+    # 10 Hz, frames 0..99 one apart: with --source-dt 0.1 the model sees
+    # steps of 0.4 s (every 4th frame, the last window ending at frame 99)
+    # and predicts 4 frames per step.
+    rows = [(f, a, 0.1 * f + a, 0.05 * f) for f in range(100) for a in (1, 2)]
+    path = tmp_path / 'ten_hz.csv'
+    path.write_text('frame,agent,x,y\n' + ''.join(
+        f'{f},{a},{x:.3f},{y:.3f}\n' for f, a, x, y in rows))
+    model = ConstantVelocityPredictor(OBS, PRED)
+    with pytest.raises(TrackFormatError, match='frames are 1 apart'):
+        predict_tracks(model, str(path), k=1, protocol=PROTOCOL)
+    result = predict_tracks(model, str(path), k=1, protocol=PROTOCOL,
+                            source_dt=0.1)
+    assert result.frame_step == 4
+    assert float(result.scenes[0].start_frame) == 99 - 4 * (OBS - 1)
+    for _, agent, _, step, frame, x, y in result.table():
+        assert frame == 99 + 4 * step
+        # 1 m/s along x, 0.5 m/s along y: the true positions at that frame.
+        assert (x, y) == pytest.approx((0.1 * frame + agent, 0.05 * frame),
+                                       abs=1e-4)
+    # The same file with a time column (seconds) needs no flag.
+    timed = tmp_path / 'timed.csv'
+    timed.write_text('time,agent,x,y\n' + ''.join(
+        f'{f / 10:.1f},{a},{x:.3f},{y:.3f}\n' for f, a, x, y in rows))
+    again = predict_tracks(model, str(timed), k=1, protocol=PROTOCOL)
+    np.testing.assert_allclose(again.table()[:, 5:], result.table()[:, 5:])
+
+
+def test_class_map(tmp_path):
+    rows = [(f, a, x, y, 'walker') for f, a, x, y in walker_rows()]
+    path = tmp_path / 'mapped.csv'
+    path.write_text('frame,agent,x,y,class\n' + ''.join(
+        ','.join(map(str, r)) + '\n' for r in rows))
+    model = ConstantVelocityPredictor(OBS, PRED)
+    with pytest.raises(TrackFormatError, match="class 'walker' is not"):
+        predict_tracks(model, str(path), protocol=PROTOCOL)
+    result = predict_tracks(model, str(path), k=1, protocol=PROTOCOL,
+                            classes={'walker': 'pedestrian'})
+    assert result.scenes[0]['pedestrian'].agent_id.tolist() == [3, 7]
+    with pytest.raises(ValueError, match="names node type.*cyclist"):
+        predict_tracks(model, str(path), protocol=PROTOCOL,
+                       classes={'walker': 'cyclist'})
+
+
+def test_non_finite_predictions_name_the_window_and_agent(tmp_path):
+    path = write_csv(tmp_path / 'tracks.csv', walker_rows(12))
+    model = tiny_metatra()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.fill_(float('nan'))
+    with pytest.raises(FloatingPointError,
+                       match=r'tracks.csv: the predicted future of '
+                       r'pedestrian agent 3 in window 0 \(tracks.csv, from '
+                       r'frame 140\) is nan'):
+        predict_tracks(model, path, k=2, protocol=PROTOCOL)
+    # An agent 1e30 m away overflows the model (float32): named too.
+    rows = walker_rows(12) + [(FIRST_FRAME + SPACING * i, 5, 1e30, 0.0)
+                              for i in range(12)]
+    far = write_csv(tmp_path / 'far.csv', sorted(rows))
+    with pytest.raises(FloatingPointError, match=r'window 0 .* agent 5 is '
+                       r'observed [0-9.]+e\+29 m from the scene origin'):
+        predict_tracks(tiny_metatra(), far, k=2, protocol=PROTOCOL)

@@ -183,17 +183,26 @@ class GroupRelation(RelationRule):
         """
         n, t = obs_pos.shape[:2]
         vel = (obs_pos[:, -1] - obs_pos[:, 0]) / (max(t - 1, 1) * dt)
+        # The mean distance over the frames is at least the distance of
+        # the mean positions (triangle inequality): pairs farther apart
+        # than that (with a margin for float rounding) are never linked,
+        # and the mean distance is computed for the other pairs only.
+        centre = obs_pos.mean(1)
+        margin = 1e-5 * (float(obs_pos.abs().max()) + self.radius) \
+            if n else 0.0
         links = []
         for lo, hi in _chunks(n, chunk_size):
-            # Mean distance over the frames and velocity difference of
-            # the agents lo..hi to every agent: [chunk, N].
-            dist = (obs_pos[lo:hi, None] - obs_pos[None]).norm(
-                dim=-1).mean(-1)
-            vdiff = torch.cdist(vel[lo:hi], vel, compute_mode=_EXACT)
-            link = (dist <= self.radius) & (vdiff <= self.velocity_tolerance)
-            i, j = link.nonzero(as_tuple=True)
-            keep = i + lo < j
-            links.append(torch.stack([i[keep] + lo, j[keep]], dim=1))
+            # Candidates among the agents lo..hi x all: [chunk, N].
+            near = torch.cdist(centre[lo:hi], centre, compute_mode=_EXACT) \
+                <= self.radius + margin
+            near &= torch.cdist(vel[lo:hi], vel, compute_mode=_EXACT) <= \
+                self.velocity_tolerance
+            i, j = near.nonzero(as_tuple=True)
+            i = i + lo
+            i, j = i[i < j], j[i < j]
+            dist = (obs_pos[i] - obs_pos[j]).norm(dim=-1).mean(-1)
+            keep = dist <= self.radius
+            links.append(torch.stack([i[keep], j[keep]], dim=1))
         graph = nx.Graph()
         graph.add_nodes_from(range(n))
         if links:

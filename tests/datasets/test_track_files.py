@@ -206,3 +206,123 @@ def test_resampling_cuts_at_gaps_and_drops_uneven_windows(tmp_path):
 def test_format_options_are_checked():
     with pytest.raises(ValueError, match='must be positive'):
         TrackFileFormat(0.4, 'm', source_dt=0.0)
+
+
+def walk_rows(frames, spacing=10, agents=(1, 2), speed=0.5):
+    # (frame, agent, x, y): agents side by side, speed units per frame.
+    return [(spacing * f, a, speed * f, float(a)) for f in range(frames)
+            for a in agents]
+
+
+@pytest.mark.parametrize('text, columns', [
+    # CSV with a header (any order, any case, quotes), UTF-8 BOM.
+    ('\ufeff"Agent",X,y,FRAME\n' + ''.join(
+        f'{a},{x},{y},{f}\n' for f, a, x, y in walk_rows(25)), 'csv-bom'),
+    # Whitespace (tabs and spaces) without a header.
+    (''.join(f'{f}\t{a}  {x} {y}\n' for f, a, x, y in walk_rows(25)),
+     'whitespace'),
+    # CSV without a header.
+    (''.join(f'{f},{a},{x},{y}\n' for f, a, x, y in walk_rows(25)),
+     'csv-no-header'),
+    # Whitespace with a header.
+    ('frame agent x y\n' + ''.join(
+        f'{f} {a} {x} {y}\n' for f, a, x, y in walk_rows(25)),
+     'whitespace-header'),
+])
+def test_layout_is_found_from_the_first_line(tmp_path, text, columns):
+    (tmp_path / 'walk.csv').write_text(text, encoding='utf-8')
+    tracks = TrackFileFormat(0.4, 'm').read(str(tmp_path / 'walk.csv'))
+    want = np.array(walk_rows(25), dtype=float)
+    order = np.lexsort((want[:, 1], want[:, 0]))
+    np.testing.assert_array_equal(tracks.frame, want[order, 0])
+    np.testing.assert_array_equal(tracks.agent, want[order, 1])
+    np.testing.assert_array_equal(tracks.xy, want[order, 2:])
+    assert tracks.dt == 0.4 and tracks.frame_seconds is None
+
+
+def test_class_column_with_and_without_header(tmp_path):
+    rows = ''.join(f'{f} {a} {x} {y} {"bike" if a == 2 else "person"}\n'
+                   for f, a, x, y in walk_rows(25))
+    (tmp_path / 'a.txt').write_text(rows)
+    (tmp_path / 'b.csv').write_text('frame,agent,x,y,class\n' + rows.replace(
+        ' ', ','))
+    for name in ('a.txt', 'b.csv'):
+        tracks = TrackFileFormat(0.4, 'm', classes=CLASSES).read(
+            str(tmp_path / name))
+        assert tracks.type_of(1) == 'pedestrian'
+        assert tracks.type_of(2) == 'cyclist'
+        with pytest.raises(TrackFormatError, match='has a class column'):
+            TrackFileFormat(0.4, 'm').read(str(tmp_path / name))
+    ds = TrackFiles(str(tmp_path), ['a.txt'], classes=CLASSES)
+    assert ds[0].node_types == ['cyclist', 'pedestrian']
+
+
+@pytest.mark.parametrize('text, match, line', [
+    ('frame,agent,x,speed\n0,1,0,0\n', "unknown column 'speed'", 1),
+    ('frame,time,agent,x,y\n0,0,1,0,0\n', 'exactly one of "frame" or "time"',
+     1),
+    ('0 1 2\n', '3 fields and no header', 1),
+    (''.join(f'{f} 1 {x} 0\n' for f, _, x, _ in walk_rows(25, 1)),
+     'frames are 1 apart: give the seconds per frame', None),
+    ('0.5 1 0 0\n1.0 1 0 0\n', 'frame 0.5 is not an integer frame id', 1),
+    ('\ufeff\n', 'file is empty', None),
+])
+def test_bad_layouts(tmp_path, text, match, line):
+    path = tmp_path / 'bad.csv'
+    path.write_text(text, encoding='utf-8')
+    with pytest.raises(TrackFormatError, match=match) as e:
+        TrackFileFormat(0.4, 'm').read(str(path))
+    assert (e.value.path, e.value.line) == (str(path), line)
+
+
+def test_time_column_and_source_dt_resample(tmp_path):
+    # 10 Hz: a time column in seconds, or frames 1 apart with source_dt.
+    rows = walk_rows(100, spacing=1, speed=0.1)
+    (tmp_path / 'time.csv').write_text('time,agent,x,y\n' + ''.join(
+        f'{f / 10:.1f},{a},{x:.2f},{y}\n' for f, a, x, y in rows))
+    (tmp_path / 'frames.csv').write_text('frame,agent,x,y\n' + ''.join(
+        f'{f},{a},{x:.2f},{y}\n' for f, a, x, y in rows))
+    by_time = TrackFileFormat(0.4, 'm').read(str(tmp_path / 'time.csv'))
+    assert by_time.frame_seconds == 1.0
+    assert by_time.dt == pytest.approx(0.1)
+    fmt = TrackFileFormat(0.4, 'm', source_dt=0.1)
+    by_frame = fmt.read(str(tmp_path / 'frames.csv'))
+    (a, ) = fmt.to_protocol(by_frame)
+    (b, ) = TrackFileFormat(0.4, 'm').to_protocol(by_time)
+    assert np.unique(a.frame).tolist() == list(range(0, 100, 4))
+    np.testing.assert_allclose(np.unique(b.frame), np.arange(0, 10, 0.4),
+                               atol=1e-9)
+    np.testing.assert_allclose(a.xy, b.xy)
+    # Aligned to the last frame (for predicting): frames 3, 7, ..., 99.
+    (last, ) = fmt.to_protocol(by_frame, align_last=True)
+    assert np.unique(last.frame).tolist() == list(range(3, 100, 4))
+    np.testing.assert_allclose(last.xy[last.frame == 99],
+                               [[9.9, 1.0], [9.9, 2.0]])
+    ds = TrackFiles(str(tmp_path), ['time.csv'])
+    assert len(ds) == 25 - 20 + 1 and ds[0].dt == pytest.approx(0.4)
+
+
+def test_root_with_one_file_and_files_that_are_not_tracks(tmp_path, capsys):
+    write_walk(tmp_path / 'hall.txt', frames=25)
+    (tmp_path / 'ids.tsv').write_text('1\tAlice\n2\tBob\n')
+    (tmp_path / 'notes.md').write_text('not a track file')
+    ds = TrackFiles(str(tmp_path))
+    assert ds.files == ['hall.txt'] and ds.domains == ['hall']
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1
+    assert 'skipped 2 file(s) that are not track files: ids.tsv (2 fields ' \
+        'and no header' in err and 'notes.md' in err
+    # Selected explicitly, a file that is not a track file is an error.
+    with pytest.raises(TrackFormatError, match='ids.tsv:1: 2 fields'):
+        TrackFiles(str(tmp_path), ['ids.tsv'])
+    with pytest.raises(TrackFormatError, match='is a file, not a folder'):
+        TrackFiles(str(tmp_path / 'hall.txt'))
+
+
+def test_min_agents_defaults_to_the_social_gan_rule(tmp_path):
+    write_walk(tmp_path / 'two.txt', frames=25, agents=2)
+    write_walk(tmp_path / 'one.txt', frames=25, agents=1)
+    assert TrackFiles(str(tmp_path), ['two.txt']).min_agents == 2
+    with pytest.raises(TrackFormatError, match='at least 2 agents'):
+        TrackFiles(str(tmp_path), ['one.txt'])
+    assert len(TrackFiles(str(tmp_path), ['one.txt'], min_agents=1)) == 6

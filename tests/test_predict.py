@@ -272,6 +272,6 @@ def test_non_finite_predictions_name_the_window_and_agent(tmp_path):
     rows = walker_rows(12) + [(FIRST_FRAME + SPACING * i, 5, 1e30, 0.0)
                               for i in range(12)]
     far = write_csv(tmp_path / 'far.csv', sorted(rows))
-    with pytest.raises(FloatingPointError, match=r'window 0 .* agent 5 is '
+    with pytest.raises(FloatingPointError, match=r'window 0 .*[(]agent 5 is '
                        r'observed [0-9.]+e\+29 m from the scene origin'):
         predict_tracks(tiny_metatra(), far, k=2, protocol=PROTOCOL)

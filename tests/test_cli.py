@@ -324,3 +324,79 @@ def test_torchrun_train_equals_one_process(tmp_path):
     assert one['train_config'] == two['train_config']
     for name, value in one['state_dict'].items():
         assert torch.allclose(two['state_dict'][name], value, atol=1e-6)
+
+
+def save_tiny(path, extra):
+    torch.manual_seed(0)
+    model = MetaTra(*SCHEMA.metadata(), obs_len=8, pred_len=12,
+                    hidden_channels=8, latent_dim=4, heads=1, num_layers=1)
+    save_checkpoint({'model': model_entry(model),
+                     'state_dict': model.state_dict(), 'extra': extra},
+                    str(path))
+    return str(path)
+
+
+def test_evaluate_checkpoint_warns_about_seen_domains_dt_and_unit(
+        tmp_path, capsys):
+    protocol = TrainingProtocol(SCHEMA, 0.4, 'm').to_dict()
+    trained = save_tiny(tmp_path / 'plaza_seen.pt', {
+        'dataset': 'synthetic', 'fold': 'corridor',
+        'options': {'frames_per_split': SMALL},
+        'source_domains': ['plaza', 'station'], 'protocol': protocol})
+    argv = ['evaluate', '--checkpoint', trained, '--dataset', 'synthetic',
+            '--root', str(tmp_path / 'syn'), '--k', '2']
+    main(argv + ['--fold', 'plaza'])
+    err = capsys.readouterr().err
+    assert err.count('warning:') == 1
+    assert 'warning: plaza: the test domain(s) plaza were in the training ' \
+        'data of the checkpoint (synthetic, held out: corridor)' in err
+    main(argv + ['--fold', 'corridor'])
+    assert 'warning' not in capsys.readouterr().err
+    # Your own files at another step and unit than the checkpoint's.
+    root = tmp_path / 'mine'
+    root.mkdir()
+    write_track_files(root)
+    main(['evaluate', '--checkpoint', trained, '--dataset', 'files',
+          '--root', str(root), '--files', 'plaza.txt', '--dt', '0.5',
+          '--k', '2'])
+    err = capsys.readouterr().err
+    assert 'warning: plaza: the test data has steps of 0.5 s, the ' \
+        'checkpoint was trained on steps of 0.4 s' in err
+    assert 'trained in' not in err and 'station' not in err
+
+
+def test_done_when_own_data(tmp_path, checkpoint, capsys):
+    # A 10 Hz CSV with a header, predicted with a 0.4 s model; a folder
+    # holding one file (and an id map) evaluated; stats not overwritten.
+    rows = ''.join(f'{f},{a},{0.1 * f + a:.3f},{0.02 * f:.3f}\n'
+                   for f in range(100) for a in (1, 2))
+    mine = tmp_path / 'mine'
+    mine.mkdir()
+    (mine / 'hall.csv').write_text('frame,agent,x,y\n' + rows)
+    (mine / 'ids.tsv').write_text('1\tanna\n2\tben\n')
+    out = tmp_path / 'pred.csv'
+    main(['predict', '--checkpoint', checkpoint, '--input',
+          str(mine / 'hall.csv'), '--output', str(out), '--source-dt', '0.1',
+          '--k', '2'])
+    table = np.loadtxt(out, delimiter=',', skiprows=1)
+    assert set(table[:, 0]) == {99 - 4 * 7}  # the window ends at frame 99
+    assert table[:, 4].tolist()[:3] == [103, 107, 111]  # 4 frames a step
+    capsys.readouterr()
+    argv = ['evaluate', '--dataset', 'files', '--root', str(mine),
+            '--source-dt', '0.1', '--baseline', 'cv', '--json',
+            str(tmp_path / 'cv.json')]
+    main(argv)
+    err = capsys.readouterr().err
+    assert 'skipped 1 file(s) that are not track files: ids.tsv' in err
+    result = json.loads((tmp_path / 'cv.json').read_text())
+    assert list(result['folds']) == ['hall']
+    assert result['folds']['hall']['minADE'] < 1e-3
+    stats = ['stats', '--dataset', 'files', '--root', str(mine),
+             '--source-dt', '0.1', '--out', str(tmp_path / 'stats')]
+    main(stats)
+    with pytest.raises(SystemExit) as e:
+        main(stats)
+    assert e.value.code == 2
+    assert 'files_stats.json exists; pass --overwrite' in \
+        capsys.readouterr().err
+    main(stats + ['--overwrite'])

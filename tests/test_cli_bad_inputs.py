@@ -89,6 +89,10 @@ def base(tmp_path_factory):
             'name': 'mine/tiny', 'dataset': 'synthetic', 'fold': 'plaza',
             'protocol': 'loo', 'url': f'file://{d}/best.pt',
             'sha256': '0' * 64}]}),
+        'one_apart.csv': 'frame,agent,x,y\n' + ''.join(
+            f'{i},1,{0.4 * i},0\n' for i in range(10)),
+        'walkers.csv': 'frame,agent,x,y,class\n' + ''.join(
+            f'{r},walker\n' for r in rows),
     }
     for name, text in texts.items():
         (d / name).write_text(text)
@@ -107,6 +111,8 @@ def base(tmp_path_factory):
         rows = [f'{10 * f}\t{a}\t{speed * f:.3f}\t{a:.1f}'
                 for a in range(3) for f in range(40)]
         (mine / f'{name}.txt').write_text('\n'.join(rows) + '\n')
+    (d / 'stats_out').mkdir()  # a stats output of before
+    (d / 'stats_out' / 'files_stats.json').write_text('{}\n')
     (d / 'no_tracks').mkdir()
     broken = d / 'broken'  # one track file with a NaN on line 3
     broken.mkdir()
@@ -283,6 +289,30 @@ CASES = [
      'train needs --out (the run folder), unless --print-config'),
     ('models-extra-argument', ['models', 'eth_ucy'], USAGE,
      'unrecognized arguments: eth_ucy'),
+    ('source-dt-zero', PREDICT + ['--source-dt', '0'], USAGE,
+     'argument --source-dt: must be a finite number > 0'),
+    ('source-dt-nan', FILES + ['--source-dt', 'nan'], USAGE,
+     'argument --source-dt'),
+    ('source-dt-not-files', CV + ['--source-dt', '0.1'], USAGE,
+     '--source-dt: the dataset eth_ucy has no --source-dt; --source-dt is '
+     'for files'),
+    ('class-map-no-type', PREDICT + ['--class-map', 'walker'], USAGE,
+     "argument --class-map: expected label=node_type pairs separated by "
+     "commas, got 'walker'"),
+    ('class-map-empty-label', FILES + ['--class-map', '=pedestrian'], USAGE,
+     'argument --class-map: expected label=node_type'),
+    ('class-map-twice', PREDICT + ['--class-map', 'a=pedestrian,a=bike'],
+     USAGE, "argument --class-map: label 'a' is mapped twice"),
+    ('class-map-not-files', CV + ['--class-map', 'a=pedestrian'], USAGE,
+     '--class-map: the dataset eth_ucy has no --class-map'),
+    ('min-agents-zero', FILES + ['--min-agents', '0'], USAGE,
+     'argument --min-agents: must be an integer >= 1'),
+    ('files-not-files', CV + ['--files', 'a.txt'], USAGE,
+     '--files: the dataset eth_ucy has no --files'),
+    ('stats-out-exists', ['stats', '--dataset', 'files', '--root',
+                          '{d}/mine', '--out', '{d}/stats_out'], USAGE,
+     '--out (json): the output {d}/stats_out/files_stats.json exists; pass '
+     '--overwrite'),
     # -- bad data (exit code 1) --------------------------------------------
     ('input-missing', predict(input='{d}/nope.csv'), DATA,
      '{d}/nope.csv: file is missing'),
@@ -304,6 +334,22 @@ CASES = [
      'duplicate.csv:24: duplicate row'),
     ('input-not-utf8', predict(input='{d}/latin1.csv'), DATA,
      'latin1.csv:2: not UTF-8'),
+    ('input-frames-1-apart', predict(input='{d}/one_apart.csv'), DATA,
+     'one_apart.csv: frames are 1 apart: give the seconds per frame '
+     '(--source-dt'),
+    ('input-class-not-mapped', predict(input='{d}/walkers.csv'), DATA,
+     "walkers.csv:2: class 'walker' is not in classes ['pedestrian']"),
+    ('class-map-unknown-type', predict(input='{d}/walkers.csv') + [
+        '--class-map', 'walker=cyclist'], DATA,
+     'the class map names node type(s) cyclist; the model predicts '
+     'pedestrian'),
+    ('files-missing', FILES + ['--files', 'nope.txt'], DATA,
+     '{d}/mine/nope.txt: file is missing'),
+    ('files-not-a-track-file', FILES + ['--files', '../ckpt.json'], DATA,
+     'ckpt.json:1: 2 fields and no header'),
+    ('files-root-is-a-file', CV + ['--dataset', 'files', '--root',
+                                   '{d}/mine/plaza.txt'], DATA,
+     'plaza.txt: is a file, not a folder of track files'),
     ('checkpoint-missing', predict(checkpoint='{d}/nope.pt'), DATA,
      '{d}/nope.pt: no such checkpoint'),
     ('checkpoint-folder', predict(checkpoint='{d}/folder'), DATA,
@@ -398,8 +444,8 @@ def test_offline_download_is_one_line(base, capsys, monkeypatch):
     monkeypatch.setattr(eth_ucy, 'download_url', offline)
     assert_one_line_error(
         base, CV + ['--fold', 'eth', '--root', '{o}/eth_ucy'], DATA,
-        'download failed ([Errno -3] Temporary failure in name resolution);'
-        ' without network, put the eth_ucy files under --root', capsys)
+        'eth_ucy/raw: download failed ([Errno -3] Temporary failure in name '
+        'resolution); without network, put the raw files there (', capsys)
 
 
 def test_unexpected_errors_are_one_line_too(base, capsys, monkeypatch):

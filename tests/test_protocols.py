@@ -196,3 +196,13 @@ def test_train_and_evaluate_on_trajnet(data_root, tmp_path, monkeypatch,
     assert [p.name for p in (tmp_path / 'png').iterdir()] == [
         'trajnet_00000.png']
     assert 'trajnet: test 2 windows' in capsys.readouterr().err
+
+
+def test_default_roots_are_never_the_current_folder(monkeypatch, tmp_path):
+    from metatra_pyg.datasets import registry
+    monkeypatch.setenv('METATRA_DATA', str(tmp_path / 'data'))
+    assert registry.default_root('sdd_all') == str(tmp_path / 'data' / 'sdd')
+    monkeypatch.delenv('METATRA_DATA')
+    monkeypatch.setenv('METATRA_CACHE', str(tmp_path / 'cache'))
+    assert registry.default_root('eth_ucy') == str(
+        tmp_path / 'cache' / 'datasets' / 'eth_ucy')

@@ -68,3 +68,18 @@ def test_statistics_of_synthetic_domain_tables():
     assert list(stats) == sorted(DOMAINS)
     assert {s['unit'] for s in stats.values()} == {'m'}
     assert stats['plaza']['density'] != stats['sparse_fast']['density']
+
+
+def test_undefined_statistics_are_null_in_the_json(tmp_path):
+    # One frame per agent: no speed, no acceleration (NaN means).
+    lone = tracks([(0, 0, 0, 0), (0, 1, 1, 0)], 'lone')
+    with np.errstate(all='ignore'), pytest.warns(RuntimeWarning):
+        stats = domain_statistics([('lone', lone)])
+    assert np.isnan(stats['lone']['speed'])
+    path = tmp_path / 's.json'
+    save_statistics(stats, str(path))
+    text = path.read_text()
+    assert 'NaN' not in text
+    loaded = json.loads(text)
+    assert loaded['lone']['speed'] is None
+    assert loaded['lone']['density'] == 2.0

@@ -18,6 +18,7 @@ import pickle
 import re
 import sys
 import tempfile
+import urllib.error
 import warnings
 from collections import defaultdict
 from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
@@ -319,6 +320,20 @@ class TrajectoryDataset(InMemoryDataset):
         :data:`CACHE_FORMAT`, :attr:`config` and :meth:`raw_sha256`."""
         return {'format': CACHE_FORMAT, 'config': self.config,
                 'raw_sha256': self.raw_sha256()}
+
+    def _download(self) -> None:
+        # PyG's, with a one-line error saying where the files go when the
+        # download fails (e.g. offline).
+        try:
+            super()._download()
+        except urllib.error.URLError as e:
+            missing = [name for name in self.raw_file_names
+                       if not osp.isfile(osp.join(self.raw_dir, name))]
+            shown = ', '.join(missing[:3]) + (
+                f' and {len(missing) - 3} more' if len(missing) > 3 else '')
+            raise OSError(f'{self.raw_dir}: download failed ({e.reason}); '
+                          f'without network, put the raw files there '
+                          f'({shown}; see the dataset\'s README)') from e
 
     def _process(self) -> None:
         # Replaces PyG's Dataset._process, which unpickles pre_transform.pt

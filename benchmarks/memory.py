@@ -16,7 +16,8 @@ model's :obj:`obs_len` frames at its step), it measures:
   building the scene graph and sampling K=20 futures
   (:func:`metatra_pyg.predict.predict_tracks`), 1 thread, min and median
   of repeats, with the scene building and the sampling also timed apart
-  (the target is under 1 s).
+  (the target is under 1 s); wall-clock and process CPU seconds, since the
+  machine may be shared (the load average is recorded before and after).
 
 Writes ``benchmarks/results/memory.json``.
 
@@ -76,15 +77,16 @@ def _predict_memory_worker(checkpoint: str, tracks: str, output: str,
     before = _resident_kb('VmRSS')
     with open('/proc/self/clear_refs', 'w') as f:
         f.write('5')  # resets VmHWM to the current resident set
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     cli.main(['predict', '--checkpoint', checkpoint, '--input', tracks,
               '--output', output, '--k', str(K), '--threads', '1',
               '--source-dt', '0.4'])
     seconds = time.perf_counter() - start
+    cpu_seconds = time.process_time() - start_cpu
     peak = _resident_kb('VmHWM')
     queue.put({'rss_before_mb': before / 1024,
                'peak_extra_rss_mb': (peak - before) / 1024,
-               'seconds': seconds})
+               'seconds': seconds, 'cpu_seconds': cpu_seconds})
 
 
 def predict_memory(checkpoint: str, num_agents: int, folder: str) -> Dict:
@@ -110,12 +112,16 @@ def predict_memory(checkpoint: str, num_agents: int, folder: str) -> Dict:
 
 
 def _timed(fn, repeats: int) -> Dict:
-    seconds = []
+    # Wall-clock and process CPU seconds (the CPU time is what a quiet
+    # machine would take as wall time, at 1 thread).
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        seconds.append(time.perf_counter() - start)
-    return {'min_s': min(seconds), 'median_s': statistics.median(seconds),
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return {'min_s': min(wall), 'median_s': statistics.median(wall),
+            'cpu_min_s': min(cpu), 'cpu_median_s': statistics.median(cpu),
             'repeats': repeats}
 
 

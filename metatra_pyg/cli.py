@@ -195,7 +195,8 @@ def _add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--source-dt', type=positive_float,
                    help='seconds per unit of the frame column of your '
                    f'files ({own}): resample them to --dt (default: a time '
-                   'column is in seconds; frames are taken as --dt apart)')
+                   'column is in seconds; integer frames more than 1 apart '
+                   'are taken as --dt apart)')
     p.add_argument('--class-map', type=class_map, dest='classes',
                    metavar='LABEL=TYPE,...',
                    help='node type of each label of the class column of '
@@ -1006,8 +1007,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--source-dt', type=positive_float,
                    help='seconds per unit of the frame column: resample '
                    'the tracks to the model\'s step (default: a time '
-                   'column is in seconds; frames are taken as one model '
-                   'step apart)')
+                   'column is in seconds; integer frames more than 1 apart '
+                   'are taken as one model step apart)')
     p.add_argument('--class-map', type=class_map, dest='classes',
                    metavar='LABEL=TYPE,...',
                    help='node type of each label of the class column '

@@ -387,6 +387,7 @@ def test_done_when_own_data(tmp_path, checkpoint, capsys):
             str(tmp_path / 'cv.json')]
     main(argv)
     err = capsys.readouterr().err
+    assert err.count('skipped') == 1  # once, though the folds list it too
     assert 'skipped 1 file(s) that are not track files: ids.tsv' in err
     result = json.loads((tmp_path / 'cv.json').read_text())
     assert list(result['folds']) == ['hall']

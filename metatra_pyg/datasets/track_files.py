@@ -12,12 +12,14 @@ reads a list of them, one domain per file, cuts windows of evenly spaced
 frames (see :func:`~metatra_pyg.data.sliding_windows`) and builds one scene
 graph per window.
 """
+import gzip
 import os
 import os.path as osp
 import sys
+import zlib
 from dataclasses import dataclass, field, replace
 from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
-                    Tuple, Union)
+                    Set, Tuple, Union)
 
 import numpy as np
 
@@ -339,13 +341,35 @@ def default_relations(units_per_meter: float = 1.0,
                           pairs=group_pairs))
 
 
+def _first_line(path: str) -> Tuple[int, str]:
+    # The (number, text) of the first non-blank line of a track file, the
+    # byte order mark removed, reading no further.
+    opener = gzip.open if path.endswith('.gz') else open
+    try:
+        with opener(path, 'rt', encoding='utf-8', newline=None) as f:
+            for number, text in enumerate(f, start=1):
+                text = text.rstrip('\n').lstrip(_BOM) if number == 1 else \
+                    text.rstrip('\n')
+                if text.strip():
+                    return number, text
+    except (OSError, EOFError, UnicodeDecodeError, zlib.error) as e:
+        raise TrackFormatError(f'unreadable ({type(e).__name__})', path) \
+            from None
+    raise TrackFormatError('empty', path)
+
+
+#: The notices of skipped files :func:`list_track_files` has printed.
+_NOTICES: Set[str] = set()
+
+
 def list_track_files(root: str,
                      fmt: Optional[TrackFileFormat] = None) -> List[str]:
     r"""The track files of :obj:`root`, sorted: the files ending in one of
     :data:`TRACK_FILE_SUFFIXES` whose first line :obj:`fmt` reads as a
     track file's (:meth:`TrackFileFormat.layout`; e.g. an id map with 2
     fields is not). Every other file is skipped, with one notice on stderr
-    naming them (folders and hidden files silently).
+    naming them, printed once per process (folders and hidden files
+    silently).
 
     Raises:
         TrackFormatError: If :obj:`root` is not a folder or holds no track
@@ -367,17 +391,16 @@ def list_track_files(root: str,
             skipped.append(name)
             continue
         try:
-            lines = read_lines(path)[:1]
-            fmt.layout([(n, t.lstrip(_BOM)) for n, t in lines], path)
-        except (TrackFormatError, IndexError) as e:
-            reason = 'empty' if isinstance(e, IndexError) else e.message
-            skipped.append(f'{name} ({reason})')
+            fmt.layout([_first_line(path)], path)
+        except TrackFormatError as e:
+            skipped.append(f'{name} ({e.message})')
             continue
         files.append(name)
-    if skipped:
-        print(f'{root}: skipped {len(skipped)} file(s) that are not track '
-              f'files: {"; ".join(skipped)} (select files with --files)',
-              file=sys.stderr)
+    notice = (f'{root}: skipped {len(skipped)} file(s) that are not track '
+              f'files: {"; ".join(skipped)} (select files with --files)')
+    if skipped and notice not in _NOTICES:
+        _NOTICES.add(notice)  # once per process (folds list the root too)
+        print(notice, file=sys.stderr)
     if not files:
         raise TrackFormatError(f'no track files (ending in '
                                f'{", ".join(TRACK_FILE_SUFFIXES)})', root)

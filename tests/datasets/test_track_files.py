@@ -306,12 +306,13 @@ def test_root_with_one_file_and_files_that_are_not_tracks(tmp_path, capsys):
     write_walk(tmp_path / 'hall.txt', frames=25)
     (tmp_path / 'ids.tsv').write_text('1\tAlice\n2\tBob\n')
     (tmp_path / 'notes.md').write_text('not a track file')
+    (tmp_path / 'blank.csv').write_text('\n\n')
     ds = TrackFiles(str(tmp_path))
     assert ds.files == ['hall.txt'] and ds.domains == ['hall']
     err = capsys.readouterr().err
     assert err.count('\n') == 1
-    assert 'skipped 2 file(s) that are not track files: ids.tsv (2 fields ' \
-        'and no header' in err and 'notes.md' in err
+    assert 'skipped 3 file(s) that are not track files: blank.csv (empty); ' \
+        'ids.tsv (2 fields and no header' in err and 'notes.md' in err
     # Selected explicitly, a file that is not a track file is an error.
     with pytest.raises(TrackFormatError, match='ids.tsv:1: 2 fields'):
         TrackFiles(str(tmp_path), ['ids.tsv'])

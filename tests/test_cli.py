@@ -263,7 +263,7 @@ def test_train_defaults_are_the_published_recipe(capsys):
             ) == (1e-3, 5, 0.5, 32, 1.0, 240.0)
     assert config['augment'] == {'rotate': True, 'flip': False,
                                  'scale': [0.7, 2.0]}
-    with open(osp.join(ROOT, 'README.md')) as f:
+    with open(osp.join(ROOT, 'benchmarks', 'README.md')) as f:
         readme = f.read()
     assert ('Adam 1e-3 halved every 5 epochs, 32-scene batches, gradients\n'
             '  clipped at 1.0') in readme

@@ -52,9 +52,11 @@ def test_one_shipped_model_per_eth_ucy_fold_picked_on_source_data():
 
 
 def test_the_shipped_files_are_package_data():
-    with open(osp.join(ROOT, 'pyproject.toml')) as f:
-        text = f.read()
-    assert '"weights/manifest.json", "weights/*.pt"' in text
+    tomllib = pytest.importorskip('tomllib')  # Python >= 3.11
+    with open(osp.join(ROOT, 'pyproject.toml'), 'rb') as f:
+        data = tomllib.load(f)
+    assert {'weights/manifest.json', 'weights/*.pt'} <= set(
+        data['tool']['setuptools']['package-data']['metatra_pyg'])
 
 
 def test_names_and_paths_resolve(tmp_path):

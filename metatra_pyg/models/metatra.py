@@ -221,14 +221,34 @@ class MetaTra(LatentTrajectoryModel):
         r"""Training loss of a batch (see the module docstring)."""
         h, past, stats = self.posterior(batch)
         target = self.targets(batch)
-        loss = self.cvae_objective(self.decode(h, stats.z, past), past,
-                                   target, stats.kl())
-        if self.variety_k > 0:
-            prior = self.cvae(h, num_samples=self.variety_k)
-            future = self.decode(h, prior.z, past).future
+        if self.variety_k == 0:
+            return self.cvae_objective(self.decode(h, stats.z, past), past,
+                                       target, stats.kl())
+        prior = self.cvae(h, num_samples=self.variety_k)
+        best = self.best_prior_sample(h, prior.z, past, target)
+        # The posterior sample and the best prior sample in one decoding.
+        decoded = self.decode(h, torch.cat([stats.z, best]), past)
+        loss = self.cvae_objective(
+            DecodedTrajectory(decoded.future[:1], decoded.past[:1]), past,
+            target, stats.kl())
+        err = (decoded.future[1] - target).norm(dim=-1).mean(-1)  # [N]
+        return loss + err.mean()
+
+    def best_prior_sample(self, h: Tensor, z: Tensor, past: Tensor,
+                          target: Tensor) -> Tensor:
+        r"""The latent of each agent's best future among :obj:`z [K, N,
+        d]` (least mean error to :obj:`target`), shape :obj:`[1, N, d]`,
+        differentiable in :obj:`z`.
+
+        The best-of-K term :obj:`min_k err_k` has the value and (first and
+        higher) derivatives of its minimising sample's :obj:`err`, so the K
+        futures are decoded without autograd to pick it; only the pick is
+        decoded again with gradients (in :meth:`loss`)."""
+        with torch.no_grad():
+            future = self.decode(h, z, past).future
             err = (future - target).norm(dim=-1).mean(-1)  # [K, N]
-            loss = loss + err.min(0).values.mean()
-        return loss
+            pick = err.argmin(0)
+        return z.gather(0, pick.view(1, -1, 1).expand(1, -1, z.size(-1)))
 
     def decoded_future(self, h: Tensor, z: Tensor, past: Tensor) -> Tensor:
         return self.decode(h, z, past).future

@@ -39,45 +39,56 @@ Choices where the paper is silent:
   :obj:`beta_ij^r (h_j + W_r e_ij)` (as
   :class:`~torch_geometric.nn.TransformerConv` does), so a neighbour's
   message says where it is. Added self-loops get zero edge features.
-* **Missing relations.** Every edge type of :obj:`metadata` must be in
-  :obj:`edge_index_dict` (an empty :obj:`[2, 0]` tensor when no pair is
-  related); scene graphs of :mod:`metatra_pyg.data.scene` always declare
-  them. This keeps the order of the semantic weights fixed.
+* **Missing relations.** As in :class:`~torch_geometric.nn.HANConv`, an
+  edge type of :obj:`metadata` that is not in :obj:`edge_index_dict` (or
+  whose node types are not in :obj:`x_dict`) is skipped: the semantic
+  attention of its destination runs over the relations that are present,
+  and a node type with none gets zeros. Node types absent from
+  :obj:`x_dict` get no output.
+
+The layer is a :class:`~torch_geometric.nn.conv.MessagePassing` (sum
+aggregation, :obj:`node_dim=0`) and runs one propagation per relation: the
+logits and their softmax over each node's incoming edges are computed in
+:meth:`edge_update` (as :class:`~torch_geometric.nn.GATConv` does), the
+weighted messages :obj:`beta_ij (h_j + W_r e_ij)` in :meth:`message`.
+Connectivity is any :obj:`Adj`: an :obj:`edge_index` :obj:`[2, E]` (row 0
+source, row 1 target), or a :class:`torch_sparse.SparseTensor` /
+:obj:`torch.sparse` *transposed* adjacency :obj:`[N_dst, N_src]` as PyG's
+convolutions take it (converted to :obj:`edge_index` first; edge features
+then follow its coalesced order). Input sizes may be lazy (:obj:`-1`, per
+node type in a dict).
 
 Only COO scatter operations are used (:func:`torch_geometric.utils.softmax`
-with an index, index-add and scatter mean), so the layer is twice
-differentiable and works under :func:`torch.func.functional_call`. Relations
-are looped over in Python; graphs of a mini-batch are not. The weighted
-messages :obj:`beta_ij^r h_j` are gathered and summed
-:obj:`EDGE_CHUNK` edges at a time: materialising all :obj:`[E, C]` messages
-of a time-expanded scene batch (millions of edges) costs several times more
-on CPU than the arithmetic, in fresh memory and cache misses.
+with an index, scatter sums and means), so the layer is twice differentiable
+and works under :func:`torch.func.functional_call`. With :obj:`edge_chunk`
+the attention weights are computed over all edges at once and the messages
+are propagated :obj:`edge_chunk` edges at a time, which bounds the memory of
+the :obj:`[E, C]` messages of very large time-expanded graphs (millions of
+edges); the result is the same up to the order of the sums.
 """
 from typing import Dict, List, Optional, Tuple, Union
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch_geometric.nn.conv import MessagePassing
 from torch_geometric.nn.dense import Linear
 from torch_geometric.nn.inits import glorot
-from torch_geometric.typing import EdgeType, Metadata, NodeType
-from torch_geometric.utils import add_self_loops, remove_self_loops, softmax
-from torch_geometric.utils import scatter
+from torch_geometric.typing import Adj, EdgeType, Metadata, NodeType
+from torch_geometric.utils import (add_self_loops, is_sparse,
+                                   remove_self_loops, scatter, softmax,
+                                   to_edge_index)
 
 SEMANTIC_POOLINGS = ('graph', 'batch')
 
-#: Edges whose messages are gathered and summed at once (a few MB of
-#: messages, which stay in cache).
-EDGE_CHUNK = 8192
 
-
-class RelationAttention(nn.Module):
+class RelationAttention(MessagePassing):
     r"""Node-level attention per relation, then semantic attention across
     relations (see the module docstring for the equations).
 
     Args:
         in_channels (int or Dict[str, int]): Input size, for all node types
-            or per node type.
+            or per node type; :obj:`-1` infers it on the first call.
         out_channels (int): Output size :obj:`C` (all heads together).
         metadata (Tuple[List[str], List[Tuple[str, str, str]]]): Node types
             and edge types (relations), as
@@ -95,23 +106,32 @@ class RelationAttention(nn.Module):
             one type. (default: :obj:`True`)
         edge_dim (int, optional): Size of the edge features of every
             relation; :obj:`None` for none. (default: :obj:`None`)
+        edge_chunk (int, optional): Propagate the messages this many edges
+            at a time; :obj:`None` for all at once. (default: :obj:`None`)
+        **kwargs (optional): Of
+            :class:`~torch_geometric.nn.conv.MessagePassing`.
     """
     def __init__(self, in_channels: Union[int, Dict[NodeType, int]],
                  out_channels: int, metadata: Metadata, heads: int = 4,
                  dropout: float = 0.0, negative_slope: float = 0.2,
                  semantic_pooling: str = 'graph', add_self_loops: bool = True,
-                 edge_dim: Optional[int] = None):
-        super().__init__()
+                 edge_dim: Optional[int] = None,
+                 edge_chunk: Optional[int] = None, **kwargs):
+        kwargs.setdefault('aggr', 'add')
+        super().__init__(node_dim=0, **kwargs)
         if out_channels % heads != 0:
             raise ValueError(f'out_channels ({out_channels}) must be '
                              f'divisible by heads ({heads})')
         if semantic_pooling not in SEMANTIC_POOLINGS:
             raise ValueError(f'semantic_pooling must be one of '
                              f'{SEMANTIC_POOLINGS} (got {semantic_pooling!r})')
+        if edge_chunk is not None and edge_chunk < 1:
+            raise ValueError(f'edge_chunk must be >= 1 or None (got '
+                             f'{edge_chunk})')
         node_types, edge_types = metadata
         if not isinstance(in_channels, dict):
             in_channels = {nt: in_channels for nt in node_types}
-        self.in_channels = in_channels
+        self.in_channels = {nt: in_channels.get(nt, -1) for nt in node_types}
         self.out_channels = out_channels
         self.node_types: List[NodeType] = list(node_types)
         self.edge_types: List[EdgeType] = [tuple(et) for et in edge_types]
@@ -121,9 +141,11 @@ class RelationAttention(nn.Module):
         self.semantic_pooling = semantic_pooling
         self.add_self_loops = add_self_loops
         self.edge_dim = edge_dim
+        self.edge_chunk = edge_chunk
 
-        self.proj = nn.ModuleDict(
-            {nt: Linear(in_channels[nt], out_channels) for nt in node_types})
+        self.proj = nn.ModuleDict({
+            nt: Linear(self.in_channels[nt], out_channels)
+            for nt in node_types})
         dim = out_channels // heads
         self.lin_src = nn.ParameterDict()
         self.lin_dst = nn.ParameterDict()
@@ -144,6 +166,7 @@ class RelationAttention(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
+        super().reset_parameters()
         for lin in self.proj.values():
             lin.reset_parameters()
         glorot(self.lin_src)
@@ -156,13 +179,14 @@ class RelationAttention(nn.Module):
 
     def relations_into(self, node_type: NodeType) -> List[EdgeType]:
         r"""The edge types pointing to :obj:`node_type`, in the order of the
-        columns of its semantic attention weights."""
+        columns of its semantic attention weights (those present in a
+        call)."""
         return [et for et in self.edge_types if et[2] == node_type]
 
     def forward(
         self,
         x_dict: Dict[NodeType, Tensor],
-        edge_index_dict: Dict[EdgeType, Tensor],
+        edge_index_dict: Dict[EdgeType, Adj],
         batch_dict: Optional[Dict[NodeType, Tensor]] = None,
         edge_attr_dict: Optional[Dict[EdgeType, Tensor]] = None,
         return_semantic_attention_weights: bool = False,
@@ -172,9 +196,10 @@ class RelationAttention(nn.Module):
         Args:
             x_dict (Dict[str, Tensor]): Node features per node type,
                 shape :obj:`[N_nt, F_nt]`.
-            edge_index_dict (Dict[Tuple[str, str, str], Tensor]): COO
-                connectivity per edge type, shape :obj:`[2, E_r]` (row 0
-                source, row 1 target); every edge type of the metadata.
+            edge_index_dict (Dict[Tuple[str, str, str], Adj]): Connectivity
+                per edge type: :obj:`edge_index` :obj:`[2, E_r]` (row 0
+                source, row 1 target) or a sparse transposed adjacency
+                :obj:`[N_dst, N_src]`; absent edge types are skipped.
             batch_dict (Dict[str, Tensor], optional): Graph of each node per
                 node type, shape :obj:`[N_nt]`; one graph if :obj:`None`.
                 Unused with :obj:`semantic_pooling="batch"`.
@@ -183,36 +208,37 @@ class RelationAttention(nn.Module):
                 required when the layer has an :obj:`edge_dim`.
             return_semantic_attention_weights (bool): Also return
                 :obj:`gamma` per node type, shape :obj:`[B, R_nt]` (graphs
-                by relations of :meth:`relations_into`; :obj:`B = 1` with
-                :obj:`semantic_pooling="batch"`). (default: :obj:`False`)
+                by the present relations of :meth:`relations_into`;
+                :obj:`B = 1` with :obj:`semantic_pooling="batch"`).
+                (default: :obj:`False`)
             return_attention_weights (bool): Also return the node-level
                 weights per edge type as :obj:`(edge_index, beta)`, shapes
                 :obj:`[2, E'_r]` (with the added self-loops) and
                 :obj:`[E'_r, K]`. (default: :obj:`False`)
 
         Returns:
-            The output per node type, shape :obj:`[N_nt, C]`, followed by the
-            node-level weights if :obj:`return_attention_weights` and the
-            semantic weights if :obj:`return_semantic_attention_weights`.
+            The output per node type of :obj:`x_dict`, shape
+            :obj:`[N_nt, C]`, followed by the node-level weights if
+            :obj:`return_attention_weights` and the semantic weights if
+            :obj:`return_semantic_attention_weights`.
         """
-        missing = [et for et in self.edge_types if et not in edge_index_dict]
-        if missing:
-            raise KeyError(f'edge_index_dict lacks the edge types {missing}; '
-                           f'declare them with empty [2, 0] tensors')
         if (self.edge_dim is None) != (edge_attr_dict is None):
             raise ValueError(f'edge_attr_dict must be given exactly when '
                              f'edge_dim is set (edge_dim={self.edge_dim})')
         heads, dim = self.heads, self.out_channels // self.heads
         h_dict = {nt: self.proj[nt](x_dict[nt]).view(-1, heads, dim)
-                  for nt in self.node_types}
+                  for nt in self.node_types if nt in x_dict}
 
         rel_dict: Dict[EdgeType, Tensor] = {}
         alpha_dict: Dict[EdgeType, Tuple[Tensor, Tensor]] = {}
         for et in self.edge_types:
             src, _, dst = et
+            if (et not in edge_index_dict or src not in h_dict
+                    or dst not in h_dict):
+                continue
             key = '__'.join(et)
             h_src, h_dst = h_dict[src], h_dict[dst]
-            edge_index = edge_index_dict[et]
+            edge_index = coo_edge_index(edge_index_dict[et])
             edge_attr = (None if edge_attr_dict is None else
                          self._edge_attr(et, edge_index, edge_attr_dict))
             if self.add_self_loops and src == dst:
@@ -223,20 +249,26 @@ class RelationAttention(nn.Module):
                     num_nodes=h_dst.size(0))
             alpha_src = (h_src * self.lin_src[key]).sum(dim=-1)
             alpha_dst = (h_dst * self.lin_dst[key]).sum(dim=-1)
-            h_edge = None if edge_attr is None else self.lin_edge[key](
-                edge_attr).view(-1, heads, dim)
-            out, beta = self._attend(h_src, h_dst.size(0), edge_index,
-                                     alpha_src, alpha_dst, h_edge,
-                                     None if h_edge is None else
-                                     self.att_edge[key])
-            rel_dict[et] = F.relu(out)
+            h_edge = edge_logit = None
+            if edge_attr is not None:
+                h_edge = self.lin_edge[key](edge_attr).view(-1, heads, dim)
+                edge_logit = (h_edge * self.att_edge[key]).sum(dim=-1)
+            size = (h_src.size(0), h_dst.size(0))
+            beta = self.edge_updater(edge_index, alpha=(alpha_src, alpha_dst),
+                                     edge_logit=edge_logit, size=size)
+            weight = F.dropout(beta, p=self.dropout, training=self.training)
+            out = self._propagate(edge_index, (h_src, h_dst), weight, h_edge,
+                                  size)
+            rel_dict[et] = F.relu(out.view(-1, self.out_channels))
             alpha_dict[et] = (edge_index, beta)
 
         num_graphs = self._num_graphs(x_dict, batch_dict)
         out_dict, gamma_dict = {}, {}
-        for nt in self.node_types:
-            x = x_dict[nt]
-            relations = self.relations_into(nt)
+        for nt, x in x_dict.items():
+            if nt not in h_dict:
+                continue
+            relations = [et for et in self.relations_into(nt)
+                         if et in rel_dict]
             if not relations:
                 out_dict[nt] = x.new_zeros(x.size(0), self.out_channels)
                 gamma_dict[nt] = x.new_zeros(num_graphs, 0)
@@ -253,6 +285,40 @@ class RelationAttention(nn.Module):
             result += (gamma_dict, )
         return result[0] if len(result) == 1 else result
 
+    def edge_update(self, alpha_j: Tensor, alpha_i: Tensor,
+                    edge_logit: Optional[Tensor], index: Tensor,
+                    ptr: Optional[Tensor], size_i: Optional[int]) -> Tensor:
+        # Node-level attention of one relation (Eq. 1): alpha_* [E, K],
+        # edge_logit [E, K] or None; returns beta [E, K], a softmax over
+        # the incoming edges of every target.
+        logit = alpha_j + alpha_i
+        if edge_logit is not None:
+            logit = logit + edge_logit
+        logit = F.leaky_relu(logit, self.negative_slope)
+        return softmax(logit, index, ptr, size_i)
+
+    def message(self, x_j: Tensor, weight: Tensor,
+                h_edge: Optional[Tensor]) -> Tensor:
+        # Eq. 2 before the sum: beta_ij (h_j + W_r e_ij), [E, K, D].
+        if h_edge is not None:
+            x_j = x_j + h_edge
+        return x_j * weight.unsqueeze(-1)
+
+    def _propagate(self, edge_index: Tensor, x: Tuple[Tensor, Tensor],
+                   weight: Tensor, h_edge: Optional[Tensor],
+                   size: Tuple[int, int]) -> Tensor:
+        # sum_j beta_ij (h_j + W_r e_ij), [N_dst, K, D], in edge chunks.
+        num_edges = edge_index.size(1)
+        chunk = self.edge_chunk or max(num_edges, 1)
+        out = None
+        for lo in range(0, max(num_edges, 1), chunk):
+            part = slice(lo, lo + chunk)
+            msg = self.propagate(
+                edge_index[:, part], x=x, weight=weight[part],
+                h_edge=None if h_edge is None else h_edge[part], size=size)
+            out = msg if out is None else out + msg
+        return out
+
     def _fuse(self, rel: Tensor, batch: Tensor,
               num_graphs: int) -> Tuple[Tensor, Tensor]:
         # rel: [R, N, C] relation embeddings; returns [N, C] and [B, R].
@@ -266,8 +332,8 @@ class RelationAttention(nn.Module):
                     batch_dict: Optional[Dict[NodeType, Tensor]]) -> int:
         if self.semantic_pooling == 'batch' or batch_dict is None:
             return 1
-        sizes = [int(batch_dict[nt].max()) + 1 for nt in self.node_types
-                 if x_dict[nt].size(0) > 0]
+        sizes = [int(batch_dict[nt].max()) + 1 for nt, x in x_dict.items()
+                 if nt in batch_dict and x.size(0) > 0]
         return max(sizes, default=1)
 
     def _batch_of(self, node_type: NodeType, x: Tensor,
@@ -289,32 +355,18 @@ class RelationAttention(nn.Module):
                              f'[{edge_index.size(1)}, {self.edge_dim}]')
         return edge_attr
 
-    def _attend(self, h_src: Tensor, num_dst: int, edge_index: Tensor,
-                alpha_src: Tensor, alpha_dst: Tensor,
-                h_edge: Optional[Tensor] = None,
-                att_edge: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
-        # Node-level attention of one relation (Eqs. 1-2 before the ReLU):
-        # h_src [N_src, K, D], alpha_* [N_*, K], edge_index [2, E], h_edge
-        # [E, K, D] or None; returns sum_j beta_ij (h_j + h_edge_ij)
-        # [N_dst, K * D] and beta [E, K].
-        src, dst = edge_index
-        logit = alpha_src.index_select(0, src) + alpha_dst.index_select(0, dst)
-        if h_edge is not None:
-            logit = logit + (h_edge * att_edge).sum(dim=-1)
-        beta = F.leaky_relu(logit, self.negative_slope)
-        beta = softmax(beta, dst, num_nodes=num_dst)
-        weight = F.dropout(beta, p=self.dropout, training=self.training)
-        out = h_src.new_zeros((num_dst, ) + h_src.shape[1:])
-        for lo in range(0, src.numel(), EDGE_CHUNK):
-            part = slice(lo, lo + EDGE_CHUNK)
-            message = h_src.index_select(0, src[part])
-            if h_edge is not None:
-                message = message + h_edge[part]
-            out.index_add_(0, dst[part], message * weight[part].unsqueeze(-1))
-        return out.view(num_dst, self.out_channels), beta
-
     def __repr__(self) -> str:
         edge = '' if self.edge_dim is None else f', edge_dim={self.edge_dim}'
         return (f'{self.__class__.__name__}({self.out_channels}, '
                 f'heads={self.heads}, relations={len(self.edge_types)}, '
                 f'semantic_pooling={self.semantic_pooling!r}{edge})')
+
+
+def coo_edge_index(adj: Adj) -> Tensor:
+    r"""The :obj:`edge_index` :obj:`[2, E]` (row 0 source, row 1 target) of
+    an :obj:`edge_index` or of a sparse transposed adjacency
+    :obj:`[N_dst, N_src]` (:class:`torch_sparse.SparseTensor` or
+    :obj:`torch.sparse`)."""
+    if is_sparse(adj):
+        return to_edge_index(adj)[0].flip(0)
+    return adj

@@ -3,7 +3,7 @@ import torch
 from torch.func import functional_call
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.nn import HANConv
-from torch_geometric.utils import scatter
+from torch_geometric.utils import coalesce, scatter, to_torch_coo_tensor
 
 from metatra_pyg.nn import RelationAttention
 
@@ -131,10 +131,6 @@ def test_node_type_without_relations_gets_zeros():
 def test_bad_input_raises():
     conv = RelationAttention(6, 8, METADATA, heads=2)
     data = random_graph(5, 3, 6, seed=6)
-    edge_index_dict = data.edge_index_dict
-    del edge_index_dict['ped', 'group', 'ped']
-    with pytest.raises(KeyError, match="'group'"):
-        conv(data.x_dict, edge_index_dict)
     with pytest.raises(ValueError, match=r"batch_dict\['ped'\]"):
         conv(data.x_dict, data.edge_index_dict,
              {'ped': torch.zeros(2, dtype=torch.long),
@@ -143,6 +139,69 @@ def test_bad_input_raises():
         RelationAttention(6, 10, METADATA, heads=4)
     with pytest.raises(ValueError, match='semantic_pooling'):
         RelationAttention(6, 8, METADATA, semantic_pooling='scene')
+    with pytest.raises(ValueError, match='edge_chunk'):
+        RelationAttention(6, 8, METADATA, edge_chunk=0)
+
+
+def test_absent_edge_types_are_skipped_like_hanconv():
+    # An edge type missing from edge_index_dict drops out of the semantic
+    # attention, as in HANConv; a node type without any relation left gets
+    # zeros, and node types missing from x_dict get no output.
+    torch.manual_seed(0)
+    data = random_graph(6, 4, 8, seed=1)
+    han = HANConv(6, 8, METADATA, heads=2)
+    conv = RelationAttention(6, 8, METADATA, heads=2,
+                             semantic_pooling='batch', add_self_loops=False)
+    conv.load_state_dict(han.state_dict())
+    edge_index_dict = data.edge_index_dict
+    del edge_index_dict['ped', 'group', 'ped']
+    del edge_index_dict['ped', 'near', 'bike']
+    expected = han(data.x_dict, edge_index_dict)
+    out, gamma = conv(data.x_dict, edge_index_dict,
+                      return_semantic_attention_weights=True)
+    assert torch.allclose(out['ped'], expected['ped'], atol=1e-6)
+    assert gamma['ped'].shape == (1, 2)
+    assert torch.equal(out['bike'], torch.zeros(4, 8))
+    only_ped = conv({'ped': data['ped'].x},
+                    {('ped', 'near', 'ped'): data['ped', 'near',
+                                                  'ped'].edge_index})
+    assert set(only_ped) == {'ped'}
+
+
+def test_sparse_adjacency_equals_edge_index():
+    # A transposed sparse adjacency [N_dst, N_src] (PyG's adj_t) gives the
+    # output of the edge_index it stands for.
+    torch.manual_seed(0)
+    data = random_graph(6, 4, 8, seed=3)
+    conv = RelationAttention(6, 8, METADATA, heads=2, edge_dim=2)
+    edge_index_dict, attr = {}, {}
+    for et in EDGE_TYPES:
+        edge_index = coalesce(data[et].edge_index)
+        edge_index_dict[et] = edge_index
+        attr[et] = torch.randn(edge_index.size(1), 2)
+    sparse = {et: to_torch_coo_tensor(
+        edge_index.flip(0), size=(data[et[2]].num_nodes,
+                                  data[et[0]].num_nodes))
+        for et, edge_index in edge_index_dict.items()}
+    # The coalesced order of adj_t sorts by target; the features follow it.
+    sparse_attr = {}
+    for et, edge_index in edge_index_dict.items():
+        order = (edge_index[1] * 100 + edge_index[0]).argsort()
+        sparse_attr[et] = attr[et][order]
+    expected = conv(data.x_dict, edge_index_dict, edge_attr_dict=attr)
+    out = conv(data.x_dict, sparse, edge_attr_dict=sparse_attr)
+    for nt in NODE_TYPES:
+        assert torch.allclose(out[nt], expected[nt], atol=1e-6)
+
+
+def test_lazy_and_per_type_in_channels():
+    data = random_graph(5, 3, 6, seed=4)
+    data['bike'].x = torch.randn(3, 2)
+    for in_channels in (-1, {'ped': 6, 'bike': 2}, {'ped': -1}):
+        conv = RelationAttention(in_channels, 8, METADATA, heads=2)
+        out = conv(data.x_dict, data.edge_index_dict)
+        assert out['ped'].shape == (5, 8) and out['bike'].shape == (3, 8)
+    assert conv.proj['bike'].in_channels == 2
 
 
 def test_gradgradcheck():
@@ -180,17 +239,16 @@ def test_repr_and_reset_parameters():
         assert params[name].abs().sum() > 0, name
 
 
-def test_edge_chunks_do_not_change_the_output(monkeypatch):
+def test_edge_chunks_do_not_change_the_output():
     # Messages summed a few edges at a time equal HANConv's one-shot sum.
-    from metatra_pyg.nn import relation_attention
     torch.manual_seed(0)
     data = random_graph(9, 5, 20, seed=9)
     han = HANConv(6, 8, METADATA, heads=2)
     conv = RelationAttention(6, 8, METADATA, heads=2,
-                             semantic_pooling='batch', add_self_loops=False)
+                             semantic_pooling='batch', add_self_loops=False,
+                             edge_chunk=3)
     conv.load_state_dict(han.state_dict())
     expected = han(data.x_dict, data.edge_index_dict)
-    monkeypatch.setattr(relation_attention, 'EDGE_CHUNK', 3)
     out = conv(data.x_dict, data.edge_index_dict)
     for nt in NODE_TYPES:
         assert torch.allclose(out[nt], expected[nt], atol=1e-6)

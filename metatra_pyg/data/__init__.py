@@ -5,15 +5,18 @@ from metatra_pyg.data.windowing import Window, sliding_windows
 from metatra_pyg.data.neighborhood import radius_edges
 from metatra_pyg.data.relations import (RelationRule, NeighborRelation,
                                         GroupRelation, TeamRelation)
-from metatra_pyg.data.scene import (NUM_FEATURES, SceneSchema, SceneBuilder,
-                                    empty_scene, step_features,
-                                    time_expanded_edge_index, absolute,
+from metatra_pyg.data.scene import (NUM_FEATURES, SceneGraph, SceneSchema,
+                                    SceneBuilder, empty_scene, step_features,
+                                    time_expanded_edge_index,
+                                    time_edge_index_dict,
+                                    static_time_edge_index, absolute,
                                     scenes_from_tracks)
 
 __all__ = [
     'TrackFormatError', 'Tracks', 'Window', 'sliding_windows', 'radius_edges',
     'RelationRule', 'NeighborRelation', 'GroupRelation', 'TeamRelation',
-    'NUM_FEATURES', 'SceneSchema', 'SceneBuilder', 'empty_scene',
-    'step_features', 'time_expanded_edge_index', 'absolute',
+    'NUM_FEATURES', 'SceneGraph', 'SceneSchema', 'SceneBuilder',
+    'empty_scene', 'step_features', 'time_expanded_edge_index',
+    'time_edge_index_dict', 'static_time_edge_index', 'absolute',
     'scenes_from_tracks'
 ]

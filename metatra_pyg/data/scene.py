@@ -28,13 +28,20 @@ Layout of a scene built by :class:`SceneBuilder` (``T = obs_len``,
 
 Both index attributes contain ``index`` and are therefore offset per graph
 when PyG batches scenes; ``frame_edge_time`` is not.
+
+Scenes are :class:`SceneGraph` objects, a :class:`HeteroData` that also
+batches the optional ``time_edge_index`` (``[2, E']``, the per-frame relation
+on agent-frame nodes, :func:`time_expanded_edge_index`; written once by
+:class:`~metatra_pyg.data.transforms.TimeExpand`) right: it is offset by the
+number of agent-frame nodes ``N * T`` of each scene, not by ``N``.
 """
 from dataclasses import dataclass
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
+from torch_geometric.data.storage import EdgeStorage, NodeStorage
 
 from metatra_pyg.data.relations import RelationRule, relation_from_dict
 from metatra_pyg.data.tracks import Tracks
@@ -42,6 +49,29 @@ from metatra_pyg.data.windowing import Window, sliding_windows
 
 EdgeType = Tuple[str, str, str]
 NUM_FEATURES = 4
+#: Edge attribute of the time-expanded per-frame relation.
+TIME_EDGE_INDEX = 'time_edge_index'
+
+
+def num_frame_nodes(store: NodeStorage) -> int:
+    r"""Agent-frame nodes :obj:`N * T` of a node type with :obj:`x` of
+    shape :obj:`[N, T, F]`."""
+    return store.x.size(0) * store.x.size(1)
+
+
+class SceneGraph(HeteroData):
+    r"""A scene graph (the layout of the module docstring). PyG offsets the
+    optional :obj:`time_edge_index` of an edge type by the agent-frame node
+    counts :obj:`N_src * T` and :obj:`N_dst * T` when it batches scenes, so
+    that a batch's time-expanded graph numbers node :obj:`(i, t)` as
+    :obj:`i * T + t` with :obj:`i` the batch's agent index."""
+    def __inc__(self, key: str, value: Any,
+                store: Optional[Any] = None, *args, **kwargs) -> Any:
+        if key == TIME_EDGE_INDEX and isinstance(store, EdgeStorage):
+            src, _, dst = store._key
+            return torch.tensor([[num_frame_nodes(self[src])],
+                                 [num_frame_nodes(self[dst])]])
+        return super().__inc__(key, value, store, *args, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -91,7 +121,7 @@ class SceneSchema:
 def empty_scene(schema: SceneSchema, obs_len: int,
                 pred_len: int) -> HeteroData:
     r"""A scene with every type of :obj:`schema` declared and no agents."""
-    data = HeteroData()
+    data = SceneGraph()
     for nt in schema.node_types:
         data[nt].x = torch.empty(0, obs_len, NUM_FEATURES)
         data[nt].y = torch.empty(0, pred_len, 2)
@@ -218,6 +248,44 @@ def time_expanded_edge_index(frame_edge_index: Tensor,
         Tensor: :obj:`edge_index` of shape :obj:`[2, E']`.
     """
     return frame_edge_index * num_steps + frame_edge_time.view(1, -1)
+
+
+def time_edge_index_dict(data: HeteroData) -> Dict[EdgeType, Tensor]:
+    r"""The time-expanded per-frame relations of a scene or batch, per edge
+    type that has them: the stored :obj:`time_edge_index` (see
+    :class:`~metatra_pyg.data.transforms.TimeExpand`) or, without it,
+    :func:`time_expanded_edge_index` of :obj:`frame_edge_index` and
+    :obj:`frame_edge_time`."""
+    out = {}
+    for store in data.edge_stores:
+        if TIME_EDGE_INDEX in store:
+            out[store._key] = store[TIME_EDGE_INDEX]
+        elif 'frame_edge_index' in store:
+            out[store._key] = time_expanded_edge_index(
+                store.frame_edge_index, store.frame_edge_time,
+                data[store._key[0]].x.size(1))
+    return out
+
+
+def static_time_edge_index(edge_index: Tensor, num_steps: int) -> Tensor:
+    r"""The time-expanded graph of a relation that holds at every frame:
+    :obj:`edge_index` repeated for frames :obj:`0..num_steps - 1`, frame by
+    frame (so edge features repeat as :obj:`edge_attr.repeat(num_steps,
+    1)`).
+
+    Args:
+        edge_index (Tensor): Agent pairs, shape :obj:`[2, E]`.
+        num_steps (int): Observed steps :obj:`T`.
+
+    Returns:
+        Tensor: :obj:`edge_index` of shape :obj:`[2, T * E]` on agent-frame
+        nodes.
+    """
+    num_edges = edge_index.size(1)
+    time = torch.arange(num_steps, device=edge_index.device)
+    return time_expanded_edge_index(edge_index.repeat(1, num_steps),
+                                    time.repeat_interleave(num_edges),
+                                    num_steps)
 
 
 def absolute(rel: Tensor, origin: Tensor, batch: Tensor) -> Tensor:

@@ -1,5 +1,7 @@
 r"""Scene transforms (PyG :class:`~torch_geometric.transforms.BaseTransform`
-subclasses): training-time augmentations of scene graphs.
+subclasses): training-time augmentations of scene graphs, and
+:class:`TimeExpand`, which stores the time-expanded per-frame relations of a
+scene once so that no forward pass rebuilds them.
 
 Each one maps the positions and displacements in :obj:`x` (columns 0-3) and
 the future :obj:`y` of every node type by the same linear map about the
@@ -25,6 +27,32 @@ import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
 from torch_geometric.transforms import BaseTransform, Compose
+
+from metatra_pyg.data.scene import (TIME_EDGE_INDEX, SceneGraph,
+                                    time_edge_index_dict)
+
+
+class TimeExpand(BaseTransform):
+    r"""Stores every edge type's per-frame relation on agent-frame nodes
+    (node :obj:`(i, t)` is :obj:`i * T + t`, see
+    :func:`~metatra_pyg.data.time_expanded_edge_index`) as
+    :obj:`time_edge_index` :obj:`[2, E']`, which
+    :class:`~metatra_pyg.nn.DualTT` and :class:`~metatra_pyg.models.MetaTra`
+    then read instead of expanding :obj:`frame_edge_index` and
+    :obj:`frame_edge_time` on every call.
+
+    Returns a :class:`~metatra_pyg.data.SceneGraph` (a plain
+    :class:`HeteroData` is converted, sharing its tensors), whose batching
+    offsets :obj:`time_edge_index` by :obj:`N * T` per scene, so it may be a
+    dataset's :obj:`transform` or :obj:`pre_transform` and also applies to a
+    batch.
+    """
+    def forward(self, data: HeteroData) -> SceneGraph:
+        if not isinstance(data, SceneGraph):
+            data = SceneGraph.from_dict(data.to_dict())
+        for edge_type, index in time_edge_index_dict(data).items():
+            data[edge_type][TIME_EDGE_INDEX] = index
+        return data
 
 
 class LinearSceneMap(BaseTransform):

@@ -31,8 +31,8 @@ from torch_geometric.data import HeteroData, InMemoryDataset
 from tqdm import tqdm
 
 from metatra_pyg.atomic import atomic_save, remove_temp_files
-from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
-                              Tracks, scenes_from_tracks)
+from metatra_pyg.data import (SceneBuilder, SceneGraph, SceneSchema,
+                              TrackFormatError, Tracks, scenes_from_tracks)
 from metatra_pyg.datasets.splits import SPLITS
 from metatra_pyg.io.integrity import file_sha256, verify_checksums
 
@@ -204,9 +204,9 @@ class TrajectoryDataset(InMemoryDataset):
         super().__init__(root, transform, pre_transform, pre_filter,
                          force_reload=force_reload)
         if self._cache_entry is None:  # _process did not run
-            self.load(self.processed_paths[0], data_cls=HeteroData)
+            self.load(self.processed_paths[0], data_cls=SceneGraph)
         else:
-            self._use(self._cache_entry, HeteroData)
+            self._use(self._cache_entry, SceneGraph)
             self._cache_entry = None
 
     # -- what subclasses define -------------------------------------------
@@ -413,7 +413,7 @@ class TrajectoryDataset(InMemoryDataset):
             raise StaleCacheError(f'it was built from other raw files '
                                   f'({", ".join(map(str, changed[:3]))})')
         try:  # a well-formed header over malformed scenes
-            return {**payload, 'data': HeteroData.from_dict(payload['data'])}
+            return {**payload, 'data': SceneGraph.from_dict(payload['data'])}
         except Exception as e:
             raise StaleCacheError(f'its scenes are malformed '
                                   f'({_one_line(e)})') from None
@@ -424,7 +424,7 @@ class TrajectoryDataset(InMemoryDataset):
             data_cls.from_dict(data)
         self.slices = payload['slices']
 
-    def load(self, path: str, data_cls=HeteroData) -> None:
+    def load(self, path: str, data_cls=SceneGraph) -> None:
         r"""Loads the scenes of a processed file (see :meth:`save`) with
         :obj:`torch.load(weights_only=True)` only; unlike PyG, it never
         falls back to unpickling arbitrary objects. The recorded options and

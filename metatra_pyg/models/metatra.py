@@ -50,7 +50,8 @@ from torch_geometric.data import HeteroData
 
 from metatra_pyg.data.frames import (INPUT_FRAMES, agent_frames, rotate,
                                      from_frame, to_frame)
-from metatra_pyg.data.scene import NUM_FEATURES, step_features
+from metatra_pyg.data.scene import (NUM_FEATURES, step_features,
+                                    time_edge_index_dict)
 from metatra_pyg.models.latent import LatentTrajectoryModel
 from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
 from metatra_pyg.nn.dual_tt import DualTT
@@ -116,8 +117,8 @@ class MetaTra(LatentTrajectoryModel):
         self.scale = scale
         self.input_frame = input_frame
         self.edge_features = edge_features
-        self.encoder = DualTT(NUM_FEATURES, hidden_channels,
-                              (node_types, edge_types), heads=heads,
+        self.encoder = DualTT((node_types, edge_types), NUM_FEATURES,
+                              hidden_channels, heads=heads,
                               num_layers=num_layers, dropout=dropout,
                               max_len=max(obs_len, pred_len),
                               edge_dim=NUM_FEATURES if edge_features else None)
@@ -163,21 +164,20 @@ class MetaTra(LatentTrajectoryModel):
                 rotate(x[..., 2:4], rotation_dict[nt])], dim=-1)
                 for nt, x in scene_x.items()}
         edge_index_dict = batch.edge_index_dict
-        frame_index_dict = batch.collect('frame_edge_index')
-        frame_time_dict = batch.collect('frame_edge_time')
+        frame_index_dict = time_edge_index_dict(batch)
         edge_attrs = {}
         if self.edge_features:
-            last = self.obs_len - 1
+            t = self.obs_len
             edge_attrs = dict(
                 edge_attr_dict={et: relative_features(
                     scene_x, rotation_dict, et, index,
-                    torch.full_like(index[0], last))
+                    torch.full_like(index[0], t - 1))
                     for et, index in edge_index_dict.items()},
                 frame_edge_attr_dict={et: relative_features(
-                    scene_x, rotation_dict, et, index, frame_time_dict[et])
+                    scene_x, rotation_dict, et, index // t, index[0] % t)
                     for et, index in frame_index_dict.items()})
         h_dict = self.encoder(
-            x_dict, edge_index_dict, frame_index_dict, frame_time_dict,
+            x_dict, edge_index_dict, frame_index_dict,
             batch.collect('batch', allow_empty=True) or None, **edge_attrs)
         h = torch.cat([h_dict[nt] for nt in self.node_types])
         return h, past

@@ -5,7 +5,9 @@ from torch.func import functional_call
 from torch_geometric.data import Batch
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneBuilder,
-                              SceneSchema, Tracks, scenes_from_tracks)
+                              SceneSchema, Tracks, scenes_from_tracks,
+                              static_time_edge_index, time_edge_index_dict)
+from metatra_pyg.data.transforms import TimeExpand
 from metatra_pyg.nn import DualTT
 
 SCHEMA = SceneSchema(('pedestrian', 'cyclist'),
@@ -30,7 +32,7 @@ def toy_scenes(seed, num_agents=4, num_frames=14, obs=OBS):
 
 def model(**kwargs):
     torch.manual_seed(0)
-    return DualTT(4, HIDDEN, SCHEMA.metadata(), heads=2, **kwargs).eval()
+    return DualTT(SCHEMA.metadata(), 4, HIDDEN, heads=2, **kwargs).eval()
 
 
 def test_shapes_and_single_scene():
@@ -70,12 +72,9 @@ def test_paths_use_their_relations():
     assert scene[et].edge_index.size(1) > 0
 
     # Dropping frame 0's relations changes only the IT half.
-    time = inputs[3][et]
     frame_edges = dict(inputs[2])
-    frame_time = dict(inputs[3])
-    frame_edges[et] = inputs[2][et][:, time > 0]
-    frame_time[et] = time[time > 0]
-    it_changed = dual(inputs[0], inputs[1], frame_edges, frame_time)
+    frame_edges[et] = frame_edges[et][:, frame_edges[et][0] % OBS > 0]
+    it_changed = dual(inputs[0], inputs[1], frame_edges)
     ped = base['pedestrian']
     assert not torch.allclose(it_changed['pedestrian'][:, :HIDDEN],
                               ped[:, :HIDDEN])
@@ -84,10 +83,48 @@ def test_paths_use_their_relations():
     # Dropping the last frame's relations changes only the TI half.
     edges = dict(inputs[1])
     edges[et] = edges[et][:, :0]
-    ti_changed = dual(inputs[0], edges, inputs[2], inputs[3])
+    ti_changed = dual(inputs[0], edges, inputs[2])
     assert torch.equal(ti_changed['pedestrian'][:, :HIDDEN], ped[:, :HIDDEN])
     assert not torch.allclose(ti_changed['pedestrian'][:, HIDDEN:],
                               ped[:, HIDDEN:])
+
+
+def test_without_frame_edges_the_last_frame_graph_holds_at_every_frame():
+    scene = toy_scenes(3)[0]
+    dual = model(edge_dim=2)
+    x_dict, edges, _, _ = DualTT.scene_inputs(scene)
+    gen = torch.Generator().manual_seed(0)
+    attr = {et: torch.randn(e.size(1), 2, generator=gen)
+            for et, e in edges.items()}
+    static = {et: static_time_edge_index(e, OBS) for et, e in edges.items()}
+    static_attr = {et: a.repeat(OBS, 1) for et, a in attr.items()}
+    expected = dual(x_dict, edges, static, edge_attr_dict=attr,
+                    frame_edge_attr_dict=static_attr)
+    out = dual(x_dict, edges, edge_attr_dict=attr)
+    for nt in SCHEMA.node_types:
+        assert torch.equal(out[nt], expected[nt])
+    # Edge (i, j) at frame t joins agent-frame nodes i * T + t, j * T + t.
+    et = ('pedestrian', 'neighbor', 'pedestrian')
+    i, j = edges[et][:, 0].tolist()
+    assert [i * OBS + 5, j * OBS + 5] in static[et].t().tolist()
+
+
+def test_time_expand_batches_right():
+    # TimeExpand's stored graph is the one DualTT would build, and batching
+    # offsets it by N * T per scene: batch == scenes one by one.
+    scenes = toy_scenes(7)[:3]
+    expanded = [TimeExpand()(s) for s in scenes]
+    dual = model()
+    batch = Batch.from_data_list(expanded)
+    assert torch.equal(
+        batch['pedestrian', 'neighbor', 'pedestrian'].time_edge_index,
+        time_edge_index_dict(Batch.from_data_list(scenes))[
+            'pedestrian', 'neighbor', 'pedestrian'])
+    together = dual(*DualTT.scene_inputs(batch))
+    alone = [dual(*DualTT.scene_inputs(s)) for s in expanded]
+    for nt in SCHEMA.node_types:
+        assert torch.allclose(together[nt],
+                              torch.cat([a[nt] for a in alone]), atol=1e-6)
 
 
 def test_functional_call_second_order():
@@ -111,14 +148,14 @@ def test_functional_call_second_order():
 def test_gradgradcheck():
     scene = toy_scenes(5, num_agents=3, num_frames=7, obs=3)[0]
     torch.manual_seed(0)
-    dual = DualTT(4, 4, SCHEMA.metadata(), heads=2, num_layers=1).double()
-    _, edges, frame_edges, frame_time, _ = DualTT.scene_inputs(scene)
+    dual = DualTT(SCHEMA.metadata(), 4, 4, heads=2, num_layers=1).double()
+    _, edges, frame_edges, _ = DualTT.scene_inputs(scene)
     x_ped = scene['pedestrian'].x.double().requires_grad_()
     x_cyc = scene['cyclist'].x.double().requires_grad_()
 
     def run(x_ped, x_cyc):
         out = dual({'pedestrian': x_ped, 'cyclist': x_cyc}, edges,
-                   frame_edges, frame_time)
+                   frame_edges)
         return out['pedestrian'], out['cyclist']
 
     assert torch.autograd.gradgradcheck(run, (x_ped, x_cyc), fast_mode=True)
@@ -130,6 +167,17 @@ def test_bad_input_raises():
     x_dict = dict(x_dict, cyclist=x_dict['cyclist'][:, :5])
     with pytest.raises(ValueError, match='different numbers of observed'):
         model()(x_dict, *rest)
+    with pytest.raises(ValueError, match='one size'):
+        DualTT(SCHEMA.metadata(), {'pedestrian': 4, 'cyclist': 3}, HIDDEN)
+
+
+def test_lazy_in_channels():
+    scene = toy_scenes(6)[0]
+    torch.manual_seed(0)
+    dual = DualTT(SCHEMA.metadata(), -1, HIDDEN, heads=2)
+    out = dual(*DualTT.scene_inputs(scene))
+    assert out['pedestrian'].shape == (scene['pedestrian'].num_nodes,
+                                       2 * HIDDEN)
 
 
 def test_repr_and_reset_parameters():

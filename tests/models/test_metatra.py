@@ -118,3 +118,36 @@ def test_speed_frame_is_scale_equivariant_for_moving_agents():
     bigger = sample(net, moved(batch, torch.eye(2) * 1.5, torch.zeros(2)))
     for nt in SCHEMA.node_types:
         assert torch.allclose(bigger[nt], base[nt] * 1.5, atol=1e-4)
+
+
+def test_best_of_k_term_equals_decoding_every_sample_with_gradients():
+    # The loss decodes the K prior samples without autograd to pick each
+    # agent's best and decodes the pick again; value and gradients equal
+    # those of the best-of-K term written out over all K samples.
+    net = model(input_frame='heading', edge_features=True).train()
+    batch = scenes()
+
+    def reference(batch):
+        h, past, stats = net.posterior(batch)
+        target = net.targets(batch)
+        loss = net.cvae_objective(net.decode(h, stats.z, past), past,
+                                  target, stats.kl())
+        prior = net.cvae(h, num_samples=net.variety_k)
+        future = net.decode(h, prior.z, past).future
+        err = (future - target).norm(dim=-1).mean(-1)
+        return loss + err.min(0).values.mean()
+
+    results = []
+    for fn in (net.loss, reference):
+        net.zero_grad()
+        torch.manual_seed(3)
+        loss = fn(batch)
+        loss.backward()
+        results.append((loss.detach(), {n: p.grad.clone() for n, p in
+                                        net.named_parameters()
+                                        if p.grad is not None}))
+    (fast, fast_grads), (ref, ref_grads) = results
+    assert torch.allclose(fast, ref, atol=1e-6)
+    assert fast_grads.keys() == ref_grads.keys()
+    for name, grad in ref_grads.items():
+        assert torch.allclose(fast_grads[name], grad, atol=1e-6), name

@@ -10,8 +10,9 @@ initialised weights** (timing does not depend on training):
   first);
 * **per-window latency**: :meth:`MetaTra.sample` with K=20 on single windows
   (batches of one);
-* **training throughput**: agents per second of :meth:`MetaTra.loss` plus
-  backward on batches of 32 ETH-UCY test windows (the training batch size);
+* **training throughput**: agents per second (wall and process CPU) of
+  :meth:`MetaTra.loss` plus backward on batches of 32 ETH-UCY test windows
+  (the training batch size), collated once beforehand;
 * **scene-size scaling**: :meth:`MetaTra.sample` with K=20 on one synthetic
   scene of 10 to 1,000 pedestrians (constant density, 2 m^2 per agent), time
   and peak memory. Memory is the peak resident set during one call minus the
@@ -128,7 +129,8 @@ def train_throughput(model: MetaTra, tests: List[ETHUCY],
     model.eval()
     out.update(batches=len(batches), agents=agents,
                agents_per_s_best=agents / out['wall_min_s'],
-               agents_per_s_median=agents / out['wall_median_s'])
+               agents_per_s_median=agents / out['wall_median_s'],
+               agents_per_cpu_s_median=agents / out['cpu_median_s'])
     return out
 
 
@@ -214,7 +216,8 @@ def markdown(result: Dict) -> str:
               '1 thread)', '',
               f"{tr['agents']} agents in {tr['batches']} batches: "
               f"{tr['agents_per_s_best']:.0f} agents/s best, "
-              f"{tr['agents_per_s_median']:.0f} median.", '',
+              f"{tr['agents_per_s_median']:.0f} median "
+              f"({tr['agents_per_cpu_s_median']:.0f} per CPU second).", '',
               '## One synthetic scene (K=20, 1 thread)', '',
               '| agents | frame edges (neighbor, group) | wall min (ms) | '
               'wall median (ms) | peak RSS growth (MB) |',

@@ -249,16 +249,25 @@ class RelationAttention(MessagePassing):
                     num_nodes=h_dst.size(0))
             alpha_src = (h_src * self.lin_src[key]).sum(dim=-1)
             alpha_dst = (h_dst * self.lin_dst[key]).sum(dim=-1)
-            h_edge = edge_logit = None
+            edge_weight = edge_logit = None
             if edge_attr is not None:
-                h_edge = self.lin_edge[key](edge_attr).view(-1, heads, dim)
-                edge_logit = (h_edge * self.att_edge[key]).sum(dim=-1)
+                # W_r split into heads, [K, D, edge_dim]: the logit term
+                # b_r^T W_r e_ij and the message term W_r e_ij are linear in
+                # e_ij, so no [E, C] projection of the edges is formed.
+                edge_weight = self.lin_edge[key].weight.view(heads, dim, -1)
+                edge_logit = edge_attr @ (
+                    edge_weight * self.att_edge[key].view(heads, dim, 1)
+                ).sum(dim=1).t()
             size = (h_src.size(0), h_dst.size(0))
             beta = self.edge_updater(edge_index, alpha=(alpha_src, alpha_dst),
                                      edge_logit=edge_logit, size=size)
             weight = F.dropout(beta, p=self.dropout, training=self.training)
-            out = self._propagate(edge_index, (h_src, h_dst), weight, h_edge,
-                                  size)
+            out, out_edge = self._propagate(edge_index, (h_src, h_dst),
+                                            weight, edge_attr, size)
+            if out_edge is not None:
+                # sum_j beta_ij W_r e_ij = W_r sum_j beta_ij e_ij per head.
+                out = out + torch.einsum('nkf,kdf->nkd', out_edge,
+                                         edge_weight)
             rel_dict[et] = F.relu(out.view(-1, self.out_channels))
             alpha_dict[et] = (edge_index, beta)
 
@@ -292,32 +301,34 @@ class RelationAttention(MessagePassing):
         # edge_logit [E, K] or None; returns beta [E, K], a softmax over
         # the incoming edges of every target.
         logit = alpha_j + alpha_i
-        if edge_logit is not None:
+        if edge_logit is not None:  # b_r^T W_r e_ij
             logit = logit + edge_logit
         logit = F.leaky_relu(logit, self.negative_slope)
         return softmax(logit, index, ptr, size_i)
 
-    def message(self, x_j: Tensor, weight: Tensor,
-                h_edge: Optional[Tensor]) -> Tensor:
-        # Eq. 2 before the sum: beta_ij (h_j + W_r e_ij), [E, K, D].
-        if h_edge is not None:
-            x_j = x_j + h_edge
+    def message(self, x_j: Tensor, weight: Tensor) -> Tensor:
+        # Eq. 2 before the sum: beta_ij h_j, [E, K, D].
         return x_j * weight.unsqueeze(-1)
 
     def _propagate(self, edge_index: Tensor, x: Tuple[Tensor, Tensor],
-                   weight: Tensor, h_edge: Optional[Tensor],
-                   size: Tuple[int, int]) -> Tensor:
-        # sum_j beta_ij (h_j + W_r e_ij), [N_dst, K, D], in edge chunks.
+                   weight: Tensor, edge_attr: Optional[Tensor],
+                   size: Tuple[int, int]) -> Tuple[Tensor, Optional[Tensor]]:
+        # sum_j beta_ij h_j [N_dst, K, D] and sum_j beta_ij e_ij [N_dst, K,
+        # edge_dim] (None without edge features), in edge chunks.
         num_edges = edge_index.size(1)
         chunk = self.edge_chunk or max(num_edges, 1)
-        out = None
+        out = out_edge = None
         for lo in range(0, max(num_edges, 1), chunk):
             part = slice(lo, lo + chunk)
-            msg = self.propagate(
-                edge_index[:, part], x=x, weight=weight[part],
-                h_edge=None if h_edge is None else h_edge[part], size=size)
+            msg = self.propagate(edge_index[:, part], x=x,
+                                 weight=weight[part], size=size)
             out = msg if out is None else out + msg
-        return out
+            if edge_attr is not None:
+                msg = self.aggregate(
+                    edge_attr[part].unsqueeze(1) * weight[part].unsqueeze(-1),
+                    edge_index[1, part], dim_size=size[1])
+                out_edge = msg if out_edge is None else out_edge + msg
+        return out, out_edge
 
     def _fuse(self, rel: Tensor, batch: Tensor,
               num_graphs: int) -> Tuple[Tensor, Tensor]:

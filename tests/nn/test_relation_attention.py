@@ -179,10 +179,10 @@ def test_sparse_adjacency_equals_edge_index():
         edge_index = coalesce(data[et].edge_index)
         edge_index_dict[et] = edge_index
         attr[et] = torch.randn(edge_index.size(1), 2)
-    sparse = {et: to_torch_coo_tensor(
-        edge_index.flip(0), size=(data[et[2]].num_nodes,
-                                  data[et[0]].num_nodes))
-        for et, edge_index in edge_index_dict.items()}
+    sparse = {}
+    for et, edge_index in edge_index_dict.items():
+        size = (data[et[2]].num_nodes, data[et[0]].num_nodes)
+        sparse[et] = to_torch_coo_tensor(edge_index.flip(0), size=size)
     # The coalesced order of adj_t sorts by target; the features follow it.
     sparse_attr = {}
     for et, edge_index in edge_index_dict.items():

@@ -168,6 +168,7 @@ def test_absent_edge_types_are_skipped_like_hanconv():
     assert set(only_ped) == {'ped'}
 
 
+@pytest.mark.filterwarnings("ignore:Sparse invariant checks")
 def test_sparse_adjacency_equals_edge_index():
     # A transposed sparse adjacency [N_dst, N_src] (PyG's adj_t) gives the
     # output of the edge_index it stands for.

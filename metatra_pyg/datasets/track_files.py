@@ -5,7 +5,7 @@ row per agent and annotated frame: frame number (or time), agent id, x, y
 and optionally an agent-class label. :class:`TrackFileFormat` reads one,
 finding its layout (header or not, delimiter) from its first line, and
 resamples it to the protocol's step by
-:func:`~metatra_pyg.datasets.tables.resample_tracks` when its seconds per
+:func:`~metatra_pyg.datasets.resample.resample_tracks` when its seconds per
 frame are known; it is also the reader of
 :func:`metatra_pyg.predict.predict_tracks`. :class:`TrackFiles`
 reads a list of them, one domain per file, cuts windows of evenly spaced
@@ -26,9 +26,10 @@ import numpy as np
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
                               SceneSchema, TrackFormatError, Tracks)
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.tables import (DomainTables, LeaveOneDomainOut,
-                                         integer_ids, parse_table, read_lines,
-                                         resample_tracks, split_by_time)
+from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.datasets.splits import (DomainTables, check_target,
+                                         leave_one_out_tables, split_by_time)
+from metatra_pyg.io.text import integer_ids, parse_table, read_lines
 
 #: Column names :class:`TrackFileFormat` understands (in a header:
 #: case-insensitive, double quotes stripped). :obj:`"time"` is the frame
@@ -153,7 +154,7 @@ class TrackFileFormat:
     def layout(self, lines: Sequence[Tuple[int, str]], path: str
                ) -> Tuple[Tuple[Optional[str], ...], Optional[str], bool]:
         r"""The :obj:`(columns, delimiter, header)` of a file from its
-        lines (as :func:`~metatra_pyg.datasets.tables.read_lines` returns
+        lines (as :func:`~metatra_pyg.io.text.read_lines` returns
         them, the byte order mark removed), as the class docstring says."""
         number, first = lines[0]
         delimiter = self.delimiter
@@ -260,7 +261,7 @@ class TrackFileFormat:
         r""":obj:`tracks` (as :meth:`read` returns it) at :obj:`dt`.
 
         With :obj:`tracks.frame_seconds` known, resampled by
-        :func:`~metatra_pyg.datasets.tables.resample_tracks` to one table
+        :func:`~metatra_pyg.datasets.resample.resample_tracks` to one table
         per gap-free segment whose grid starts at the segment's first frame
         (:obj:`align_last=False`) or ends at its last frame
         (:obj:`align_last=True`, to predict from the latest positions);
@@ -407,7 +408,7 @@ def list_track_files(root: str,
     return files
 
 
-class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
+class TrackFiles(TrajectoryDataset):
     r"""Scene graphs from users' own track files, one domain per file.
 
     Each file is read by :class:`TrackFileFormat` (layout found from its
@@ -415,7 +416,7 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     non-finite values, duplicate (frame, agent) rows). When its seconds per
     frame are known (:obj:`source_dt` or a :obj:`time` column) it is
     resampled to :obj:`dt` by
-    :func:`~metatra_pyg.datasets.tables.resample_tracks` (cut at gaps,
+    :func:`~metatra_pyg.datasets.resample.resample_tracks` (cut at gaps,
     never interpolated across a missing row); then windows are cut with the
     Social-GAN rule of ETH-UCY (:func:`~metatra_pyg.data.sliding_windows`:
     :obj:`obs_len + pred_len` consecutive distinct frames, the agents
@@ -424,10 +425,14 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     whose frames are not evenly spaced, i.e. that span a time gap in which
     nobody is present, are dropped. Errors name the file and line.
 
+    The constructor follows the datasets' keyword contract (see
+    :class:`~metatra_pyg.datasets.TrajectoryDataset`), except that
+    :obj:`split` defaults to :obj:`"test"`, every window of every file.
+
     Splits: without :obj:`target`, :obj:`"test"` is every window of every
     file (to evaluate a trained model on the recordings), and
     :obj:`"train"`/:obj:`"val"` split each file by
-    :func:`~metatra_pyg.datasets.tables.hold_out_by_time` before resampling
+    :func:`~metatra_pyg.datasets.splits.split_by_time` before resampling
     (to train on them; these overlap
     :obj:`"test"`). With :obj:`target`, the leave-one-domain-out protocol
     (:meth:`leave_one_domain_out`).
@@ -480,24 +485,25 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
     """
     raw_folder = None  # the files lie in root itself
 
-    def __init__(self, root: str, files: Optional[Sequence[str]] = None,
+    def __init__(self, root: str, split: str = 'test', *,
+                 target: Optional[str] = None, obs_len: int = 8,
+                 pred_len: int = 12,
+                 relations: Optional[Sequence[RelationRule]] = None,
+                 transform: Optional[Callable] = None,
+                 pre_transform: Optional[Callable] = None,
+                 force_reload: bool = False,
+                 files: Optional[Sequence[str]] = None,
                  dt: float = 0.4, unit: str = 'm',
                  columns: Optional[Sequence[Optional[str]]] = None,
                  delimiter: Optional[str] = AUTO,
                  header: Union[bool, str] = AUTO,
                  domain_of: DomainOf = None,
                  classes: Optional[Mapping[str, str]] = None,
-                 source_dt: Optional[float] = None, obs_len: int = 8,
-                 pred_len: int = 12, split: str = 'test',
-                 target: Optional[str] = None, val_fraction: float = 0.2,
-                 min_agents: int = 2,
-                 relations: Optional[Sequence[RelationRule]] = None,
+                 source_dt: Optional[float] = None,
+                 val_fraction: float = 0.2, min_agents: int = 2,
+                 even_spacing: bool = True,
                  processed_dir: Optional[str] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False,
-                 even_spacing: bool = True) -> None:
+                 pre_filter: Optional[Callable] = None) -> None:
         self.format = TrackFileFormat(dt, unit, columns, delimiter, header,
                                       classes, source_dt)
         if relations is None and unit != 'm':
@@ -511,7 +517,7 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         self.relations = tuple(relations or default_relations())
         self.file_domains = {f: domain_of_file(f, domain_of)
                              for f in self.files}
-        self.check_target(target, list(self.file_domains.values()))
+        check_target(target, list(self.file_domains.values()))
         self.target = target
         self._root = osp.expanduser(root)
         super().__init__(root, split, obs_len, pred_len, min_agents,
@@ -577,8 +583,8 @@ class TrackFiles(LeaveOneDomainOut, TrajectoryDataset):
         tables = [(self.file_domains[f], self.format.read(self._path(f)))
                   for f in self.files]
         if self.target is not None:
-            tables = self.leave_one_out_tables(tables, self.target,
-                                               self.split, self.val_fraction)
+            tables = leave_one_out_tables(tables, self.target, self.split,
+                                          self.val_fraction)
         elif self.split != 'test':
             tables = split_by_time(tables, self.split, self.val_fraction)
         return [(domain, t) for domain, tracks in tables

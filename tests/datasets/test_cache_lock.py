@@ -16,7 +16,7 @@ def write_hall(root):
 
 
 def hall(root):
-    return TrackFiles(str(root), ['hall.txt'], 0.4, 'm')
+    return TrackFiles(str(root), files=['hall.txt'])
 
 
 def test_opening_waits_for_the_lock(tmp_path):

@@ -42,7 +42,7 @@ def write_hall(root, frames=30, agents=2):
 
 
 def hall(root, **kwargs):
-    return TrackFiles(str(root), ['hall.txt'], 0.4, 'm', **kwargs)
+    return TrackFiles(str(root), files=['hall.txt'], **kwargs)
 
 
 def notices(capfd):
@@ -226,7 +226,7 @@ def killed(obj, f, *args, **kwargs):
     os.kill(os.getpid(), signal.SIGKILL)
 
 torch.save = killed
-TrackFiles(sys.argv[1], ['hall.txt'], 0.4, 'm', force_reload=True)
+TrackFiles(sys.argv[1], files=['hall.txt'], force_reload=True)
 '''
 
 

@@ -23,7 +23,7 @@ def write_plaza(path):
 
 
 def plaza(root, **kwargs):
-    options = dict(files=['plaza.csv'], dt=0.4, unit='m',
+    options = dict(files=['plaza.csv'],
                    columns=('frame', 'agent', 'x', 'y', 'class'),
                    delimiter=',', header=True, classes=CLASSES,
                    source_dt=0.1)
@@ -55,7 +55,7 @@ def test_worked_example(tmp_path):
 def test_without_resampling(tmp_path):
     path = tmp_path / 'hall.txt'
     path.write_text('\n'.join(f'{10 * f} 3 {0.5 * f} 1.0' for f in range(25)))
-    ds = TrackFiles(str(tmp_path), ['hall.txt'], dt=0.4, unit='m',
+    ds = TrackFiles(str(tmp_path), files=['hall.txt'],
                     min_agents=1)
     assert len(ds) == 6 and ds.domains == ['hall']
     assert ds[0].node_types == ['pedestrian']
@@ -75,20 +75,20 @@ def test_domains_splits_and_leave_one_out(tmp_path):
     write_walk(tmp_path / 'north.txt.gz')
     write_walk(tmp_path / 'south.txt')
     files = ['north.txt.gz', 'south.txt']
-    ds = TrackFiles(str(tmp_path), files, dt=0.4, unit='m')
+    ds = TrackFiles(str(tmp_path), files=files)
     assert ds.domains == ['north', 'south'] and len(ds) == 2 * 41
-    renamed = TrackFiles(str(tmp_path), files, dt=0.4, unit='m',
+    renamed = TrackFiles(str(tmp_path), files=files,
                          domain_of={'north.txt.gz': 'a', 'south.txt': 'b'})
     assert renamed.domains == ['a', 'b']
-    one = TrackFiles(str(tmp_path), files, dt=0.4, unit='m',
+    one = TrackFiles(str(tmp_path), files=files,
                      domain_of=lambda f: 'campus')
     assert one.domains == ['campus']
     # 60 frames: the first 48 for training (29 windows), the last 12 for
     # validation (none of 20 frames).
-    train = TrackFiles(str(tmp_path), files, dt=0.4, unit='m', split='train')
+    train = TrackFiles(str(tmp_path), files=files, split='train')
     assert len(train) == 2 * 29
     source_train, source_val, target_test = TrackFiles.leave_one_domain_out(
-        'north', str(tmp_path), files=files, dt=0.4, unit='m',
+        'north', str(tmp_path), files=files,
         val_fraction=0.5)
     assert target_test.domains == ['north'] and len(target_test) == 41
     assert source_train.domains == source_val.domains == ['south']
@@ -96,14 +96,14 @@ def test_domains_splits_and_leave_one_out(tmp_path):
     assert osp.basename(target_test.processed_paths[0]).startswith(
         'loo-north_test_')
     with pytest.raises(ValueError, match='unknown target'):
-        TrackFiles(str(tmp_path), files, dt=0.4, unit='m', target='west')
+        TrackFiles(str(tmp_path), files=files, target='west')
 
 
 def test_changed_file_is_reprocessed(tmp_path):
     write_walk(tmp_path / 'hall.txt', frames=20)
-    assert len(TrackFiles(str(tmp_path), ['hall.txt'], 0.4, 'm')) == 1
+    assert len(TrackFiles(str(tmp_path), files=['hall.txt'])) == 1
     write_walk(tmp_path / 'hall.txt', frames=21)
-    assert len(TrackFiles(str(tmp_path), ['hall.txt'], 0.4, 'm')) == 2
+    assert len(TrackFiles(str(tmp_path), files=['hall.txt'])) == 2
 
 
 @pytest.mark.parametrize('row, message', [
@@ -128,31 +128,31 @@ def test_bad_rows_name_file_and_line(tmp_path, row, message):
 
 def test_missing_and_truncated_files(tmp_path):
     with pytest.raises(TrackFormatError, match='file is missing') as e:
-        TrackFiles(str(tmp_path), ['gone.txt'], 0.4, 'm')
+        TrackFiles(str(tmp_path), files=['gone.txt'])
     assert e.value.path == str(tmp_path / 'gone.txt')
     write_walk(tmp_path / 'walk.txt.gz', frames=2000)
     raw = (tmp_path / 'walk.txt.gz').read_bytes()
     (tmp_path / 'walk.txt.gz').write_bytes(raw[:len(raw) // 2])
     with pytest.raises(TrackFormatError, match='truncated') as e:
-        TrackFiles(str(tmp_path), ['walk.txt.gz'], 0.4, 'm')
+        TrackFiles(str(tmp_path), files=['walk.txt.gz'])
     assert e.value.path == str(tmp_path / 'walk.txt.gz')
     assert e.value.line > 100
 
 
 def test_bad_options(tmp_path):
     with pytest.raises(ValueError, match="name 'y' exactly once"):
-        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
+        TrackFiles(str(tmp_path), files=['a.txt'],
                    columns=('frame', 'agent', 'x'))
     with pytest.raises(ValueError, match='unknown column'):
-        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
+        TrackFiles(str(tmp_path), files=['a.txt'],
                    columns=('frame', 'agent', 'x', 'y', 'speed'))
     with pytest.raises(ValueError, match='needs classes'):
-        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'm',
+        TrackFiles(str(tmp_path), files=['a.txt'],
                    columns=('frame', 'agent', 'x', 'y', 'class'))
     with pytest.raises(ValueError, match='give relations'):
-        TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'px')
+        TrackFiles(str(tmp_path), files=['a.txt'], dt=0.4, unit='px')
     write_walk(tmp_path / 'a.txt', frames=20)
-    ds = TrackFiles(str(tmp_path), ['a.txt'], 0.4, 'px',
+    ds = TrackFiles(str(tmp_path), files=['a.txt'], dt=0.4, unit='px',
                     relations=[NeighborRelation(50.0)])
     assert ds[0].unit == 'px'
 
@@ -190,15 +190,15 @@ def test_resampling_cuts_at_gaps_and_drops_uneven_windows(tmp_path):
     parts = fmt.to_protocol(raw)
     assert [p.frame[[0, -1]].tolist() for p in parts] == [[0, 96],
                                                           [150, 246]]
-    ds = TrackFiles(str(tmp_path), ['gap.txt'], 0.4, 'm', source_dt=0.1,
+    ds = TrackFiles(str(tmp_path), files=['gap.txt'], source_dt=0.1,
                     min_agents=1)
     assert len(ds) == 2 * (25 - 20 + 1)
     # Without resampling, consecutive annotated frames pair up, and only
     # even_spacing keeps windows from spanning the gap.
     (tmp_path / 'every4.txt').write_text('\n'.join(
         r for r, f in zip(rows, frames) if f % 4 == 2) + '\n')
-    even = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm', min_agents=1)
-    plain = TrackFiles(str(tmp_path), ['every4.txt'], 0.4, 'm',
+    even = TrackFiles(str(tmp_path), files=['every4.txt'], min_agents=1)
+    plain = TrackFiles(str(tmp_path), files=['every4.txt'],
                        even_spacing=False, min_agents=1)
     assert len(plain) - len(even) == 19 and len(even) == 2 * 6
 
@@ -253,7 +253,7 @@ def test_class_column_with_and_without_header(tmp_path):
         assert tracks.type_of(2) == 'cyclist'
         with pytest.raises(TrackFormatError, match='has a class column'):
             TrackFileFormat(0.4, 'm').read(str(tmp_path / name))
-    ds = TrackFiles(str(tmp_path), ['a.txt'], classes=CLASSES)
+    ds = TrackFiles(str(tmp_path), files=['a.txt'], classes=CLASSES)
     assert ds[0].node_types == ['cyclist', 'pedestrian']
 
 
@@ -298,7 +298,7 @@ def test_time_column_and_source_dt_resample(tmp_path):
     assert np.unique(last.frame).tolist() == list(range(3, 100, 4))
     np.testing.assert_allclose(last.xy[last.frame == 99],
                                [[9.9, 1.0], [9.9, 2.0]])
-    ds = TrackFiles(str(tmp_path), ['time.csv'])
+    ds = TrackFiles(str(tmp_path), files=['time.csv'])
     assert len(ds) == 25 - 20 + 1 and ds[0].dt == pytest.approx(0.4)
 
 
@@ -315,7 +315,7 @@ def test_root_with_one_file_and_files_that_are_not_tracks(tmp_path, capsys):
         'ids.tsv (2 fields and no header' in err and 'notes.md' in err
     # Selected explicitly, a file that is not a track file is an error.
     with pytest.raises(TrackFormatError, match='ids.tsv:1: 2 fields'):
-        TrackFiles(str(tmp_path), ['ids.tsv'])
+        TrackFiles(str(tmp_path), files=['ids.tsv'])
     with pytest.raises(TrackFormatError, match='is a file, not a folder'):
         TrackFiles(str(tmp_path / 'hall.txt'))
 
@@ -323,7 +323,7 @@ def test_root_with_one_file_and_files_that_are_not_tracks(tmp_path, capsys):
 def test_min_agents_defaults_to_the_social_gan_rule(tmp_path):
     write_walk(tmp_path / 'two.txt', frames=25, agents=2)
     write_walk(tmp_path / 'one.txt', frames=25, agents=1)
-    assert TrackFiles(str(tmp_path), ['two.txt']).min_agents == 2
+    assert TrackFiles(str(tmp_path), files=['two.txt']).min_agents == 2
     with pytest.raises(TrackFormatError, match='at least 2 agents'):
-        TrackFiles(str(tmp_path), ['one.txt'])
-    assert len(TrackFiles(str(tmp_path), ['one.txt'], min_agents=1)) == 6
+        TrackFiles(str(tmp_path), files=['one.txt'])
+    assert len(TrackFiles(str(tmp_path), files=['one.txt'], min_agents=1)) == 6

@@ -69,9 +69,8 @@ from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
 from metatra_pyg.device import optional_device
 from metatra_pyg.evaluation import evaluate
-from metatra_pyg.process_group import (all_reduce_sum, all_reduce_total,
-                                       broadcast_object,
-                                       broadcast_parameters)
+from metatra_pyg.process_group import (ProcessMember, all_reduce_sum,
+                                       broadcast_object)
 
 
 @dataclass
@@ -312,7 +311,7 @@ class DataShards:
         return f'{self.__class__.__name__}({self.num_shards})'
 
 
-class DistributedShards(DataShards):
+class DistributedShards(ProcessMember, DataShards):
     r"""The shards of this process in an initialised process group
     (:func:`metatra_pyg.process_group.init_distributed`).
 
@@ -323,25 +322,12 @@ class DistributedShards(DataShards):
     """
     def __init__(self, num_shards: int,
                  group: Optional[dist.ProcessGroup] = None) -> None:
-        super().__init__(num_shards)
-        if not dist.is_initialized():
-            raise RuntimeError('torch.distributed is not initialised; call '
-                               'init_distributed() (or run under torchrun)')
-        self.group = group
-        self.rank = dist.get_rank(group)
-        self.world_size = dist.get_world_size(group)
-        if self.world_size > num_shards:
-            raise ValueError(f'{self.world_size} processes for {num_shards} '
-                             f'data shards (train.data_shards): every '
-                             f'process needs at least one shard')
+        DataShards.__init__(self, num_shards)
+        self.join(num_shards, 'data shards (train.data_shards)', group)
 
     @property
     def shards(self) -> range:
-        return range(self.rank, self.num_shards, self.world_size)
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
+        return self.units
 
     def sum_gradients(self, model: torch.nn.Module, loss: float) -> float:
         r"""All-reduces (sums) the gradients, which parameters have one and
@@ -361,18 +347,8 @@ class DistributedShards(DataShards):
             p.grad = summed[f'g{i}'] if summed['has_grad'][i] > 0 else None
         return float(summed['loss'])
 
-    def total(self, seconds: float) -> float:
-        return all_reduce_total(seconds, self.group)
-
     def share(self, value: Any) -> Any:
         return broadcast_object(value, 0, self.group)
-
-    def broadcast(self, model: torch.nn.Module) -> None:
-        broadcast_parameters(model, group=self.group)
-
-    def __repr__(self) -> str:
-        return (f'{self.__class__.__name__}({self.num_shards}, '
-                f'rank={self.rank}, world_size={self.world_size})')
 
 
 def num_agents(scene: HeteroData) -> int:

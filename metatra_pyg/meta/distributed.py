@@ -34,12 +34,13 @@ from torch import Tensor
 from metatra_pyg.experiment import load_config, train_fold
 from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup
 # Re-exported: the process-group helpers were defined here first.
-from metatra_pyg.process_group import (all_reduce_sum,  # noqa: F401
-                                       all_reduce_total, broadcast_parameters,
+from metatra_pyg.process_group import (ProcessMember,  # noqa: F401
+                                       all_reduce_sum, all_reduce_total,
+                                       broadcast_parameters,
                                        init_distributed)
 
 
-class DistributedPaths(PathGroup):
+class DistributedPaths(ProcessMember, PathGroup):
     r"""The paths of this process in an initialised process group.
 
     Args:
@@ -49,43 +50,18 @@ class DistributedPaths(PathGroup):
     """
     def __init__(self, num_paths: int,
                  group: Optional[dist.ProcessGroup] = None) -> None:
-        super().__init__(num_paths)
-        if not dist.is_initialized():
-            raise RuntimeError('torch.distributed is not initialised; call '
-                               'init_distributed() (or run under torchrun)')
-        self.group = group
-        self.rank = dist.get_rank(group)
-        self.world_size = dist.get_world_size(group)
-        if self.world_size > num_paths:
-            raise ValueError(f'{self.world_size} processes for {num_paths} '
-                             f'paths: every process needs at least one path')
+        PathGroup.__init__(self, num_paths)
+        self.join(num_paths, 'paths', group)
 
     @property
     def paths(self) -> range:
-        return range(self.rank, self.num_paths, self.world_size)
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
+        return self.units
 
     def average(self, totals: Dict[str, Tensor]) -> Dict[str, Tensor]:
         r"""All-reduces the per-process sums (one flat buffer) and divides
         by :obj:`C`."""
         return {n: t / self.num_paths for n, t in
                 all_reduce_sum(totals, self.group).items()}
-
-    def total(self, seconds: float) -> float:
-        r"""All-reduces (sums) the CPU seconds of the processes."""
-        return all_reduce_total(seconds, self.group)
-
-    def broadcast(self, model: torch.nn.Module) -> None:
-        r"""Copies rank 0's weights to every process
-        (:func:`broadcast_parameters`)."""
-        broadcast_parameters(model, group=self.group)
-
-    def __repr__(self) -> str:
-        return (f'{self.__class__.__name__}({self.num_paths}, '
-                f'rank={self.rank}, world_size={self.world_size})')
 
 
 def main(argv: Optional[List[str]] = None) -> None:

@@ -21,7 +21,7 @@ model's :obj:`obs_len` frames at its step), it measures:
 
 Writes ``benchmarks/results/memory.json``.
 
-    python benchmarks/memory.py [--agents 10000] [--scene-agents 1000]
+    python -m benchmarks.memory [--agents 10000] [--scene-agents 1000]
 """
 import argparse
 import json
@@ -29,13 +29,14 @@ import multiprocessing as mp
 import os
 import os.path as osp
 import platform
-import statistics
 import sys
 import tempfile
 import time
 from typing import Dict
 
 import numpy as np
+
+from benchmarks.speed import repeat
 
 HERE = osp.dirname(osp.abspath(__file__))
 CHECKPOINT = osp.join(HERE, 'checkpoints', 'eth_ucy_dualtt_erm', 'eth_s0.pt')
@@ -111,20 +112,6 @@ def predict_memory(checkpoint: str, num_agents: int, folder: str) -> Dict:
             'output_rows': rows, **out}
 
 
-def _timed(fn, repeats: int) -> Dict:
-    # Wall-clock and process CPU seconds (the CPU time is what a quiet
-    # machine would take as wall time, at 1 thread).
-    wall, cpu = [], []
-    for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return {'min_s': min(wall), 'median_s': statistics.median(wall),
-            'cpu_min_s': min(cpu), 'cpu_median_s': statistics.median(cpu),
-            'repeats': repeats}
-
-
 def scene_time(checkpoint: str, num_agents: int, folder: str,
                repeats: int) -> Dict:
     r"""Seconds to read, build and predict one window of
@@ -155,13 +142,13 @@ def scene_time(checkpoint: str, num_agents: int, folder: str,
     generator = torch.Generator().manual_seed(0)
     end_to_end()  # warm-up
     with torch.inference_mode():
-        sample = _timed(lambda: model.predict(batch, K, generator), repeats)
+        sample = repeat(lambda: model.predict(batch, K, generator), repeats)
     edges = {et[1]: int(batch[et].frame_edge_index.size(1))
              for et in batch.edge_types}
     return {'agents': num_agents, 'k': K, 'threads': 1,
             'frame_edges': edges,
-            'read_build_predict': _timed(end_to_end, repeats),
-            'build_scene': _timed(
+            'read_build_predict': repeat(end_to_end, repeats),
+            'build_scene': repeat(
                 lambda: observed_scene(window, builder, 'x'), repeats),
             'sample': sample}
 

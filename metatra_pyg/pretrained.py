@@ -21,7 +21,6 @@ the ETH-UCY models of the committed benchmark, one per fold (see
 in :obj:`$METATRA_MODELS` (paths separated by :obj:`os.pathsep`) add
 models hosted elsewhere.
 """
-import hashlib
 import json
 import os
 import os.path as osp
@@ -35,6 +34,7 @@ from torch_geometric.data import download_url
 
 from metatra_pyg.atomic import temp_path
 from metatra_pyg.datasets.base import default_cache_dir
+from metatra_pyg.io.integrity import sha256_of
 
 #: The environment variable naming extra manifests.
 MANIFESTS_VARIABLE = 'METATRA_MODELS'
@@ -180,15 +180,6 @@ def available_models(manifests: Optional[Sequence[str]] = None
                              else manifests) for m in read_manifest(path)]
     _check_unique(models)
     return {m.name: m for m in models}
-
-
-def sha256_of(path: str) -> str:
-    r"""The sha256 of a file (hex)."""
-    digest = hashlib.sha256()
-    with open(path, 'rb') as f:
-        for chunk in iter(lambda: f.read(1 << 20), b''):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def fetch(model: PretrainedModel, log: bool = True) -> str:

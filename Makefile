@@ -1,9 +1,9 @@
 # Two entry points for a fresh machine: `make demo` and `make test`.
 # Each creates .venv and installs what it needs on first use.
-# `make test` runs every test (those of the staged data are skipped when it
-# is not found); `make test-fast` leaves out the tests marked slow (more
-# than a few seconds each); `make test-all` runs every test and stops when
-# the staged data is missing; `make lint` runs flake8 (setup.cfg);
+# `make test` runs every test not marked slow (those of the staged data are
+# skipped when it is not found; about 2 minutes); `make test-slow` runs the
+# tests marked slow (more than a few seconds each; CI runs both);
+# `make test-all` runs every test and stops when the staged data is missing; `make lint` runs flake8 (setup.cfg);
 # `make reproduce` re-scores the committed benchmark checkpoints.
 PYTHON ?= python3
 VENV := .venv
@@ -13,7 +13,7 @@ TORCH := torch==2.13.0
 METATRA_DATA ?= $(wildcard $(abspath ../shared/data))
 export METATRA_DATA
 
-.PHONY: install demo test test-fast test-all lint reproduce clean
+.PHONY: install demo test test-slow test-all lint reproduce clean
 
 $(BIN)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,10 +28,10 @@ demo: install
 	$(BIN)/metatra-pyg demo --out reports/demo
 
 test: install
-	$(BIN)/python -m pytest
-
-test-fast: install
 	$(BIN)/python -m pytest -m "not slow"
+
+test-slow: install
+	$(BIN)/python -m pytest -m slow
 
 test-all: install
 	@test -n "$(METATRA_DATA)" || { echo 'make test-all: the staged data' \

@@ -36,6 +36,7 @@ def test_round_trip_and_errors(tmp_path):
         model_from_entry({'class': 'Nope', 'config': {}})
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not COMMITTED, reason='no committed checkpoints')
 def test_committed_checkpoints_load_and_carry_their_protocol():
     for path in COMMITTED:

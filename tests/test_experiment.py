@@ -92,6 +92,7 @@ def test_with_budget_sets_the_methods_section():
         with_budget(config, 'sgd', 60)
 
 
+@pytest.mark.slow
 def test_train_fold_starts_from_a_checkpoint_of_the_same_fold(
         crowds, crowds_root, crowds_kwargs, tmp_path):
     config = merge_config({

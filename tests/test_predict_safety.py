@@ -93,6 +93,7 @@ def test_check_output_path(tmp_path):
     check_output_path(str(a), overwrite=True)
 
 
+@pytest.mark.slow
 def test_refusal_from_the_command_line(files):
     # The real entry point: exit code 2, one line, no traceback.
     proc = subprocess.run(

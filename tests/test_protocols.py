@@ -84,6 +84,7 @@ def fresh_cache(tmp_path, monkeypatch):
     return cache
 
 
+@pytest.mark.slow
 def test_evaluate_sdd_trajnet(data_root, fresh_cache, tmp_path, capsys):
     out = tmp_path / 'trajnet.json'
     cli.main(['evaluate', '--dataset', 'sdd', '--root',
@@ -110,6 +111,7 @@ def test_evaluate_sdd_trajnet(data_root, fresh_cache, tmp_path, capsys):
             tmp_path / 'trajnet.csv').read_text().splitlines()[1][-8:]
 
 
+@pytest.mark.slow
 def test_evaluate_nba_by_game_with_two_node_types(data_root, fresh_cache,
                                                   tmp_path, capsys):
     # A coarse protocol (2 + 1 steps of 4 s) keeps the test fast.
@@ -139,6 +141,7 @@ def test_evaluate_nba_by_game_with_two_node_types(data_root, fresh_cache,
     assert test.domains == ['CLE', 'GSW', 'NYK', 'OKC', 'SAS']
 
 
+@pytest.mark.slow
 def test_stats_per_split_of_trajnet(data_root, tmp_path, capsys):
     out = tmp_path / 'stats'
     cli.main(['stats', '--dataset', 'sdd', '--root',
@@ -161,6 +164,7 @@ TINY = {'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 1,
 SCENES = ['gates_4', 'nexus_4', 'quad_1']
 
 
+@pytest.mark.slow
 def test_train_and_evaluate_on_trajnet(data_root, tmp_path, monkeypatch,
                                        capsys):
     root = osp.join(data_root, 'sdd')

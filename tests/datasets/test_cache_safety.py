@@ -230,6 +230,7 @@ TrackFiles(sys.argv[1], files=['hall.txt'], force_reload=True)
 '''
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(os.name != 'posix', reason='SIGKILL')
 def test_killed_write_leaves_no_partial_cache(tmp_path, capfd):
     write_hall(tmp_path)

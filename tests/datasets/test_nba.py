@@ -124,6 +124,7 @@ def test_split_is_by_game_and_deterministic(clips):
     assert dict(sizes['OKC']) == {'train': 18, 'val': 2, 'test': 5}
 
 
+@pytest.mark.slow
 def test_scenes_of_one_team(nba_root, clips):
     ds = NBA(nba_root, 'test', domains='NYK')
     assert ds.domains == ['NYK'] and len(ds) > 0
@@ -313,6 +314,7 @@ def test_truncated_table_names_file_and_line(tmp_path):
     assert info.value.path == str(path) and info.value.line > 100
 
 
+@pytest.mark.slow
 def test_domain_tables_are_clips_by_home_team(nba_root, clips):
     tables = NBA.domain_tables(nba_root, dt=0.4)
     assert sorted({d for d, _ in tables}) == sorted(HOME_TEAMS)

@@ -159,6 +159,7 @@ def test_sdd_scenes(sdd_root, pixels, cache):
     assert data['pedestrian'].agent_id.tolist() == window.agent.tolist()
 
 
+@pytest.mark.slow
 def test_sdd_train_val_are_cut_in_time(sdd_root, cache):
     train = SDD(sdd_root, 'train', recordings=SCENES, processed_dir=cache)
     val = SDD(sdd_root, 'val', recordings=SCENES, processed_dir=cache)
@@ -187,6 +188,7 @@ def test_sdd_meters_match_pixels(sdd_root, cache):
     assert [r.radius for r in px.relations][:1] == [75.0]
 
 
+@pytest.mark.slow
 def test_sdd_leave_one_location_out(sdd_root, cache):
     train, val, test = SDD.leave_one_domain_out('quad', sdd_root,
                                                 recordings=SCENES,
@@ -282,6 +284,7 @@ def fake_download(sdd_root, urls):
     return download_url
 
 
+@pytest.mark.slow
 def test_sdd_download(sdd_root, tmp_path, monkeypatch):
     urls = []
     monkeypatch.setattr(sdd, 'download_url', fake_download(sdd_root, urls))
@@ -421,6 +424,7 @@ def test_domain_tables_per_location(sdd_root):
         SDD.domain_tables(sdd_root, unit='ft')
 
 
+@pytest.mark.slow
 def test_all_agents_domain_tables_are_the_raw_videos(sdd_root):
     tables = SDDAllAgents.domain_tables(sdd_root)
     assert len(tables) == 23

@@ -63,6 +63,7 @@ def test_z_add_follows_the_source_statistics():
     assert torch.allclose(z_add.var(0), LOGVAR.exp(), rtol=0.02)
 
 
+@pytest.mark.slow
 def test_rho_is_uniform_and_shared_by_the_batch():
     generator = torch.Generator().manual_seed(2)
     tiny = torch.full((2, ), -40.0)  # Z^add = 0

@@ -36,7 +36,7 @@ from typing import Dict
 
 import numpy as np
 
-from benchmarks.speed import repeat
+from benchmarks.speed import resident_kb, repeat
 
 HERE = osp.dirname(osp.abspath(__file__))
 CHECKPOINT = osp.join(HERE, 'checkpoints', 'eth_ucy_dualtt_erm', 'eth_s0.pt')
@@ -62,20 +62,12 @@ def write_tracks(path: str, num_agents: int, num_frames: int,
                header='frame,agent,x,y', comments='')
 
 
-def _resident_kb(field: str) -> int:
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith(field + ':'):
-                return int(line.split()[1])
-    raise RuntimeError(f'no {field} in /proc/self/status')
-
-
 def _predict_memory_worker(checkpoint: str, tracks: str, output: str,
                            queue) -> None:
     import torch  # noqa: F401  (imported before the baseline)
 
     from metatra_pyg import cli, predict  # noqa: F401
-    before = _resident_kb('VmRSS')
+    before = resident_kb('VmRSS')
     with open('/proc/self/clear_refs', 'w') as f:
         f.write('5')  # resets VmHWM to the current resident set
     start, start_cpu = time.perf_counter(), time.process_time()
@@ -84,7 +76,7 @@ def _predict_memory_worker(checkpoint: str, tracks: str, output: str,
               '--source-dt', '0.4'])
     seconds = time.perf_counter() - start
     cpu_seconds = time.process_time() - start_cpu
-    peak = _resident_kb('VmHWM')
+    peak = resident_kb('VmHWM')
     queue.put({'rss_before_mb': before / 1024,
                'peak_extra_rss_mb': (peak - before) / 1024,
                'seconds': seconds, 'cpu_seconds': cpu_seconds})

@@ -150,7 +150,8 @@ def synthetic_scene(num_agents: int, obs_len: int = 8, pred_len: int = 12):
     return next(iter(sliding_windows(tracks, steps)))
 
 
-def _resident_kb(field: str) -> int:
+def resident_kb(field: str) -> int:
+    r"""A field of /proc/self/status in kB (e.g. VmRSS, VmHWM)."""
     with open('/proc/self/status') as f:
         for line in f:
             if line.startswith(field + ':'):
@@ -167,11 +168,11 @@ def _scene_worker(num_agents: int, schema, repeats: int, queue) -> None:
     model = MetaTra(*schema.metadata(), obs_len=8, pred_len=12,
                     **DEFAULT_CONFIG['model']).eval()
     with torch.inference_mode():
-        before = _resident_kb('VmRSS')
+        before = resident_kb('VmRSS')
         with open('/proc/self/clear_refs', 'w') as f:
             f.write('5')  # resets VmHWM to the current resident set
         model.sample(batch, K)
-        peak = _resident_kb('VmHWM')
+        peak = resident_kb('VmHWM')
         timing = repeat(lambda: model.sample(batch, K), repeats)
     edges = {et[1]: int(scene[et].frame_edge_index.size(1))
              for et in scene.edge_types}

@@ -52,13 +52,20 @@ def test_shapes_and_attention_weights():
     assert conv.relations_into('bike') == [('ped', 'near', 'bike')]
 
 
-def test_equals_hanconv_in_batch_mode():
+def hanconv_pair():
+    r"""A random graph, a HANConv and a RelationAttention with its weights
+    and HANConv's semantics (batch pooling, no self-loops)."""
     torch.manual_seed(0)
     data = random_graph(6, 4, 8, seed=1)
     han = HANConv(6, 8, METADATA, heads=2)
     conv = RelationAttention(6, 8, METADATA, heads=2,
                              semantic_pooling='batch', add_self_loops=False)
     conv.load_state_dict(han.state_dict())
+    return data, han, conv
+
+
+def test_equals_hanconv_in_batch_mode():
+    data, han, conv = hanconv_pair()
     expected, expected_gamma = han(data.x_dict, data.edge_index_dict,
                                    return_semantic_attention_weights=True)
     out, gamma = conv(data.x_dict, data.edge_index_dict,
@@ -147,12 +154,7 @@ def test_absent_edge_types_are_skipped_like_hanconv():
     # An edge type missing from edge_index_dict drops out of the semantic
     # attention, as in HANConv; a node type without any relation left gets
     # zeros, and node types missing from x_dict get no output.
-    torch.manual_seed(0)
-    data = random_graph(6, 4, 8, seed=1)
-    han = HANConv(6, 8, METADATA, heads=2)
-    conv = RelationAttention(6, 8, METADATA, heads=2,
-                             semantic_pooling='batch', add_self_loops=False)
-    conv.load_state_dict(han.state_dict())
+    data, han, conv = hanconv_pair()
     edge_index_dict = data.edge_index_dict
     del edge_index_dict['ped', 'group', 'ped']
     del edge_index_dict['ped', 'near', 'bike']

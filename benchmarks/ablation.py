@@ -15,13 +15,19 @@ used. Model selection: best source-validation minADE20; the held-out scene
 is only scored at the end (K=20 independent samples, per-agent minimum,
 meters, 8 observed + 12 predicted steps at 0.4 s).
 
-Every arm is an :mod:`eth_ucy` benchmark named ``ablation_<arm>``
+Every arm is a :mod:`learned` benchmark named ``ablation_<arm>``
 (``<name>_<arm>`` with ``--name``; ``--spec`` picks another arm file): its runs
 go to ``runs/eth_ucy_ablation_<arm>``, per-run JSON and checkpoints are
 committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 ``benchmarks/checkpoints/eth_ucy_ablation_<arm>`` (so
 ``benchmarks/reproduce.py`` re-checks them), and the comparison goes to
 ``benchmarks/results/ablation.{json,md}``. Killed runs resume.
+
+A spec may name another ``dataset`` (a name of
+:mod:`metatra_pyg.datasets.registry`; ``eth_ucy`` by default), its
+``protocol`` (``loo`` by default), dataset ``options`` (each arm may add its
+own, e.g. ``{"relations": "merged"}``) and ``horizons`` (seconds); the files
+are then named after that dataset instead of ``eth_ucy``.
 
     python -m benchmarks.ablation --jobs 2
     python -m benchmarks.ablation --spec benchmarks/configs/long_budget.json \
@@ -35,10 +41,10 @@ import statistics
 import sys
 from types import SimpleNamespace
 
-from benchmarks.eth_ucy import (HERE, arm_config, commit, default_root,
+from benchmarks.learned import (HERE, arm_config, commit, default_root,
                                 markdown, run_one, summarize)
 
-from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
+from metatra_pyg.datasets import registry
 
 #: Which components an arm has (the columns of the paper's table).
 COMPONENTS = ('ML', 'SPT', 'MM')
@@ -55,19 +61,25 @@ def command_line() -> str:
 
 
 def arms(spec: dict, args, prefix: str) -> list:
-    r"""One :mod:`eth_ucy` run namespace per arm of :obj:`spec`. An arm
+    r"""One :mod:`learned` run namespace per arm of :obj:`spec`. An arm
     with an ``init`` entry (a committed benchmark name, e.g.
     ``"ablation_erm"``) starts each run from that benchmark's checkpoint of
-    the same fold and seed."""
+    the same fold and seed; an arm's ``options`` update the spec's dataset
+    ``options`` (e.g. ``{"relations": "merged"}``)."""
     out = []
+    dataset = spec.get('dataset', 'eth_ucy')
     for name in spec['arms']:
         method, config = arm_config(spec, name)
         out.append(SimpleNamespace(
             arm=name, name=f'{prefix}_{name}', method=method,
             run_config=config, folds=args.folds, seeds=spec['seeds'],
             threads=1, root=args.root, progress=False,
-            no_train=args.no_train,
-            runs=osp.join('runs', f'eth_ucy_{prefix}_{name}'),
+            no_train=args.no_train, dataset=dataset,
+            protocol=spec.get('protocol', registry.LEAVE_ONE_OUT),
+            options={**spec.get('options', {}),
+                     **spec['arms'][name].get('options', {})},
+            horizons=spec.get('horizons', []),
+            runs=osp.join('runs', f'{dataset}_{prefix}_{name}'),
             init=spec['arms'][name].get('init'),
             weights_dtype=spec.get('weights_dtype', 'float32'),
             command=command_line()))
@@ -76,11 +88,17 @@ def arms(spec: dict, args, prefix: str) -> list:
 
 def run_arms(spec: dict, args, prefix: str) -> list:
     r"""Runs (or collects) every (arm, fold, seed), two at a time, and
-    writes each arm's :mod:`eth_ucy` summary; returns the summaries."""
+    writes each arm's :mod:`learned` summary; returns the summaries."""
     runs = arms(spec, args, prefix)
     if not args.no_train:  # process the caches once, before any worker
-        for fold in args.folds:
-            ETHUCY.leave_one_domain_out(fold, args.root)
+        done = []
+        for arm in runs:
+            if arm.options in done:
+                continue
+            done.append(arm.options)
+            for fold in args.folds:
+                registry.protocol_splits(arm.dataset, arm.root, arm.protocol,
+                                         fold, **arm.options)
     jobs = [(fold, seed, arm) for seed in spec['seeds'] for arm in runs
             for fold in args.folds]
     with mp.get_context('spawn').Pool(args.jobs) as pool:
@@ -93,7 +111,7 @@ def run_arms(spec: dict, args, prefix: str) -> list:
             continue
         summary = summarize(mine, arm)
         summary['arm'] = arm.arm
-        out = osp.join(HERE, 'results', f'eth_ucy_{arm.name}')
+        out = osp.join(HERE, 'results', f'{arm.dataset}_{arm.name}')
         with open(out + '.json', 'w') as f:
             json.dump(summary, f, indent=1)
         with open(out + '.md', 'w') as f:
@@ -160,7 +178,8 @@ def write(summaries: list, spec: dict, name: str, description: str,
         'arms': {s['arm']: {'folds': {f: {k: e[k] for k in (
             'minADE', 'minADE_std', 'minFDE', 'minFDE_std')}
             for f, e in s['folds'].items()}, 'average': s['average'],
-            'results': f'eth_ucy_{name}_{s["arm"]}.json'}
+            'results': f'{spec.get("dataset", "eth_ucy")}_{name}_'
+                       f'{s["arm"]}.json'}
             for s in summaries},
         'spec': spec, 'commit': commit(),
         'command': command_line(),
@@ -174,10 +193,11 @@ def write(summaries: list, spec: dict, name: str, description: str,
 
 
 def label(arm: str) -> str:
-    have = {'erm': (), 'ml': ('ML', ), 'ml_spt': ('ML', 'SPT'),
-            'ml_spt_mm': ('ML', 'SPT', 'MM')}[arm]
+    r"""The arm's name and its components, read from the name's words
+    (``ml``, ``spt``, ``mm``; e.g. ``ml_spt_first_order``)."""
+    words = arm.split('_')
     return arm + ' (' + ' '.join(
-        c + ('✓' if c in have else '✗') for c in COMPONENTS) + ')'
+        c + ('✓' if c.lower() in words else '✗') for c in COMPONENTS) + ')'
 
 
 def run_benchmark(doc: str, name: str, description: str, label) -> None:
@@ -186,7 +206,8 @@ def run_benchmark(doc: str, name: str, description: str, label) -> None:
     ``--spec``) on the spec's ``folds`` (default: all five, or ``--folds``)
     and writes ``benchmarks/results/<name>.{json,md}``."""
     p = argparse.ArgumentParser(description=doc.split('\n')[0])
-    p.add_argument('--root', default=default_root())
+    p.add_argument('--root', help='dataset root (default '
+                   '$METATRA_DATA/<the spec\'s dataset folder>)')
     p.add_argument('--spec', default=osp.join(HERE, 'configs', name + '.json'))
     p.add_argument('--folds', nargs='+')
     p.add_argument('--jobs', type=int, default=2,
@@ -198,7 +219,11 @@ def run_benchmark(doc: str, name: str, description: str, label) -> None:
     args = p.parse_args()
     with open(args.spec) as f:
         spec = json.load(f)
-    args.folds = args.folds or spec.get('folds', list(FOLDS))
+    dataset = spec.get('dataset', 'eth_ucy')
+    args.root = args.root or default_root(dataset)
+    args.folds = args.folds or spec.get('folds') or registry.protocol_folds(
+        dataset, spec.get('protocol', registry.LEAVE_ONE_OUT), args.root,
+        spec.get('options'))
     summaries = run_arms(spec, args, args.name)
     if not summaries:
         raise SystemExit('no finished run yet')

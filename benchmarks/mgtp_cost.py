@@ -29,7 +29,7 @@ import os.path as osp
 import statistics
 
 import torch
-from benchmarks.eth_ucy import HERE, arm_config, commit, default_root
+from benchmarks.learned import HERE, arm_config, commit, default_root
 
 from metatra_pyg.checkpoint import load_checkpoint
 from metatra_pyg.datasets.eth_ucy import ETHUCY

@@ -20,7 +20,7 @@ import multiprocessing as mp
 import os.path as osp
 import platform
 
-from benchmarks.eth_ucy import HERE, arm_config, commit, default_root
+from benchmarks.learned import HERE, arm_config, commit, default_root
 
 from metatra_pyg.experiment import train_fold
 

@@ -35,7 +35,7 @@ import os.path as osp
 import statistics
 
 from benchmarks.ablation import run_benchmark
-from benchmarks.eth_ucy import HERE
+from benchmarks.learned import HERE
 
 #: The first recipe's runs at the same budget (the ablation's ERM arm).
 FIRST = 'eth_ucy_ablation_erm.json'

@@ -1,38 +1,48 @@
 r"""Re-evaluates the committed checkpoints and checks the committed numbers.
 
-For every ``benchmarks/results/eth_ucy_<name>.json`` (or those named on the
-command line) it loads
-``benchmarks/checkpoints/eth_ucy_<name>/<fold>_s<seed>.pt``, scores it on the
-held-out scene with the protocol stored in the JSON, prints each figure next
-to the committed one, and exits with status 1 if any differs by more than
-``--tolerance`` (meters).
+For every ``benchmarks/results/<dataset>_<name>.json`` of
+:mod:`benchmarks.learned` that has checkpoints (or those named on the command
+line) it loads ``benchmarks/checkpoints/<dataset>_<name>/<fold>_s<seed>.pt``,
+scores it on the test split of its fold (the dataset, protocol and dataset
+options stored in the JSON; ETH-UCY leave-one-scene-out for the JSON files
+that predate them) with the evaluation stored in the JSON, prints each
+figure next to the committed one, and exits with status 1 if any differs by
+more than ``--tolerance`` (in the dataset's unit).
 
     METATRA_DATA=../shared/data python -m benchmarks.reproduce
+
+The datasets are read under ``$METATRA_DATA`` (else the checkout's
+``datasets/``).
 """
 import argparse
 import glob
 import json
-import os
 import os.path as osp
 import sys
 
 import torch
 
+from benchmarks.learned import default_root, fold_of
+
 from metatra_pyg.checkpoint import load_model
-from metatra_pyg.datasets.eth_ucy import ETHUCY
+from metatra_pyg.datasets import registry
 from metatra_pyg.evaluation import evaluate
 
 HERE = osp.dirname(osp.abspath(__file__))
 
 
-def reproduce(path: str, root: str, tolerance: float) -> bool:
+def reproduce(path: str, tolerance: float) -> bool:
     with open(path) as f:
         summary = json.load(f)
     name = osp.splitext(osp.basename(path))[0]
+    dataset = summary.get('dataset', 'eth_ucy')
+    protocol = summary.get('split_protocol', registry.LEAVE_ONE_OUT)
     ok = True
     print(f'{name}: {summary["method"]}, protocol {summary["protocol"]}')
     for fold, entry in summary['folds'].items():
-        test = ETHUCY.test_split(fold, root)
+        test = registry.protocol_test_split(
+            dataset, default_root(dataset), protocol,
+            fold_of(protocol, fold), **summary.get('dataset_options', {}))
         for run in entry['runs']:
             ckpt = osp.join(HERE, 'checkpoints', name,
                             f'{fold}_s{run["seed"]}.pt')
@@ -50,20 +60,19 @@ def reproduce(path: str, root: str, tolerance: float) -> bool:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('results', nargs='*', help='result JSON files (default: '
-                   'every benchmarks/results/eth_ucy_*.json)')
-    p.add_argument('--root', default=osp.join(
-        os.environ.get('METATRA_DATA', 'datasets'), 'eth_ucy'))
+                   'every benchmarks/results/<name>.json with a '
+                   'benchmarks/checkpoints/<name> folder)')
     p.add_argument('--tolerance', type=float, default=1e-4)
     p.add_argument('--threads', type=int, default=1)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     paths = args.results or sorted(
-        p for p in glob.glob(osp.join(HERE, 'results', 'eth_ucy_*.json'))
+        p for p in glob.glob(osp.join(HERE, 'results', '*.json'))
         if osp.isdir(osp.join(HERE, 'checkpoints',
                               osp.splitext(osp.basename(p))[0])))
     if not paths:
         sys.exit('no committed results with checkpoints found')
-    ok = all([reproduce(p, args.root, args.tolerance) for p in paths])
+    ok = all([reproduce(p, args.tolerance) for p in paths])
     print('all figures reproduced' if ok else 'some figures differ')
     sys.exit(0 if ok else 1)
 

@@ -38,7 +38,7 @@ import statistics
 
 import torch
 
-from benchmarks.eth_ucy import EVAL, HERE, arm_config, commit, default_root
+from benchmarks.learned import EVAL, HERE, arm_config, commit, default_root
 from benchmarks.recipe import arm_rows
 
 from metatra_pyg.checkpoint import load_model

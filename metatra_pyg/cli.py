@@ -91,6 +91,15 @@ def device_name(text: str) -> str:
     return text
 
 
+def relation_kind(text: str) -> Optional[str]:
+    r"""An argparse type: :obj:`typed` (the dataset's relation types, the
+    constructor's :obj:`None`) or :obj:`merged`."""
+    if text not in ('typed', 'merged'):
+        raise argparse.ArgumentTypeError(f'choose typed or merged (got '
+                                         f'{text!r})')
+    return None if text == 'typed' else text
+
+
 def class_map(text: str) -> Dict[str, str]:
     r"""An argparse type: :obj:`label=node_type[,label=node_type...]`, the
     node type of each label of a track file's class column."""
@@ -204,11 +213,17 @@ def _add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--files', nargs='+',
                    help=f'the track files under --root to read ({own}; '
                    'default: every track file there)')
+    p.add_argument('--relations', type=relation_kind,
+                   metavar='{typed,merged}',
+                   help='typed: the dataset\'s relation types (the '
+                   'default); merged: one relation type, "interacts", with '
+                   'the same edges (does typing help?); a model is scored '
+                   'on scenes with the relations it was trained with')
 
 
 #: The dataset flags, by constructor option.
 DATASET_OPTIONS = ('obs_len', 'pred_len', 'unit', 'dt', 'min_agents',
-                   'source_dt', 'classes', 'files')
+                   'source_dt', 'classes', 'files', 'relations')
 #: The dataset flags that domain_tables (stats, the folds of your files)
 #: also takes.
 TABLE_OPTIONS = ('unit', 'dt', 'source_dt', 'classes', 'files')

@@ -2,6 +2,7 @@ r"""The benchmarks are a package whose modules import (``python -m
 benchmarks.<name>``), and the committed checkpoints keep to the contents and
 size budget of ``benchmarks/README.md``."""
 import glob
+import json
 import importlib
 import os
 import os.path as osp
@@ -61,3 +62,52 @@ def test_committed_checkpoints_are_weights_only():
         assert {'model', 'state_dict', 'extra'} <= keys, path
         assert all(torch.is_tensor(v)
                    for v in payload['state_dict'].values()), path
+
+
+def run_module(module, argv, monkeypatch):
+    monkeypatch.setattr('sys.argv', ['prog', *argv])
+    try:
+        module.main()
+    except SystemExit as e:
+        return e.code
+    return 0
+
+
+@pytest.mark.slow  # trains and scores two tiny runs (about 10 s)
+def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
+    # benchmarks.learned on the synthetic crowds with typed and with merged
+    # relations: results and checkpoints named after the dataset, the
+    # dataset options recorded, and benchmarks.reproduce re-scores them.
+    learned = importlib.import_module('benchmarks.learned')
+    reproduce = importlib.import_module('benchmarks.reproduce')
+    for module in (learned, reproduce):
+        monkeypatch.setattr(module, 'HERE', str(tmp_path))
+    monkeypatch.setenv('METATRA_DATA', str(tmp_path / 'data'))
+    monkeypatch.chdir(tmp_path)
+    with open(osp.join(ROOT, 'metatra_pyg', 'configs', 'default.json')) as f:
+        config = json.load(f)
+    config['train'].update(epochs=1, max_seconds=0.0)
+    config['model'].update(hidden_channels=8, latent_dim=4, variety_k=2)
+    with open(tmp_path / 'tiny.json', 'w') as f:
+        json.dump(config, f)
+    frames = {'frames_per_split': {'train': 40, 'val': 30, 'test': 30}}
+    for name, options in (('typed', frames),
+                          ('merged', {**frames, 'relations': 'merged'})):
+        assert run_module(learned, [
+            '--dataset', 'synthetic', '--folds', 'plaza', '--seeds', '0',
+            '--config', str(tmp_path / 'tiny.json'), '--name', name,
+            '--options', json.dumps(options)], monkeypatch) == 0
+        with open(tmp_path / 'results' / f'synthetic_{name}.json') as f:
+            summary = json.load(f)
+        assert summary['dataset'] == 'synthetic'
+        assert summary['split_protocol'] == 'loo'
+        assert summary['dataset_options'] == options
+        assert set(summary['folds']) == {'plaza'}
+        ckpt = tmp_path / 'checkpoints' / f'synthetic_{name}' / 'plaza_s0.pt'
+        edge_types = torch.load(ckpt, weights_only=True)['model']['config'][
+            'edge_types']
+        assert ('interacts' in str(edge_types)) == (name == 'merged')
+    assert run_module(reproduce, [], monkeypatch) == 0
+    # A protocol the dataset does not have is a one-line usage error.
+    assert run_module(learned, ['--dataset', 'synthetic', '--protocol',
+                                'trajnet'], monkeypatch) == 2

@@ -307,6 +307,8 @@ CASES = [
      '--class-map: the dataset eth_ucy has no --class-map'),
     ('min-agents-zero', FILES + ['--min-agents', '0'], USAGE,
      'argument --min-agents: must be an integer >= 1'),
+    ('relations-unknown', CV + ['--relations', 'collapsed'], USAGE,
+     "argument --relations: choose typed or merged (got 'collapsed')"),
     ('files-not-files', CV + ['--files', 'a.txt'], USAGE,
      '--files: the dataset eth_ucy has no --files'),
     ('stats-out-exists', ['stats', '--dataset', 'files', '--root',

@@ -261,9 +261,60 @@ class TeamRelation(RelationRule):
         return out
 
 
+class MergedRelation(RelationRule):
+    r"""One relation type for the union of other rules' pairs: the same
+    edges as :obj:`rules`, without telling them apart (the control of "do
+    typed relations help?").
+
+    The node-type pairs are the union of the rules' pairs (all pairs if any
+    rule relates all). A pair that several rules relate at a frame is one
+    edge.
+
+    Args:
+        rules (Sequence[RelationRule or Dict]): The rules merged (rules, or
+            their :meth:`RelationRule.to_dict` forms).
+        name (str): Relation name. (default: :obj:`"interacts"`)
+    """
+    def __init__(self, rules: Sequence[Any], name: str = 'interacts'):
+        rules = tuple(relation_from_dict(r) if isinstance(r, dict) else r
+                      for r in rules)
+        if not rules:
+            raise ValueError('MergedRelation needs at least one rule')
+        pairs = None
+        if all(r.pairs is not None for r in rules):
+            pairs = list(dict.fromkeys(p for r in rules for p in r.pairs))
+        super().__init__(name, pairs)
+        self.rules = rules
+
+    def params(self) -> Dict[str, Any]:
+        return {'name': self.name,
+                'rules': [r.to_dict() for r in self.rules]}
+
+    def __call__(self, obs_pos, node_type, team, dt,
+                 chunk_size: int = CHUNK_SIZE):
+        n = obs_pos.size(0)
+        per_rule = [rule(obs_pos, node_type, team, dt, chunk_size)
+                    for rule in self.rules]
+        out: List[Tensor] = []
+        done: Dict[Tuple[int, ...], Tensor] = {}  # frames sharing pairs
+        for edges in zip(*per_rule):
+            ids = tuple(map(id, edges))
+            if ids not in done:
+                e = torch.cat(edges, dim=1)
+                # Unique pairs, sorted by target, then source.
+                key = torch.unique(e[1] * n + e[0])
+                done[ids] = torch.stack([key % n, key // n])
+            out.append(done[ids])
+        return out
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}({self.name!r}, '
+                f'{", ".join(r.name for r in self.rules)})')
+
+
 #: The rule classes :func:`relation_from_dict` can rebuild.
 RULES = {cls.__name__: cls for cls in (NeighborRelation, GroupRelation,
-                                       TeamRelation)}
+                                       TeamRelation, MergedRelation)}
 
 
 def relation_from_dict(entry: Dict[str, Any]) -> RelationRule:
@@ -274,3 +325,22 @@ def relation_from_dict(entry: Dict[str, Any]) -> RelationRule:
         raise ValueError(f'unknown relation rule {name!r}; known: '
                          f'{sorted(RULES)}')
     return RULES[name](**entry)
+
+
+def relation_rules(relations: Optional[Sequence[Any]],
+                   default: Sequence[RelationRule]
+                   ) -> Tuple[RelationRule, ...]:
+    r"""The relation rules of a dataset: :obj:`default` when
+    :obj:`relations` is :obj:`None`; otherwise :obj:`relations`, whose
+    entries may be rules or their :meth:`RelationRule.to_dict` forms (as in
+    JSON configs), or the string :obj:`"merged"`: one
+    :class:`MergedRelation` of the :obj:`default` rules."""
+    if relations is None:
+        return tuple(default)
+    if isinstance(relations, str):
+        if relations != 'merged':
+            raise ValueError(f'relations must be rules, their dicts or '
+                             f'"merged" (got {relations!r})')
+        return (MergedRelation(default), )
+    return tuple(relation_from_dict(r) if isinstance(r, dict) else r
+                 for r in relations)

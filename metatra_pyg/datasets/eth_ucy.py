@@ -24,7 +24,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 from torch_geometric.data import download_url
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
-                              SceneSchema)
+                              SceneSchema, relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import (SPLITS, DomainTables,
                                          protocol_domains)
@@ -139,7 +139,9 @@ class ETHUCY(TrajectoryDataset):
             ETH-UCY has no split without a held-out scene).
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
-        relations (Sequence[RelationRule], optional): Relation rules, radii
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`), radii
             in meters; :data:`RELATIONS` if :obj:`None`.
         transform, pre_transform, force_reload, processed_dir, pre_filter:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
@@ -166,7 +168,7 @@ class ETHUCY(TrajectoryDataset):
                              f'of {FOLDS})')
         _check_choice('target', target, FOLDS)
         self.target = target
-        self.relations = tuple(RELATIONS if relations is None else relations)
+        self.relations = relation_rules(relations, RELATIONS)
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload, even_spacing)

@@ -25,7 +25,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from torch_geometric.data import download_url
 
-from metatra_pyg.data import RelationRule, SceneSchema, Tracks
+from metatra_pyg.data import (RelationRule, SceneSchema, Tracks,
+                              relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.resample import resample_tracks
 from metatra_pyg.datasets.splits import (DomainTables, rank_split,
@@ -158,7 +159,9 @@ class NBAArrays(TrajectoryDataset):
         target (None): Always :obj:`None` (see above).
         obs_len, pred_len (int, optional): The format's steps; other values
             are refused.
-        relations (Sequence[RelationRule], optional): Relation rules; those
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`); those
             of :data:`~metatra_pyg.datasets.sports.SPORTS_SCHEMA` if
             :obj:`None`.
         transform, pre_transform, force_reload, min_agents, processed_dir,
@@ -194,8 +197,8 @@ class NBAArrays(TrajectoryDataset):
             if given is not None and given != steps:
                 raise ValueError(f'{name} of the {fmt} arrays is {steps} '
                                  f'(got {given})')
-        self.relations = tuple(SPORTS_SCHEMA.relations if relations is None
-                               else relations)
+        self.relations = relation_rules(relations,
+                                        SPORTS_SCHEMA.relations)
         super().__init__(root, split, spec.obs_len, spec.pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)

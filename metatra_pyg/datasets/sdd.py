@@ -14,7 +14,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 from torch_geometric.data import download_url
 
 from metatra_pyg.data import (RelationRule, SceneSchema, TrackFormatError,
-                              Tracks)
+                              Tracks, relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import (DomainTables, check_target,
                                          leave_one_out_tables, split_by_time)
@@ -117,7 +117,7 @@ class _SDDBase(TrajectoryDataset):
         self.val_fraction = val_fraction
         self.subset = (None if recordings is None else
                        tuple(sorted(set(recordings))))
-        self.relations = tuple(relations or default_relations(
+        self.relations = relation_rules(relations or None, default_relations(
             1.0 if unit == 'm' else NOMINAL_PIXELS_PER_METER,
             self.group_pairs))
         super().__init__(root, split, obs_len, pred_len, min_agents,
@@ -243,7 +243,9 @@ class SDD(_SDDBase):
             protocol.
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps (:obj:`obs_len + pred_len <= 20`).
-        relations (Sequence[RelationRule], optional): Relation rules, radii
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`), radii
             in :obj:`unit`.
         transform, pre_transform, force_reload, processed_dir, pre_filter:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.

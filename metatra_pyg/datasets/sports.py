@@ -16,7 +16,7 @@ import math
 from typing import (Any, Callable, Dict, Optional, Sequence, Tuple, Union)
 
 from metatra_pyg.data import (NeighborRelation, RelationRule, SceneSchema,
-                              TeamRelation)
+                              TeamRelation, relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import protocol_domains, split_bounds
 
@@ -50,7 +50,9 @@ class SportsDataset(TrajectoryDataset):
         target (str, optional): The held-out domain.
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
-        relations (Sequence[RelationRule], optional): Relation rules; those
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`); those
             of :data:`SPORTS_SCHEMA` if :obj:`None`.
         transform, pre_transform, force_reload, processed_dir, pre_filter:
             As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
@@ -93,8 +95,8 @@ class SportsDataset(TrajectoryDataset):
         self.dt = float(dt)
         self.split_fractions = tuple(float(f) for f in split_fractions)
         self.cuts = split_bounds(self.split_fractions)
-        self.relations = tuple(SPORTS_SCHEMA.relations if relations is None
-                               else relations)
+        self.relations = relation_rules(relations,
+                                        SPORTS_SCHEMA.relations)
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)

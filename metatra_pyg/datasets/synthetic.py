@@ -23,7 +23,7 @@ from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
 import numpy as np
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
-                              SceneSchema, Tracks)
+                              SceneSchema, Tracks, relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import protocol_domains
 
@@ -376,7 +376,9 @@ class SyntheticCrowds(TrajectoryDataset):
             every split simulates every domain.
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
-        relations (Sequence[RelationRule], optional): Relation rules; those
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`); those
             of :data:`SCHEMA` if :obj:`None`.
         transform, pre_transform, force_reload, processed_dir, pre_filter:
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
@@ -413,8 +415,7 @@ class SyntheticCrowds(TrajectoryDataset):
                              f'{sorted(missing)}')
         self.frames_per_split = dict(frames_per_split)
         self.seed = seed
-        self.relations = tuple(SCHEMA.relations if relations is None
-                               else relations)
+        self.relations = relation_rules(relations, SCHEMA.relations)
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
                          force_reload)

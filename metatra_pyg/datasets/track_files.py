@@ -24,7 +24,8 @@ from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
 import numpy as np
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
-                              SceneSchema, TrackFormatError, Tracks)
+                              SceneSchema, TrackFormatError, Tracks,
+                              relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.resample import resample_tracks
 from metatra_pyg.datasets.splits import (DomainTables, check_target,
@@ -476,7 +477,9 @@ class TrackFiles(TrajectoryDataset):
             validation.
         min_agents (int): Fewest agents of a kept window (2: the
             Social-GAN rule, as for ETH-UCY).
-        relations (Sequence[RelationRule], optional): Relation rules;
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`);
             defaults to :func:`default_relations` (only for :obj:`unit="m"`).
         even_spacing (bool): Drop windows whose frames are not evenly
             spaced (see :func:`~metatra_pyg.data.sliding_windows`).
@@ -514,7 +517,8 @@ class TrackFiles(TrajectoryDataset):
         if not self.files:
             raise ValueError('files is empty')
         self.val_fraction = val_fraction
-        self.relations = tuple(relations or default_relations())
+        self.relations = relation_rules(relations or None,
+                                        default_relations())
         self.file_domains = {f: domain_of_file(f, domain_of)
                              for f in self.files}
         check_target(target, list(self.file_domains.values()))

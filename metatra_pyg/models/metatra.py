@@ -138,6 +138,19 @@ class MetaTra(LatentTrajectoryModel):
                        self.decoder):
             module.reset_parameters()
 
+    def check_edge_types(self, batch: HeteroData) -> None:
+        r"""Raises :class:`ValueError` if :obj:`batch` lacks an edge type of
+        the model: scenes built with other relations (e.g. merged ones)
+        would otherwise be read as scenes without interactions."""
+        have = {tuple(et) for et in batch.edge_types}
+        missing = [et for et in map(tuple, self.config['edge_types'])
+                   if et not in have]
+        if missing:
+            raise ValueError(
+                f'the scenes lack the relations {missing} of the model '
+                f'(they have {sorted(have)}); build them with the relations '
+                f'the model was trained with')
+
     # -- pieces the meta-learner reuses ------------------------------------
     def frames(self, past: Tensor) -> Tuple[Tensor, Tensor]:
         r"""Origins :obj:`[N, 2]` and rotations :obj:`[N, 2, 2]` of the
@@ -151,6 +164,7 @@ class MetaTra(LatentTrajectoryModel):
         :obj:`[N, T_obs, 2]` (scaled, scene frame), all node types
         concatenated in :obj:`node_types` order."""
         self.check_node_types(batch)
+        self.check_edge_types(batch)
         scene_x = {nt: batch[nt].x / self.scale for nt in self.node_types}
         sizes = [scene_x[nt].size(0) for nt in self.node_types]
         past = torch.cat([scene_x[nt][..., :2] for nt in self.node_types])

@@ -2,8 +2,9 @@ import networkx as nx
 import pytest
 import torch
 
-from metatra_pyg.data import GroupRelation, NeighborRelation
-from metatra_pyg.data.relations import TeamRelation
+from metatra_pyg.data import (GroupRelation, MergedRelation,
+                              NeighborRelation, SceneSchema, relation_rules)
+from metatra_pyg.data.relations import TeamRelation, relation_from_dict
 
 EXACT = 'donot_use_mm_for_euclid_dist'
 
@@ -98,3 +99,54 @@ def test_large_window_groups():
     pos = pos[:, None].repeat(1, 8, 1)
     groups = GroupRelation(1.0, 0.5).groups(pos, 0.4)
     assert groups == [[i, i + 1] for i in range(0, n, 2)]
+
+
+def test_merged_relation_is_the_union_of_its_rules():
+    pos = scene(30, seed=3)
+    team = torch.arange(30) % 3 - 1  # -1 (unknown), 0, 1
+    types = ['player'] * 25 + ['ball'] * 5
+    rules = [TeamRelation('teammate', True, radius=2.0,
+                          pairs=[('player', 'player')]),
+             TeamRelation('opponent', False, radius=1.0,
+                          pairs=[('player', 'player')]),
+             NeighborRelation(1.5, 'ball', pairs=[('player', 'ball'),
+                                                  ('ball', 'player')])]
+    merged = MergedRelation(rules)
+    assert merged.pairs == (('player', 'player'), ('player', 'ball'),
+                            ('ball', 'player'))
+    parts = [rule(pos, types, team, 0.4) for rule in rules]
+    out = merged(pos, types, team, 0.4, chunk_size=7)
+    assert len(out) == pos.size(1)
+    for t, edges in enumerate(out):
+        union = {tuple(e) for p in parts for e in p[t].t().tolist()}
+        assert {tuple(e) for e in edges.t().tolist()} == union
+        assert edges.size(1) == len(union)  # no duplicate edge
+        # sorted by target, then source
+        key = edges[1] * 30 + edges[0]
+        assert torch.equal(key, key.sort().values)
+    # Overlapping rules (neighbours include the groups' pairs): one edge.
+    near = NeighborRelation(3.0)
+    both = MergedRelation([near, GroupRelation(2.0, 0.5)])
+    assert both.pairs is None
+    for a, b in zip(both(pos, types, team, 0.4), near(pos, types, team, 0.4)):
+        assert {tuple(e) for e in a.t().tolist()} >= \
+            {tuple(e) for e in b.t().tolist()}
+
+
+def test_merged_relation_round_trips_and_builds_one_relation():
+    rules = (NeighborRelation(3.0), GroupRelation(2.0, 0.5))
+    merged = relation_rules('merged', rules)
+    assert len(merged) == 1 and merged[0].name == 'interacts'
+    again = relation_from_dict(merged[0].to_dict())
+    assert again.to_dict() == merged[0].to_dict()
+    assert [r.to_dict() for r in relation_rules(
+        [r.to_dict() for r in rules], ())] == [r.to_dict() for r in rules]
+    assert relation_rules(None, rules) == rules
+    schema = SceneSchema(('pedestrian', ), merged)
+    assert schema.edge_types == [('pedestrian', 'interacts', 'pedestrian')]
+    assert SceneSchema.from_dict(schema.to_dict()).to_dict() == \
+        schema.to_dict()
+    with pytest.raises(ValueError, match='merged'):
+        relation_rules('collapsed', rules)
+    with pytest.raises(ValueError, match='at least one'):
+        MergedRelation([])

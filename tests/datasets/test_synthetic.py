@@ -260,3 +260,20 @@ def test_domain_tables_simulate_each_domain(tmp_path):
     expected = generate_domain(DOMAINS['plaza'], 30, 1)
     np.testing.assert_array_equal(tables[0][1].xy, expected.xy)
     assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_merged_relations_keep_the_edges(small_sets, tmp_path):
+    # relations="merged": one relation type with the union of the default
+    # rules' edges, window by window.
+    typed = small_sets['test']
+    merged = SyntheticCrowds(tmp_path, 'test', frames_per_split=SMALL,
+                             relations='merged')
+    assert len(merged) == len(typed)
+    assert merged.schema.edge_types == [
+        ('pedestrian', 'interacts', 'pedestrian')]
+    for i in range(0, len(typed), max(1, len(typed) // 7)):
+        a, b = typed[i], merged[i]
+        union = {tuple(e) for et in a.edge_types
+                 for e in a[et].edge_index.t().tolist()}
+        got = b['pedestrian', 'interacts', 'pedestrian'].edge_index
+        assert {tuple(e) for e in got.t().tolist()} == union

@@ -5,8 +5,8 @@ import pytest
 import torch
 from torch_geometric.data import Batch
 
-from metatra_pyg.data import (NeighborRelation, SceneBuilder, SceneSchema,
-                              Tracks, scenes_from_tracks)
+from metatra_pyg.data import (MergedRelation, NeighborRelation, SceneBuilder,
+                              SceneSchema, Tracks, scenes_from_tracks)
 from metatra_pyg.models.metatra import MetaTra
 
 SCHEMA = SceneSchema(('pedestrian', 'cyclist'), (NeighborRelation(3.0), ))
@@ -151,3 +151,18 @@ def test_best_of_k_term_equals_decoding_every_sample_with_gradients():
     assert fast_grads.keys() == ref_grads.keys()
     for name, grad in ref_grads.items():
         assert torch.allclose(fast_grads[name], grad, atol=1e-6), name
+
+
+def test_scenes_with_other_relations_are_refused():
+    # A model trained on merged relations never reads typed scenes as
+    # scenes without interactions (and the other way round).
+    merged = SceneSchema(SCHEMA.node_types, (MergedRelation(
+        SCHEMA.relations), ))
+    torch.manual_seed(0)
+    net = MetaTra(*merged.metadata(), obs_len=OBS, pred_len=PRED,
+                  hidden_channels=16, latent_dim=4, heads=2, num_layers=1,
+                  variety_k=3).eval()
+    with pytest.raises(ValueError, match='lack the relations'):
+        sample(net, scenes())
+    with pytest.raises(ValueError, match='lack the relations'):
+        net.loss(scenes())

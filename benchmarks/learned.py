@@ -1,0 +1,382 @@
+r"""Benchmark of a backbone trained with ERM or MGTP on any dataset and
+protocol of :mod:`metatra_pyg.datasets.registry` (ETH-UCY leave-one-scene-out
+by default).
+
+For every fold (the held-out domain under ``--protocol loo``, the one fixed
+split of a standard protocol such as SDD's ``trajnet`` or NBA's ``games``)
+and seed: train on the source domains' train splits (``--method erm``: plain
+training on their union; ``--method mgtp``: meta-learning over them), select
+the checkpoint by minADE20 on their validation splits (never the held-out
+domain or the test split), then score it on the test split with K=20
+independent prior samples, per-agent minimum, in the dataset's unit (meters on
+ETH-UCY and NBA, pixels on SDD), at the dataset's observed and predicted
+lengths; with ``--horizons`` also at those horizons (seconds), and on datasets
+with several node types also per node type.
+
+Runs are resumable: each run lives in ``runs/<dataset>_<name>/<fold>_s<seed>``
+and a rerun continues where a killed one stopped; finished runs are skipped.
+Writes ``benchmarks/results/<dataset>_<name>.json`` (per fold and seed, mean
+and std over seeds, the budget, the dataset options and the commit), a
+markdown table beside it, and copies each selected checkpoint to
+``benchmarks/checkpoints/<dataset>_<name>/`` for ``benchmarks/reproduce.py``.
+``--options`` gives the dataset constructor options as JSON, e.g.
+``'{"relations": "merged"}'`` (one relation type for all the default
+relations' edges).
+
+    python -m benchmarks.learned --seeds 0 1 2 --jobs 2
+    python -m benchmarks.learned --method mgtp \
+        --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
+    python -m benchmarks.learned --dataset nba --protocol games \
+        --horizons 1 2 3 4 --name dualtt_erm
+"""
+import argparse
+import copy
+import json
+import multiprocessing as mp
+import os
+import os.path as osp
+import shutil
+import statistics
+import subprocess
+import time
+from types import SimpleNamespace
+from typing import Dict, List, Optional
+
+import torch
+
+from metatra_pyg.checkpoint import export_checkpoint, load_model
+from metatra_pyg.datasets import registry
+from metatra_pyg.evaluation import evaluate
+from metatra_pyg.experiment import (load_config, merge_config, train_fold,
+                                    with_budget)
+
+HERE = osp.dirname(osp.abspath(__file__))
+#: The evaluation protocol of every committed number (reproduce.py uses it).
+EVAL = {'k': 20, 'batch_size': 256, 'reduction': 'agent', 'seed': 0}
+
+
+def default_root(dataset: str = 'eth_ucy') -> str:
+    r"""The dataset's folder under :obj:`$METATRA_DATA` (else under the
+    checkout's :obj:`datasets/`)."""
+    return osp.join(os.environ.get('METATRA_DATA', 'datasets'),
+                    registry.DATASETS[dataset][2])
+
+
+def commit() -> str:
+    r"""The git commit of the checkout that ran a benchmark."""
+    return subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=HERE,
+                          capture_output=True, text=True).stdout.strip()
+
+
+def arm_config(spec: dict, name: str) -> tuple:
+    r"""The method and run config of arm :obj:`name` of a benchmark spec
+    (``benchmarks/configs/ablation.json`` and friends): the spec's ``base``
+    config updated with the arm's sections, with the spec's budget of
+    training CPU seconds (:func:`metatra_pyg.experiment.with_budget`)."""
+    arm = dict(spec['arms'][name])
+    method = arm.pop('method')
+    arm.pop('init', None)  # see ablation.arms
+    arm.pop('options', None)  # dataset options, see ablation.arms
+    override = copy.deepcopy(spec['base'])
+    for section, values in arm.items():
+        override.setdefault(section, {}).update(values)
+    return method, with_budget(merge_config(override), method,
+                               spec['budget_cpu_seconds'])
+
+
+def fold_label(args, fold: Optional[str]) -> str:
+    r"""The name of a fold in files and tables: the held-out domain, or the
+    protocol's name under a standard protocol (fold :obj:`None`)."""
+    return args.protocol if fold is None else fold
+
+
+def fold_of(protocol: str, label: str) -> Optional[str]:
+    r"""The fold of a label of :func:`fold_label`."""
+    return label if protocol == registry.LEAVE_ONE_OUT else None
+
+
+def committed(args, fold: Optional[str], seed: int):
+    r"""Where a finished run's result JSON and checkpoint are committed."""
+    name = f'{fold_label(args, fold)}_s{seed}'
+    prefix = f'{args.dataset}_{args.name}'
+    return (osp.join(HERE, 'results', f'{prefix}_runs', name + '.json'),
+            osp.join(HERE, 'checkpoints', prefix, name + '.pt'))
+
+
+def held_out_split(args, fold: Optional[str]):
+    r"""The test split of a fold (its train and val splits are not built)."""
+    return registry.protocol_test_split(args.dataset, args.root,
+                                        args.protocol, fold, **args.options)
+
+
+def score(model, test, horizons: List[float]) -> Dict:
+    r"""The committed figures of :obj:`model` on :obj:`test`
+    (:data:`EVAL`): minADE/minFDE, counts and protocol, the figures at the
+    :obj:`horizons` (seconds) and, with several node types, per type."""
+    res = evaluate(model, test, progress=False, horizons_s=horizons, **EVAL)
+    out = {'minADE': res['minADE'], 'minFDE': res['minFDE'],
+           'num_windows': res['num_windows'],
+           'num_agents': res['num_agents'], 'protocol': res['protocol']}
+    if horizons:
+        out['horizons'] = res['horizons']
+    types = test.schema.node_types
+    if len(types) > 1:
+        out['per_type'] = {}
+        for nt in types:
+            r = evaluate(model, test, progress=False, node_types=[nt],
+                         **EVAL)
+            out['per_type'][nt] = {k: r[k] for k in (
+                'minADE', 'minFDE', 'num_agents')}
+    return out
+
+
+def collect(args, fold: Optional[str], seed: int, result: dict) -> dict:
+    r"""Commits a finished run: its result JSON and selected checkpoint.
+    With ``args.weights_dtype == 'float16'`` the committed checkpoint holds
+    half-precision weights (:func:`~metatra_pyg.checkpoint.export_checkpoint`)
+    and the held-out figures are those of that checkpoint (the float32
+    figures stay in the JSON as ``minADE_float32`` / ``minFDE_float32``)."""
+    json_path, ckpt_path = committed(args, fold, seed)
+    os.makedirs(osp.dirname(json_path), exist_ok=True)
+    os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
+    best = osp.join(args.runs, f'{fold_label(args, fold)}_s{seed}',
+                    'best.pt')
+    if args.weights_dtype == 'float32':
+        shutil.copy(best, ckpt_path)
+    else:
+        export_checkpoint(best, ckpt_path, getattr(torch, args.weights_dtype))
+        res = score(load_model(ckpt_path), held_out_split(args, fold),
+                    args.horizons)
+        result = {**result, 'weights_dtype': args.weights_dtype,
+                  'minADE_float32': result['minADE'],
+                  'minFDE_float32': result['minFDE'],
+                  **{k: v for k, v in res.items() if k != 'protocol'}}
+    with open(json_path, 'w') as f:
+        json.dump(result, f, indent=1)
+    return result
+
+
+def run_one(job) -> Optional[dict]:
+    r"""Trains and scores one (fold, seed), unless it is already committed
+    or (with --no-train) not finished."""
+    fold, seed, args = job
+    json_path, _ = committed(args, fold, seed)
+    run_dir = osp.join(args.runs, f'{fold_label(args, fold)}_s{seed}')
+    done = osp.join(run_dir, 'result.json')
+    if osp.isfile(json_path):
+        with open(json_path) as f:
+            result = json.load(f)
+        if (result.get('weights_dtype', 'float32') == args.weights_dtype
+                or not osp.isfile(done)):
+            return result
+    if osp.isfile(done):  # finished: (re)commit it
+        with open(done) as f:
+            return collect(args, fold, seed, json.load(f))
+    if args.no_train:
+        return None
+    torch.set_num_threads(args.threads)
+    init = args.init  # a committed benchmark to continue, or None
+    if init is not None:
+        init = osp.relpath(committed(SimpleNamespace(
+            name=init, dataset=args.dataset, protocol=args.protocol),
+            fold, seed)[1])  # no machine paths
+    start = time.perf_counter()
+    history = train_fold(args.dataset, args.root, fold, run_dir,
+                         args.run_config, method=args.method, seed=seed,
+                         threads=args.threads, options=args.options,
+                         progress=args.progress, init=init)
+    step = 'epoch' if args.method == 'erm' else 'step'
+    train_seconds = time.perf_counter() - start
+    model = load_model(osp.join(run_dir, 'best.pt'))
+    res = score(model, held_out_split(args, fold), args.horizons)
+    result = {'fold': fold_label(args, fold), 'seed': seed, **res,
+              'method': args.method, f'best_{step}': history[f'best_{step}'],
+              'best_val_minADE': history['best_val_minADE'],
+              'train_seconds': train_seconds,
+              'train_cpu_seconds': history[f'{step}s'][-1].get(
+                  'train_cpu_seconds')}
+    with open(done, 'w') as f:
+        json.dump(result, f, indent=1)
+    print(f'{fold_label(args, fold)} seed {seed}: minADE20 '
+          f'{res["minADE"]:.3f} minFDE20 {res["minFDE"]:.3f} (best {step} '
+          f'{history[f"best_{step}"]}, {train_seconds / 60:.1f} min)',
+          flush=True)
+    return collect(args, fold, seed, result)
+
+
+def mean_std(values: List[float]) -> tuple:
+    return (statistics.mean(values),
+            statistics.stdev(values) if len(values) > 1 else 0.0)
+
+
+def summarize(results, args) -> dict:
+    r"""Mean and std over seeds per fold (also per horizon and node type),
+    and of the per-seed averages over folds (only seeds with every fold
+    finished count there)."""
+    config = args.run_config
+    folds = {}
+    labels = [fold_label(args, f) for f in args.folds]
+    for label in labels:
+        runs = sorted((r for r in results if r['fold'] == label),
+                      key=lambda r: r['seed'])
+        if not runs:
+            continue
+        entry = {'runs': runs}
+        for m in ('minADE', 'minFDE'):
+            entry[m], entry[f'{m}_std'] = mean_std([r[m] for r in runs])
+        for group in ('horizons', 'per_type'):
+            if group in runs[0]:
+                entry[group] = {key: {
+                    f'{m}{suffix}': value
+                    for m in ('minADE', 'minFDE')
+                    for suffix, value in zip(('', '_std'), mean_std(
+                        [r[group][key][m] for r in runs]))}
+                    for key in runs[0][group]}
+        folds[label] = entry
+    per_seed = {s: [r for r in results if r['seed'] == s] for s in args.seeds}
+    complete = [s for s, rs in per_seed.items() if len(rs) == len(labels)]
+    avg = {'seeds': complete}
+    for m in ('minADE', 'minFDE'):
+        seed_avgs = [statistics.mean(r[m] for r in per_seed[s])
+                     for s in complete]
+        if seed_avgs:
+            avg[m], avg[f'{m}_std'] = mean_std(seed_avgs)
+    return {
+        'benchmark': f'{args.dataset} {args.protocol}: '
+        f'{registry.PROTOCOL_DESCRIPTIONS[args.protocol]}',
+        'method': args.name, 'dataset': args.dataset,
+        'split_protocol': args.protocol, 'dataset_options': args.options,
+        'protocol': results[0]['protocol'], 'evaluation': EVAL,
+        'horizons_s': args.horizons,
+        'seeds': args.seeds, 'folds': folds, 'average': avg,
+        'budget': {'method': args.method,
+                   **({'epochs': config['train']['epochs']}
+                      if args.method == 'erm' else
+                      {'outer_steps': config['mgtp']['outer_steps'],
+                       'paths': config['mgtp']['paths'],
+                       'serial_steps': config['mgtp']['serial_steps']}),
+                   'max_train_cpu_seconds': config[
+                       'train' if args.method == 'erm' else 'mgtp'].get(
+                           'max_seconds', 0.0),
+                   'threads_per_run': args.threads,
+                   'train_minutes_total': sum(r['train_seconds']
+                                              for r in results) / 60,
+                   'device': 'CPU'},
+        'config': config, 'commit': commit(), 'command': args.command,
+    }
+
+
+def markdown(summary: dict) -> str:
+    unit = summary['protocol'].get('unit', 'm')
+    rows = [f'| fold | minADE20 ({unit}) | minFDE20 ({unit}) | windows | '
+            f'agents |', '| --- | --- | --- | --- | --- |']
+    for fold, e in summary['folds'].items():
+        r = e['runs'][0]
+        rows.append(f'| {fold} | {e["minADE"]:.3f} ± {e["minADE_std"]:.3f} '
+                    f'| {e["minFDE"]:.3f} ± {e["minFDE_std"]:.3f} | '
+                    f'{r["num_windows"]} | {r["num_agents"]} |')
+        for group in ('horizons', 'per_type'):
+            for key, g in e.get(group, {}).items():
+                what = f'{key} s' if group == 'horizons' else key
+                rows.append(f'| {fold}, {what} | {g["minADE"]:.3f} ± '
+                            f'{g["minADE_std"]:.3f} | {g["minFDE"]:.3f} ± '
+                            f'{g["minFDE_std"]:.3f} | | |')
+    a = summary['average']
+    if 'minADE' in a and len(summary['folds']) > 1:
+        rows.append(f'| **average** | **{a["minADE"]:.3f} ± '
+                    f'{a["minADE_std"]:.3f}** | **{a["minFDE"]:.3f} ± '
+                    f'{a["minFDE_std"]:.3f}** | | |')
+    return '\n'.join(rows) + '\n'
+
+
+def json_options(text: str) -> Dict:
+    r"""``--options``: a JSON object of dataset constructor options."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f'not JSON ({e})')
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError('must be a JSON object')
+    return value
+
+
+def main(dataset: str = 'eth_ucy') -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--dataset', default=dataset,
+                   choices=sorted(registry.DATASETS))
+    p.add_argument('--protocol', default=registry.LEAVE_ONE_OUT,
+                   help='the evaluation protocol (loo: leave one domain '
+                   'out; trajnet for sdd, videos for sdd_all, games for nba)')
+    p.add_argument('--options', type=json_options, default={},
+                   help='dataset constructor options as a JSON object')
+    p.add_argument('--root', help='dataset root (default '
+                   '$METATRA_DATA/<dataset folder>)')
+    p.add_argument('--folds', nargs='+', help='held-out domains under '
+                   '--protocol loo (default: all)')
+    p.add_argument('--seeds', nargs='+', type=int, default=[0, 1, 2])
+    p.add_argument('--horizons', nargs='+', type=float, default=[],
+                   help='horizons (seconds) to report as well')
+    p.add_argument('--config', default=osp.join(
+        HERE, '..', 'metatra_pyg', 'configs', 'default.json'))
+    p.add_argument('--method', default='erm', choices=['erm', 'mgtp'])
+    p.add_argument('--name', default='dualtt_erm')
+    p.add_argument('--jobs', type=int, default=1,
+                   help='runs in parallel (one process each)')
+    p.add_argument('--threads', type=int, default=1,
+                   help='torch threads per run')
+    p.add_argument('--runs', help='run folder (default '
+                   'runs/<dataset>_<name>)')
+    p.add_argument('--progress', action='store_true')
+    p.add_argument('--weights-dtype', default='float32',
+                   choices=['float32', 'float16'],
+                   help='dtype of the committed checkpoints\' weights')
+    p.add_argument('--no-train', action='store_true',
+                   help='only collect finished runs and write the summary')
+    args = p.parse_args()
+    try:
+        registry.check_protocol(args.dataset, args.protocol)
+    except ValueError as e:
+        p.error(f'--protocol: {e}')
+    args.root = args.root or default_root(args.dataset)
+    if args.protocol != registry.LEAVE_ONE_OUT and args.folds:
+        p.error(f'--folds: the {args.protocol} protocol has one fixed split')
+    args.folds = args.folds or registry.protocol_folds(
+        args.dataset, args.protocol, args.root, args.options)
+    prefix = f'{args.dataset}_{args.name}'
+    args.runs = args.runs or osp.join('runs', prefix)
+    args.run_config = load_config(args.config)
+    args.init = None  # fresh runs (ablation.py's arms may continue others)
+    args.command = ' '.join(
+        ['python -m benchmarks.learned', f'--dataset {args.dataset}',
+         f'--protocol {args.protocol}', f'--method {args.method}',
+         f'--config {osp.relpath(args.config)}', f'--name {args.name}',
+         f'--seeds {" ".join(map(str, args.seeds))}',
+         f'--weights-dtype {args.weights_dtype}']
+        + ([f'--horizons {" ".join(map(str, args.horizons))}']
+           if args.horizons else [])
+        + ([f"--options '{json.dumps(args.options)}'"]
+           if args.options else []))
+    jobs = [(f, s, args) for s in args.seeds for f in args.folds]
+    if not args.no_train:  # process the caches once, before any worker
+        for fold in args.folds:
+            registry.protocol_splits(args.dataset, args.root, args.protocol,
+                                     fold, **args.options)
+    if args.jobs > 1:
+        with mp.get_context('spawn').Pool(args.jobs) as pool:
+            results = pool.map(run_one, jobs, chunksize=1)
+    else:
+        results = [run_one(j) for j in jobs]
+    results = [r for r in results if r is not None]
+    if not results:
+        raise SystemExit('no finished run yet')
+    summary = summarize(results, args)
+    out = osp.join(HERE, 'results', prefix)
+    with open(out + '.json', 'w') as f:
+        json.dump(summary, f, indent=1)
+    with open(out + '.md', 'w') as f:
+        f.write(markdown(summary))
+    print(markdown(summary))
+
+
+if __name__ == '__main__':
+    main()

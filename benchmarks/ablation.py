@@ -41,8 +41,8 @@ import statistics
 import sys
 from types import SimpleNamespace
 
-from benchmarks.learned import (HERE, arm_config, commit, default_root,
-                                markdown, run_one, summarize)
+from benchmarks.learned import (HERE, arm_config, check_horizons, commit,
+                                default_root, markdown, run_one, summarize)
 
 from metatra_pyg.datasets import registry
 
@@ -99,6 +99,7 @@ def run_arms(spec: dict, args, prefix: str) -> list:
             for fold in args.folds:
                 registry.protocol_splits(arm.dataset, arm.root, arm.protocol,
                                          fold, **arm.options)
+            check_horizons(arm)
     jobs = [(fold, seed, arm) for seed in spec['seeds'] for arm in runs
             for fold in args.folds]
     with mp.get_context('spawn').Pool(args.jobs) as pool:
@@ -166,8 +167,12 @@ def table(summaries: list, spec: dict, label) -> str:
 
 def write(summaries: list, spec: dict, name: str, description: str,
           label) -> None:
-    r"""Writes ``benchmarks/results/<name>.{json,md}``."""
-    out = osp.join(HERE, 'results', name)
+    r"""Writes ``benchmarks/results/<name>.{json,md}``
+    (``<dataset>_<name>`` when the spec names a dataset other than
+    ETH-UCY)."""
+    dataset = spec.get('dataset', 'eth_ucy')
+    out = osp.join(HERE, 'results', name if dataset == 'eth_ucy'
+                   else f'{dataset}_{name}')
     report = {
         'benchmark': description, 'protocol': summaries[0]['protocol'],
         'evaluation': summaries[0]['evaluation'],
@@ -178,9 +183,10 @@ def write(summaries: list, spec: dict, name: str, description: str,
         'arms': {s['arm']: {'folds': {f: {k: e[k] for k in (
             'minADE', 'minADE_std', 'minFDE', 'minFDE_std')}
             for f, e in s['folds'].items()}, 'average': s['average'],
-            'results': f'{spec.get("dataset", "eth_ucy")}_{name}_'
-                       f'{s["arm"]}.json'}
+            'results': f'{dataset}_{name}_{s["arm"]}.json'}
             for s in summaries},
+        'dataset': dataset,
+        'split_protocol': spec.get('protocol', registry.LEAVE_ONE_OUT),
         'spec': spec, 'commit': commit(),
         'command': command_line(),
     }

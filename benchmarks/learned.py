@@ -46,7 +46,7 @@ import torch
 
 from metatra_pyg.checkpoint import export_checkpoint, load_model
 from metatra_pyg.datasets import registry
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.evaluation import evaluate, horizon_steps
 from metatra_pyg.experiment import (load_config, merge_config, train_fold,
                                     with_budget)
 
@@ -128,6 +128,18 @@ def score(model, test, horizons: List[float]) -> Dict:
             out['per_type'][nt] = {k: r[k] for k in (
                 'minADE', 'minFDE', 'num_agents')}
     return out
+
+
+def check_horizons(args) -> None:
+    r"""Stops (one line) before any training when a ``--horizons`` entry is
+    not a whole number of the test split's steps within its horizon."""
+    if not args.horizons:
+        return
+    test = held_out_split(args, args.folds[0])
+    try:
+        horizon_steps(args.horizons, float(test[0].dt), test.pred_len)
+    except ValueError as e:
+        raise SystemExit(f'--horizons: {e}')
 
 
 def collect(args, fold: Optional[str], seed: int, result: dict) -> dict:
@@ -277,8 +289,7 @@ def markdown(summary: dict) -> str:
                     f'{r["num_windows"]} | {r["num_agents"]} |')
         for group in ('horizons', 'per_type'):
             for key, g in e.get(group, {}).items():
-                what = f'{key} s' if group == 'horizons' else key
-                rows.append(f'| {fold}, {what} | {g["minADE"]:.3f} ± '
+                rows.append(f'| {fold}, {key} | {g["minADE"]:.3f} ± '
                             f'{g["minADE_std"]:.3f} | {g["minFDE"]:.3f} ± '
                             f'{g["minFDE_std"]:.3f} | | |')
     a = summary['average']
@@ -361,6 +372,7 @@ def main(dataset: str = 'eth_ucy') -> None:
         for fold in args.folds:
             registry.protocol_splits(args.dataset, args.root, args.protocol,
                                      fold, **args.options)
+        check_horizons(args)
     if args.jobs > 1:
         with mp.get_context('spawn').Pool(args.jobs) as pool:
             results = pool.map(run_one, jobs, chunksize=1)

@@ -407,6 +407,12 @@ def _check_args(args) -> None:
             _check_out_folder('--' + flag.replace('_', '-'),
                               getattr(args, flag))
     if args.command == 'stats':
+        for option in DATASET_OPTIONS:
+            if option not in TABLE_OPTIONS and \
+                    getattr(args, option, None) is not None:
+                flag = '--' + option.replace('_', '-')
+                _usage_error(f'{flag}: stats describes the raw tracks, not '
+                             f'windows or scene graphs; leave out {flag}')
         _check_outputs({f'--out ({kind})': path for kind, path in
                         _stats_outputs(args).items()}, {}, args.overwrite,
                        _root(args))

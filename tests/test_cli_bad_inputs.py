@@ -307,6 +307,11 @@ CASES = [
      '--class-map: the dataset eth_ucy has no --class-map'),
     ('min-agents-zero', FILES + ['--min-agents', '0'], USAGE,
      'argument --min-agents: must be an integer >= 1'),
+    ('stats-min-agents', ['stats', '--dataset', 'files', '--root',
+                          '{d}/mine', '--out', '{o}/stats', '--min-agents',
+                          '3'], USAGE,
+     '--min-agents: stats describes the raw tracks, not windows or scene '
+     'graphs; leave out --min-agents'),
     ('relations-unknown', CV + ['--relations', 'collapsed'], USAGE,
      "argument --relations: choose typed or merged (got 'collapsed')"),
     ('files-not-files', CV + ['--files', 'a.txt'], USAGE,

@@ -19,7 +19,8 @@ Lower means better aligned. Scenes are drawn at random, at most
 ``--scenes`` per domain (seed 0), before encoding. Results go to
 ``benchmarks/results/domain_alignment.{json,md}`` (mean ± std over seeds)
 and the t-SNE picture of ``--plot FOLD SEED`` (scikit-learn's TSNE, the
-``analysis`` extra) to ``benchmarks/results/figures/tsne_<fold>_s<seed>.png``.
+``analysis`` extra) to ``benchmarks/results/figures/tsne_<fold>_s<seed>.png``
+(``--figure`` names another).
 
     METATRA_DATA=../shared/data python -m benchmarks.tsne
 """
@@ -147,6 +148,8 @@ def main() -> None:
                    metavar=('FOLD', 'SEED'))
     p.add_argument('--out', default=osp.join(HERE, 'results',
                                              'domain_alignment'))
+    p.add_argument('--figure', default='tsne', help='name of the plot: '
+                   'benchmarks/results/figures/<figure>_<fold>_s<seed>.png')
     args = p.parse_args()
     torch.set_num_threads(1)
     results = {arm: {} for arm in args.arms}
@@ -172,7 +175,7 @@ def main() -> None:
                 plot({a: x[idx] for a, x in points.items()},
                      [domains[i] for i in idx.tolist()],
                      osp.join(HERE, 'results', 'figures',
-                              f'tsne_{fold}_s{seed}.png'),
+                              f'{args.figure}_{fold}_s{seed}.png'),
                      f'encoder features, held-out {fold}, seed {seed}')
     text = summary_table(results, args.folds)
     with open(args.out + '.md', 'w') as f:

@@ -21,7 +21,7 @@ PER_CHECKPOINT = 1.5 * MiB
 ERM_KEYS = {'model', 'state_dict', 'extra', 'history', 'train_config',
             'epoch', 'weights_dtype'}
 MGTP_KEYS = {'model', 'state_dict', 'extra', 'history', 'mgtp_config',
-             'outer_step'}
+             'outer_step', 'weights_dtype'}
 
 
 @pytest.mark.parametrize('name', sorted(

@@ -84,20 +84,15 @@ def arm_config(spec: dict, name: str) -> tuple:
                                spec['budget_cpu_seconds'])
 
 
-def fold_label(args, fold: Optional[str]) -> str:
-    r"""The name of a fold in files and tables: the held-out domain, or the
-    protocol's name under a standard protocol (fold :obj:`None`)."""
-    return args.protocol if fold is None else fold
-
-
-def fold_of(protocol: str, label: str) -> Optional[str]:
-    r"""The fold of a label of :func:`fold_label`."""
-    return label if protocol == registry.LEAVE_ONE_OUT else None
+def run_name(args, fold: Optional[str], seed: int) -> str:
+    r"""The name of a run's folder and committed files: ``<fold>_s<seed>``
+    (:func:`~metatra_pyg.datasets.registry.fold_label`)."""
+    return f'{registry.fold_label(fold, args.protocol)}_s{seed}'
 
 
 def committed(args, fold: Optional[str], seed: int):
     r"""Where a finished run's result JSON and checkpoint are committed."""
-    name = f'{fold_label(args, fold)}_s{seed}'
+    name = run_name(args, fold, seed)
     prefix = f'{args.dataset}_{args.name}'
     return (osp.join(HERE, 'results', f'{prefix}_runs', name + '.json'),
             osp.join(HERE, 'checkpoints', prefix, name + '.pt'))
@@ -113,21 +108,12 @@ def score(model, test, horizons: List[float]) -> Dict:
     r"""The committed figures of :obj:`model` on :obj:`test`
     (:data:`EVAL`): minADE/minFDE, counts and protocol, the figures at the
     :obj:`horizons` (seconds) and, with several node types, per type."""
-    res = evaluate(model, test, progress=False, horizons_s=horizons, **EVAL)
-    out = {'minADE': res['minADE'], 'minFDE': res['minFDE'],
-           'num_windows': res['num_windows'],
-           'num_agents': res['num_agents'], 'protocol': res['protocol']}
-    if horizons:
-        out['horizons'] = res['horizons']
-    types = test.schema.node_types
-    if len(types) > 1:
-        out['per_type'] = {}
-        for nt in types:
-            r = evaluate(model, test, progress=False, node_types=[nt],
-                         **EVAL)
-            out['per_type'][nt] = {k: r[k] for k in (
-                'minADE', 'minFDE', 'num_agents')}
-    return out
+    several = len(test.schema.node_types) > 1
+    res = evaluate(model, test, progress=False, horizons_s=horizons,
+                   per_type=several, **EVAL)
+    return {k: res[k] for k in ('minADE', 'minFDE', 'num_windows',
+                                'num_agents', 'protocol', 'horizons',
+                                'per_type') if k in res}
 
 
 def check_horizons(args) -> None:
@@ -151,8 +137,7 @@ def collect(args, fold: Optional[str], seed: int, result: dict) -> dict:
     json_path, ckpt_path = committed(args, fold, seed)
     os.makedirs(osp.dirname(json_path), exist_ok=True)
     os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
-    best = osp.join(args.runs, f'{fold_label(args, fold)}_s{seed}',
-                    'best.pt')
+    best = osp.join(args.runs, run_name(args, fold, seed), 'best.pt')
     if args.weights_dtype == 'float32':
         shutil.copy(best, ckpt_path)
     else:
@@ -173,7 +158,8 @@ def run_one(job) -> Optional[dict]:
     or (with --no-train) not finished."""
     fold, seed, args = job
     json_path, _ = committed(args, fold, seed)
-    run_dir = osp.join(args.runs, f'{fold_label(args, fold)}_s{seed}')
+    run_dir = osp.join(args.runs, run_name(args, fold, seed))
+    label = registry.fold_label(fold, args.protocol)
     done = osp.join(run_dir, 'result.json')
     if osp.isfile(json_path):
         with open(json_path) as f:
@@ -201,7 +187,7 @@ def run_one(job) -> Optional[dict]:
     train_seconds = time.perf_counter() - start
     model = load_model(osp.join(run_dir, 'best.pt'))
     res = score(model, held_out_split(args, fold), args.horizons)
-    result = {'fold': fold_label(args, fold), 'seed': seed, **res,
+    result = {'fold': label, 'seed': seed, **res,
               'method': args.method, f'best_{step}': history[f'best_{step}'],
               'best_val_minADE': history['best_val_minADE'],
               'train_seconds': train_seconds,
@@ -209,7 +195,7 @@ def run_one(job) -> Optional[dict]:
                   'train_cpu_seconds')}
     with open(done, 'w') as f:
         json.dump(result, f, indent=1)
-    print(f'{fold_label(args, fold)} seed {seed}: minADE20 '
+    print(f'{label} seed {seed}: minADE20 '
           f'{res["minADE"]:.3f} minFDE20 {res["minFDE"]:.3f} (best {step} '
           f'{history[f"best_{step}"]}, {train_seconds / 60:.1f} min)',
           flush=True)
@@ -227,7 +213,7 @@ def summarize(results, args) -> dict:
     finished count there)."""
     config = args.run_config
     folds = {}
-    labels = [fold_label(args, f) for f in args.folds]
+    labels = [registry.fold_label(f, args.protocol) for f in args.folds]
     for label in labels:
         runs = sorted((r for r in results if r['fold'] == label),
                       key=lambda r: r['seed'])

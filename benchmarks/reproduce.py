@@ -22,7 +22,7 @@ import sys
 
 import torch
 
-from benchmarks.learned import default_root, fold_of
+from benchmarks.learned import default_root
 
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.datasets import registry
@@ -42,7 +42,8 @@ def reproduce(path: str, tolerance: float) -> bool:
     for fold, entry in summary['folds'].items():
         test = registry.protocol_test_split(
             dataset, default_root(dataset), protocol,
-            fold_of(protocol, fold), **summary.get('dataset_options', {}))
+            registry.fold_of(fold, protocol),
+            **summary.get('dataset_options', {}))
         for run in entry['runs']:
             ckpt = osp.join(HERE, 'checkpoints', name,
                             f'{fold}_s{run["seed"]}.pt')

@@ -340,12 +340,6 @@ def _folds(args) -> List[Optional[str]]:
     return [args.fold]
 
 
-def fold_label(fold: Optional[str], protocol: str) -> str:
-    r"""The name of a fold in outputs: the held-out domain, or the protocol
-    (e.g. :obj:`"trajnet"`) for a standard protocol's fixed splits."""
-    return protocol if fold is None else fold
-
-
 def _counts(dataset) -> str:
     return f'{len(dataset)} windows, {dataset.num_agents()} agents'
 
@@ -649,7 +643,7 @@ def evaluate_folds(dataset: str, root: str,
     from metatra_pyg.evaluation import checkpoint_warnings, evaluate
     out = {'dataset': dataset, 'k': k, 'folds': {}}
     for fold in fold_names:
-        name = fold_label(fold, protocol)
+        name = registry.fold_label(fold, protocol)
         test = registry.protocol_test_split(dataset, root, protocol, fold,
                                             **options)
         if trained is not None and len(test):
@@ -786,7 +780,7 @@ def _train(args, config: Dict, device: Optional[str] = None,
     train_set, val_set, _ = registry.protocol_splits(
         args.dataset, _root(args), args.protocol, fold, **options)
     if main:
-        print(f'{fold_label(fold, args.protocol)}: train '
+        print(f'{registry.fold_label(fold, args.protocol)}: train '
               f'{_counts(train_set)} ({", ".join(train_set.domains)}); val '
               f'{_counts(val_set)}', file=sys.stderr)
     del train_set, val_set
@@ -861,7 +855,7 @@ def cmd_plot(args) -> None:
     torch.set_num_threads(args.threads)
     model, options = _predictor(args)
     (fold, ) = _folds(args)
-    name = fold_label(fold, args.protocol)
+    name = registry.fold_label(fold, args.protocol)
     test = registry.protocol_test_split(args.dataset, _root(args),
                                         args.protocol, fold, **options)
     if args.index is not None:

@@ -145,7 +145,7 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
              node_types: Optional[Sequence[str]] = None, seed: int = 0,
              progress: bool = True, desc: str = 'evaluate',
              device: Union[str, torch.device, None] = None,
-             check_finite: bool = False) -> Dict:
+             check_finite: bool = False, per_type: bool = False) -> Dict:
     r"""Best-of-K figures of :obj:`model` on :obj:`dataset`.
 
     Args:
@@ -165,6 +165,10 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
         check_finite (bool): Raise :class:`FloatingPointError` naming the
             window and agent of a sample that is not finite
             (:func:`check_finite_samples`), instead of scoring it.
+        per_type (bool): Also score each node type of :obj:`node_types` on
+            its own, from the same samples (as
+            :obj:`evaluate(..., node_types=[t])` would, without sampling
+            again); types without agents are left out.
         device (str or torch.device, optional): Where the model samples
             (:func:`~metatra_pyg.device.resolve_device`; a model is moved
             there); by default where the model's weights are (the CPU for
@@ -173,8 +177,9 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
 
     Returns:
         Dict: :obj:`num_windows`, :obj:`num_agents`, :obj:`minADE`,
-        :obj:`minFDE`, :obj:`k`, :obj:`protocol`, :obj:`seconds` and,
-        with horizons, :obj:`horizons`.
+        :obj:`minFDE`, :obj:`k`, :obj:`protocol`, :obj:`seconds`, with
+        horizons :obj:`horizons`, and with :obj:`per_type` :obj:`per_type`
+        (:obj:`minADE`, :obj:`minFDE`, :obj:`num_agents` by node type).
     """
     if len(dataset) == 0:
         raise ValueError(f'{dataset!r} has no scenes to evaluate')
@@ -184,6 +189,8 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
     node_types = list(node_types or dataset.schema.node_types)
     acc = ErrorAccumulator(reduction,
                            horizon_steps(horizons_s, dt, pred_len))
+    by_type = {nt: ErrorAccumulator(reduction) for nt in node_types} \
+        if per_type else {}
     device = optional_device(device, model)
     generator = device_generator(device, seed)
     if isinstance(model, torch.nn.Module):
@@ -205,7 +212,15 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
         if joint is not None:
             acc.update(*joint, num_windows=0)
         acc.num_windows += batch.num_graphs
+        for nt, type_acc in by_type.items():
+            alone = concat_node_types(samples, batch, [nt])
+            if alone is not None:
+                type_acc.update(*alone, num_windows=0)
     out = acc.compute()
+    if per_type:
+        out['per_type'] = {nt: {k: v for k, v in a.compute().items()
+                                if k in ('minADE', 'minFDE', 'num_agents')}
+                           for nt, a in by_type.items() if a.num_agents}
     if 'horizons' in out:
         out['horizons'] = {f'{int(h) * dt:g}s': v
                            for h, v in out['horizons'].items()}

@@ -91,3 +91,20 @@ def test_scene_reduction_is_joint_over_node_types():
     res = evaluate(_FixedOffsets(), scenes, k=2, reduction='scene',
                    node_types=['player'], progress=False)
     assert res['minADE'] == pytest.approx(1.0) and res['num_agents'] == 2
+
+
+def test_per_type_figures_come_from_the_same_samples():
+    # per_type scores each node type alone, as node_types=[t] does: with
+    # the fixed offsets, players 1 (their best sample) and the ball 1.
+    scenes = _TwoTypeScenes()
+    res = evaluate(_FixedOffsets(), scenes, k=2, reduction='scene',
+                   per_type=True, progress=False)
+    assert res['minADE'] == pytest.approx(2.0)  # the joint figure stays
+    for nt in ('player', 'ball'):
+        alone = evaluate(_FixedOffsets(), scenes, k=2, reduction='scene',
+                         node_types=[nt], progress=False)
+        assert res['per_type'][nt] == {
+            k: alone[k] for k in ('minADE', 'minFDE', 'num_agents')}
+    assert res['per_type']['ball']['minFDE'] == pytest.approx(1.0)
+    assert 'per_type' not in evaluate(_FixedOffsets(), scenes, k=2,
+                                      progress=False)

@@ -276,8 +276,7 @@ class MergedRelation(RelationRule):
         name (str): Relation name. (default: :obj:`"interacts"`)
     """
     def __init__(self, rules: Sequence[Any], name: str = 'interacts'):
-        rules = tuple(relation_from_dict(r) if isinstance(r, dict) else r
-                      for r in rules)
+        rules = tuple(map(as_rule, rules))
         if not rules:
             raise ValueError('MergedRelation needs at least one rule')
         pairs = None
@@ -327,6 +326,11 @@ def relation_from_dict(entry: Dict[str, Any]) -> RelationRule:
     return RULES[name](**entry)
 
 
+def as_rule(entry: Any) -> RelationRule:
+    r"""A rule, or the rule of its :meth:`RelationRule.to_dict` form."""
+    return relation_from_dict(entry) if isinstance(entry, dict) else entry
+
+
 def relation_rules(relations: Optional[Sequence[Any]],
                    default: Sequence[RelationRule]
                    ) -> Tuple[RelationRule, ...]:
@@ -342,5 +346,4 @@ def relation_rules(relations: Optional[Sequence[Any]],
             raise ValueError(f'relations must be rules, their dicts or '
                              f'"merged" (got {relations!r})')
         return (MergedRelation(default), )
-    return tuple(relation_from_dict(r) if isinstance(r, dict) else r
-                 for r in relations)
+    return tuple(map(as_rule, relations))

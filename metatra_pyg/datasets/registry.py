@@ -128,6 +128,18 @@ def protocol_folds(name: str, protocol: str, root: Optional[str] = None,
     return [None]
 
 
+def fold_label(fold: Optional[str], protocol: str) -> str:
+    r"""The name of a fold in outputs and file names: the held-out domain,
+    or the protocol (e.g. :obj:`"trajnet"`) for a standard protocol's fixed
+    splits (fold :obj:`None`)."""
+    return protocol if fold is None else fold
+
+
+def fold_of(label: str, protocol: str) -> Optional[str]:
+    r"""The fold of a :func:`fold_label` under :obj:`protocol`."""
+    return label if protocol == LEAVE_ONE_OUT else None
+
+
 def protocol_splits(name: str, root: str, protocol: str = LEAVE_ONE_OUT,
                     fold: Optional[str] = None, **options
                     ) -> Tuple[TrajectoryDataset, TrajectoryDataset,

@@ -26,8 +26,10 @@ committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 A spec may name another ``dataset`` (a name of
 :mod:`metatra_pyg.datasets.registry`; ``eth_ucy`` by default), its
 ``protocol`` (``loo`` by default), dataset ``options`` (each arm may add its
-own, e.g. ``{"relations": "merged"}``) and ``horizons`` (seconds); the files
-are then named after that dataset instead of ``eth_ucy``.
+own, e.g. ``{"relations": "merged"}``), ``horizons`` (seconds) and a
+``transfer`` dataset with its ``transfer_options`` (as
+:mod:`benchmarks.learned`'s flags); the files are then named after that
+dataset instead of ``eth_ucy``.
 
     python -m benchmarks.ablation --jobs 2
     python -m benchmarks.ablation --spec benchmarks/configs/long_budget.json \
@@ -41,7 +43,8 @@ import statistics
 import sys
 from types import SimpleNamespace
 
-from benchmarks.learned import (HERE, arm_config, check_horizons, commit,
+from benchmarks.learned import (HERE, arm_config, check_horizons,
+                                check_transfer, commit,
                                 default_root, markdown, run_one, summarize)
 
 from metatra_pyg.datasets import registry
@@ -79,6 +82,8 @@ def arms(spec: dict, args, prefix: str) -> list:
             options={**spec.get('options', {}),
                      **spec['arms'][name].get('options', {})},
             horizons=spec.get('horizons', []),
+            transfer=spec.get('transfer'),
+            transfer_options=spec.get('transfer_options', {}),
             runs=osp.join('runs', f'{dataset}_{prefix}_{name}'),
             init=spec['arms'][name].get('init'),
             weights_dtype=spec.get('weights_dtype', 'float32'),
@@ -100,6 +105,8 @@ def run_arms(spec: dict, args, prefix: str) -> list:
                 registry.protocol_splits(arm.dataset, arm.root, arm.protocol,
                                          fold, **arm.options)
             check_horizons(arm)
+            if arm.transfer:
+                check_transfer(arm)
     jobs = [(fold, seed, arm) for seed in spec['seeds'] for arm in runs
             for fold in args.folds]
     with mp.get_context('spawn').Pool(args.jobs) as pool:

@@ -21,13 +21,19 @@ markdown table beside it, and copies each selected checkpoint to
 ``benchmarks/checkpoints/<dataset>_<name>/`` for ``benchmarks/reproduce.py``.
 ``--options`` gives the dataset constructor options as JSON, e.g.
 ``'{"relations": "merged"}'`` (one relation type for all the default
-relations' edges).
+relations' edges). ``--transfer DATASET`` also scores every committed
+checkpoint zero-shot on each domain of another registry dataset, built with
+the same options (the lengths and step) updated by ``--transfer-options``,
+next to constant velocity and CVM-S on the same windows.
 
     python -m benchmarks.learned --seeds 0 1 2 --jobs 2
     python -m benchmarks.learned --method mgtp \
         --config benchmarks/configs/eth_ucy_mgtp.json --name dualtt_mgtp
     python -m benchmarks.learned --dataset nba --protocol games \
         --horizons 1 2 3 4 --name dualtt_erm
+    python -m benchmarks.learned --dataset nba --protocol games \
+        --options '{"dt": 0.2, "obs_len": 3, "pred_len": 5}' \
+        --transfer metrica_excerpt --name short_erm
 """
 import argparse
 import copy
@@ -116,6 +122,15 @@ def score(model, test, horizons: List[float]) -> Dict:
                                 'per_type') if k in res}
 
 
+def check_transfer(args) -> None:
+    r"""Stops (one line) before any training when the ``--transfer``
+    dataset cannot be built with its options (e.g. no window fits)."""
+    try:
+        transfer_splits(args)
+    except (ValueError, OSError) as e:
+        raise SystemExit(f'--transfer {args.transfer}: {e}')
+
+
 def check_horizons(args) -> None:
     r"""Stops (one line) before any training when a ``--horizons`` entry is
     not a whole number of the test split's steps within its horizon."""
@@ -148,9 +163,50 @@ def collect(args, fold: Optional[str], seed: int, result: dict) -> dict:
                   'minADE_float32': result['minADE'],
                   'minFDE_float32': result['minFDE'],
                   **{k: v for k, v in res.items() if k != 'protocol'}}
+    if args.transfer:
+        result = {**result, 'transfer': transfer_scores(
+            load_model(ckpt_path), args)}
     with open(json_path, 'w') as f:
         json.dump(result, f, indent=1)
     return result
+
+
+def transfer_options(args) -> Dict:
+    r"""The options of the ``--transfer`` dataset: the training options
+    (lengths, step, relations) updated by ``--transfer-options``."""
+    return {**args.options, **args.transfer_options}
+
+
+def transfer_splits(args) -> Dict[str, object]:
+    r"""Each domain of the ``--transfer`` dataset, whole, as a test split
+    (its leave-one-domain-out test side), by domain."""
+    root = default_root(args.transfer)
+    options = transfer_options(args)
+    return {domain: registry.protocol_test_split(
+                args.transfer, root, registry.LEAVE_ONE_OUT, domain,
+                **options)
+            for domain in registry.folds(args.transfer, root, options)}
+
+
+def transfer_scores(model, args) -> Dict[str, Dict]:
+    r"""The figures of :obj:`model` on every ``--transfer`` domain."""
+    return {domain: {k: v for k, v in score(model, test, []).items()
+                     if k != 'protocol'}
+            for domain, test in transfer_splits(args).items()}
+
+
+def transfer_baselines(args) -> Dict[str, Dict]:
+    r"""Constant velocity and CVM-S (K=20) on every ``--transfer`` domain,
+    with :data:`EVAL`'s reduction and seed."""
+    from benchmarks.baselines import baselines
+    out = {}
+    for domain, test in transfer_splits(args).items():
+        out[domain] = {}
+        for name, (model, k) in baselines(test.pred_len).items():
+            res = evaluate(model, test, progress=False,
+                           **{**EVAL, 'k': k})
+            out[domain][name] = {m: res[m] for m in ('minADE', 'minFDE')}
+    return out
 
 
 def run_one(job) -> Optional[dict]:
@@ -222,7 +278,7 @@ def summarize(results, args) -> dict:
         entry = {'runs': runs}
         for m in ('minADE', 'minFDE'):
             entry[m], entry[f'{m}_std'] = mean_std([r[m] for r in runs])
-        for group in ('horizons', 'per_type'):
+        for group in ('horizons', 'per_type', 'transfer'):
             if group in runs[0]:
                 entry[group] = {key: {
                     f'{m}{suffix}': value
@@ -260,6 +316,10 @@ def summarize(results, args) -> dict:
                    'train_minutes_total': sum(r['train_seconds']
                                               for r in results) / 60,
                    'device': 'CPU'},
+        **({'transfer': {'dataset': args.transfer,
+                         'dataset_options': transfer_options(args),
+                         'baselines': transfer_baselines(args)}}
+           if args.transfer else {}),
         'config': config, 'commit': commit(), 'command': args.command,
     }
 
@@ -273,8 +333,9 @@ def markdown(summary: dict) -> str:
         rows.append(f'| {fold} | {e["minADE"]:.3f} ± {e["minADE_std"]:.3f} '
                     f'| {e["minFDE"]:.3f} ± {e["minFDE_std"]:.3f} | '
                     f'{r["num_windows"]} | {r["num_agents"]} |')
-        for group in ('horizons', 'per_type'):
+        for group in ('horizons', 'per_type', 'transfer'):
             for key, g in e.get(group, {}).items():
+                key = f'-> {key}' if group == 'transfer' else key
                 rows.append(f'| {fold}, {key} | {g["minADE"]:.3f} ± '
                             f'{g["minADE_std"]:.3f} | {g["minFDE"]:.3f} ± '
                             f'{g["minFDE_std"]:.3f} | | |')
@@ -283,6 +344,11 @@ def markdown(summary: dict) -> str:
         rows.append(f'| **average** | **{a["minADE"]:.3f} ± '
                     f'{a["minADE_std"]:.3f}** | **{a["minFDE"]:.3f} ± '
                     f'{a["minFDE_std"]:.3f}** | | |')
+    for domain, models in summary.get('transfer', {}).get(
+            'baselines', {}).items():
+        for name, g in models.items():
+            rows.append(f'| -> {domain}, {name} | {g["minADE"]:.3f} | '
+                        f'{g["minFDE"]:.3f} | | |')
     return '\n'.join(rows) + '\n'
 
 
@@ -308,6 +374,12 @@ def main(dataset: str = 'eth_ucy') -> None:
                    help='dataset constructor options as a JSON object')
     p.add_argument('--root', help='dataset root (default '
                    '$METATRA_DATA/<dataset folder>)')
+    p.add_argument('--transfer', choices=sorted(registry.DATASETS),
+                   help='also score each checkpoint on every domain of this '
+                   'dataset (zero-shot)')
+    p.add_argument('--transfer-options', type=json_options, default={},
+                   help='options of the --transfer dataset as a JSON object '
+                   '(default: those of --options)')
     p.add_argument('--folds', nargs='+', help='held-out domains under '
                    '--protocol loo (default: all)')
     p.add_argument('--seeds', nargs='+', type=int, default=[0, 1, 2])
@@ -352,13 +424,18 @@ def main(dataset: str = 'eth_ucy') -> None:
         + ([f'--horizons {" ".join(map(str, args.horizons))}']
            if args.horizons else [])
         + ([f"--options '{json.dumps(args.options)}'"]
-           if args.options else []))
+           if args.options else [])
+        + ([f'--transfer {args.transfer}'] if args.transfer else [])
+        + ([f"--transfer-options '{json.dumps(args.transfer_options)}'"]
+           if args.transfer_options else []))
     jobs = [(f, s, args) for s in args.seeds for f in args.folds]
     if not args.no_train:  # process the caches once, before any worker
         for fold in args.folds:
             registry.protocol_splits(args.dataset, args.root, args.protocol,
                                      fold, **args.options)
         check_horizons(args)
+        if args.transfer:
+            check_transfer(args)
     if args.jobs > 1:
         with mp.get_context('spawn').Pool(args.jobs) as pool:
             results = pool.map(run_one, jobs, chunksize=1)

@@ -7,7 +7,8 @@ scores it on the test split of its fold (the dataset, protocol and dataset
 options stored in the JSON; ETH-UCY leave-one-scene-out for the JSON files
 that predate them) with the evaluation stored in the JSON, prints each
 figure next to the committed one, and exits with status 1 if any differs by
-more than ``--tolerance`` (in the dataset's unit).
+more than ``--tolerance`` (in the dataset's unit). Runs scored zero-shot on
+another dataset (``--transfer``) are re-scored there too.
 
     METATRA_DATA=../shared/data python -m benchmarks.reproduce
 
@@ -31,12 +32,27 @@ from metatra_pyg.evaluation import evaluate
 HERE = osp.dirname(osp.abspath(__file__))
 
 
+def check(model, test, run: dict, evaluation: dict, tolerance: float,
+          where: str) -> bool:
+    r"""Scores :obj:`model` on :obj:`test`, prints each figure next to the
+    committed one of :obj:`run`; whether all agree."""
+    res = evaluate(model, test, progress=False, **evaluation)
+    ok = True
+    for m in ('minADE', 'minFDE'):
+        diff = abs(res[m] - run[m])
+        ok &= diff <= tolerance
+        print(f'  {where} {m} {res[m]:.4f} (committed {run[m]:.4f}) '
+              f'{"ok" if diff <= tolerance else "MISMATCH"}')
+    return ok
+
+
 def reproduce(path: str, tolerance: float) -> bool:
     with open(path) as f:
         summary = json.load(f)
     name = osp.splitext(osp.basename(path))[0]
     dataset = summary.get('dataset', 'eth_ucy')
     protocol = summary.get('split_protocol', registry.LEAVE_ONE_OUT)
+    transfer = summary.get('transfer')
     ok = True
     print(f'{name}: {summary["method"]}, protocol {summary["protocol"]}')
     for fold, entry in summary['folds'].items():
@@ -45,16 +61,18 @@ def reproduce(path: str, tolerance: float) -> bool:
             registry.fold_of(fold, protocol),
             **summary.get('dataset_options', {}))
         for run in entry['runs']:
-            ckpt = osp.join(HERE, 'checkpoints', name,
-                            f'{fold}_s{run["seed"]}.pt')
-            res = evaluate(load_model(ckpt), test, progress=False,
-                           **summary['evaluation'])
-            for m in ('minADE', 'minFDE'):
-                diff = abs(res[m] - run[m])
-                ok &= diff <= tolerance
-                print(f'  {fold:<6} seed {run["seed"]} {m} {res[m]:.4f} '
-                      f'(committed {run[m]:.4f}) '
-                      f'{"ok" if diff <= tolerance else "MISMATCH"}')
+            model = load_model(osp.join(HERE, 'checkpoints', name,
+                                        f'{fold}_s{run["seed"]}.pt'))
+            where = f'{fold:<6} seed {run["seed"]}'
+            ok &= check(model, test, run, summary['evaluation'], tolerance,
+                        where)
+            for domain, figures in run.get('transfer', {}).items():
+                target = registry.protocol_test_split(
+                    transfer['dataset'], default_root(transfer['dataset']),
+                    registry.LEAVE_ONE_OUT, domain,
+                    **transfer['dataset_options'])
+                ok &= check(model, target, figures, summary['evaluation'],
+                            tolerance, f'{where} -> {domain}')
     return ok
 
 

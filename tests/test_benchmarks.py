@@ -91,12 +91,16 @@ def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
     with open(tmp_path / 'tiny.json', 'w') as f:
         json.dump(config, f)
     frames = {'frames_per_split': {'train': 40, 'val': 30, 'test': 30}}
+    transfer = ['--transfer', 'synthetic', '--transfer-options',
+                json.dumps({'frames_per_split': {
+                    'train': 10, 'val': 10, 'test': 20}})]
     for name, options in (('typed', frames),
                           ('merged', {**frames, 'relations': 'merged'})):
         assert run_module(learned, [
             '--dataset', 'synthetic', '--folds', 'plaza', '--seeds', '0',
             '--config', str(tmp_path / 'tiny.json'), '--name', name,
-            '--options', json.dumps(options)], monkeypatch) == 0
+            '--options', json.dumps(options)]
+            + (transfer if name == 'typed' else []), monkeypatch) == 0
         with open(tmp_path / 'results' / f'synthetic_{name}.json') as f:
             summary = json.load(f)
         assert summary['dataset'] == 'synthetic'
@@ -107,7 +111,31 @@ def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
         edge_types = torch.load(ckpt, weights_only=True)['model']['config'][
             'edge_types']
         assert ('interacts' in str(edge_types)) == (name == 'merged')
+    # The typed run was also scored zero-shot on every synthetic domain
+    # (the options of --options updated by --transfer-options), next to
+    # the baselines on the same windows; reproduce re-scores those too.
+    with open(tmp_path / 'results' / 'synthetic_typed.json') as f:
+        summary = json.load(f)
+    domains = set(summary['transfer']['baselines'])
+    assert 'plaza' in domains and len(domains) > 1
+    assert summary['transfer']['dataset_options'] == {
+        'frames_per_split': {'train': 10, 'val': 10, 'test': 20}}
+    run = summary['folds']['plaza']['runs'][0]
+    assert set(run['transfer']) == domains
+    assert set(summary['folds']['plaza']['transfer']) == domains
+    for figures in run['transfer'].values():
+        assert 0 < figures['minADE'] <= figures['minFDE']
+        assert figures['num_windows'] > 0
+    assert set(summary['transfer']['baselines']['plaza']) == {'cv', 'cvm-s'}
     assert run_module(reproduce, [], monkeypatch) == 0
+    # A transfer dataset that cannot be built stops before any training.
+    code = run_module(learned, [
+        '--dataset', 'synthetic', '--folds', 'plaza', '--seeds', '1',
+        '--config', str(tmp_path / 'tiny.json'), '--name', 'bad',
+        '--options', json.dumps(frames), '--transfer', 'synthetic',
+        '--transfer-options', '{"obs_len": 500}'], monkeypatch)
+    assert str(code).startswith('--transfer synthetic: ')
+    assert not osp.exists(tmp_path / 'runs' / 'synthetic_bad')
     # A protocol the dataset does not have is a one-line usage error.
     assert run_module(learned, ['--dataset', 'synthetic', '--protocol',
                                 'trajnet'], monkeypatch) == 2

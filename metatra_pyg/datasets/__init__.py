@@ -6,12 +6,12 @@ from metatra_pyg.datasets.track_files import TrackFiles
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.datasets.sdd import SDD, SDDAllAgents
 from metatra_pyg.datasets.nba import NBA, NBAArrays
-from metatra_pyg.datasets.metrica import Metrica
+from metatra_pyg.datasets.metrica import Metrica, MetricaExcerpt
 from metatra_pyg.io import read_social_gan_txt, sha256_of, verify_checksums
 
 __all__ = [
     'TrajectoryDataset', 'verify_checksums', 'sha256_of', 'default_cache_dir',
     'SyntheticCrowds', 'CrowdParams', 'DOMAINS', 'generate_domain',
     'TrackFiles', 'ETHUCY', 'read_social_gan_txt', 'SDD', 'SDDAllAgents',
-    'NBA', 'NBAArrays', 'Metrica'
+    'NBA', 'NBAArrays', 'Metrica', 'MetricaExcerpt'
 ]

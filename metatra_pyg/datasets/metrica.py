@@ -13,7 +13,7 @@ the first 70% / next 10% / last 20% of its frame range are train / val /
 test (:func:`~metatra_pyg.datasets.splits.hold_out_by_frame_range`).
 """
 import os.path as osp
-from typing import Dict, List
+from typing import Dict, List, Tuple
 
 from torch_geometric.data import download_url
 
@@ -45,6 +45,15 @@ GAME_FILE_SHA256 = load_checksums('metrica_games')
 #: sha256 of the staged files that are not game files (event data and the
 #: kloppy test excerpts of both tracking formats).
 STAGED_SHA256 = load_checksums('metrica_staged')
+KLOPPY_VERSION = '3.19.1'
+KLOPPY_FILES_URL = ('https://raw.githubusercontent.com/PySport/kloppy/'
+                    f'{KLOPPY_VERSION}/kloppy/tests/files')
+#: The kloppy EPTS test excerpt as one pseudo-game, relative to the staged
+#: ``metrica/`` folder: 2 x 50 frames at 25 fps (frames 450-499 of period 1
+#: and 650-699 of period 2), 22 players and the ball.
+EXCERPTS = {'kloppy_epts_excerpt': (
+    'kloppy_test_excerpts/epts_metrica_tracking.txt',
+    'kloppy_test_excerpts/epts_metrica_metadata.xml')}
 
 
 class Metrica(SportsDataset):
@@ -63,39 +72,47 @@ class Metrica(SportsDataset):
     games), :obj:`split_fractions` the fractions of each game's frame range
     in train, val and test.
     """
+    #: game -> its two tracking files, relative to :obj:`root`
+    GAMES: Dict[str, Tuple[str, str]] = GAMES
     FOLDS = tuple(GAMES)
+    #: sha256 of the files of :data:`GAMES`, where known
+    SHA256: Dict[str, str] = GAME_FILE_SHA256
 
     @property
     def raw_file_names(self) -> List[str]:
-        return [f for g in self.selected_domains for f in GAMES[g]]
+        return [f for g in self.selected_domains for f in self.GAMES[g]]
 
     @property
     def checksums(self) -> Dict[str, str]:
-        return {f: GAME_FILE_SHA256[f] for f in self.raw_file_names
-                if f in GAME_FILE_SHA256}
+        return {f: self.SHA256[f] for f in self.raw_file_names
+                if f in self.SHA256}
+
+    def file_url(self, name: str) -> str:
+        r"""Where :meth:`download` fetches the raw file :obj:`name`."""
+        return f'{SAMPLE_DATA_URL}/{name}'
 
     def download(self) -> None:
         for name in self.raw_file_names:
-            download_url(f'{SAMPLE_DATA_URL}/{name}',
+            download_url(self.file_url(name),
                          osp.join(self.raw_dir, osp.dirname(name)))
 
-    @staticmethod
-    def read_game(root: str, game: str) -> List[Tracks]:
+    @classmethod
+    def read_game(cls, root: str, game: str) -> List[Tracks]:
         r"""The per-period tables of :obj:`game` under :obj:`root` (see
         :func:`~metatra_pyg.io.metrica_csv.read_metrica_csv` and
         :func:`~metatra_pyg.io.epts.read_metrica_epts`)."""
         first, second = (osp.join(osp.expanduser(root), f)
-                         for f in GAMES[game])
+                         for f in cls.GAMES[game])
         if first.endswith('.csv'):
             return read_metrica_csv(first, second)
         return read_metrica_epts(first, second)
 
     @classmethod
     def domain_tables(cls, root: str, dt: float = 0.4) -> DomainTables:
-        r"""Every period of every game of :data:`GAMES` under :obj:`root`,
+        r"""Every period of every game of :attr:`GAMES` under :obj:`root`,
         resampled to :obj:`dt` (one table per gap-free segment), tagged by
         game."""
-        return [(game, t) for game in GAMES
+        return [(game, t) for game in cls.GAMES
                 for period in cls.read_game(root, game)
                 for t in resample_tracks(period, dt)]
 
@@ -111,3 +128,27 @@ class Metrica(SportsDataset):
                         periods, part, self.cuts)
                     for t in resample_tracks(period, self.dt)]
         return out
+
+
+class MetricaExcerpt(Metrica):
+    r"""The Metrica tracking that is staged when the sample games are not:
+    kloppy's EPTS test excerpt (:data:`EXCERPTS`), one pseudo-game of two
+    2-s segments, as :class:`Metrica` scenes (same node and relation types,
+    resampled to :obj:`dt`). :obj:`root` is the staged ``metrica/`` folder
+    (or any folder with ``kloppy_test_excerpts/`` in it); a missing file is
+    fetched from kloppy's repository at version :data:`KLOPPY_VERSION` and
+    checked against its sha256.
+
+    An excerpt, not a benchmark: at :obj:`dt` = 0.2 s each segment has 10
+    steps, so a protocol of 3 observed + 5 predicted steps gives 6 windows
+    (3 per segment); the NBA protocol (5 + 10 steps of 0.4 s, 6 s) gives
+    none. Use it as a transfer target (:obj:`target="kloppy_epts_excerpt"`,
+    split :obj:`"test"`: all of it).
+    """
+    GAMES = EXCERPTS
+    FOLDS = tuple(EXCERPTS)
+    SHA256 = {f: STAGED_SHA256[f] for files in EXCERPTS.values()
+              for f in files}
+
+    def file_url(self, name: str) -> str:
+        return f'{KLOPPY_FILES_URL}/{osp.basename(name)}'

@@ -27,6 +27,8 @@ DATASETS: Dict[str, Tuple[str, str, str]] = {
     'sdd_all': ('metatra_pyg.datasets.sdd', 'SDDAllAgents', 'sdd'),
     'nba': ('metatra_pyg.datasets.nba', 'NBA', 'nba'),
     'metrica': ('metatra_pyg.datasets.metrica', 'Metrica', 'metrica'),
+    'metrica_excerpt': ('metatra_pyg.datasets.metrica', 'MetricaExcerpt',
+                        'metrica'),
     'files': ('metatra_pyg.datasets.track_files', 'TrackFiles', 'files'),
 }
 

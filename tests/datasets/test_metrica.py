@@ -8,7 +8,9 @@ import pytest
 from metatra_pyg.data import SceneBuilder, TrackFormatError
 from metatra_pyg.data import scenes_from_tracks
 from metatra_pyg.datasets import metrica
-from metatra_pyg.datasets.metrica import GAMES, STAGED_SHA256, Metrica
+from metatra_pyg.datasets import registry
+from metatra_pyg.datasets.metrica import (GAMES, STAGED_SHA256, Metrica,
+                                          MetricaExcerpt)
 from metatra_pyg.datasets.resample import resample_tracks
 from metatra_pyg.datasets.sports import SPORTS_SCHEMA
 from metatra_pyg.io.epts import read_epts_metadata, read_metrica_epts
@@ -148,6 +150,46 @@ def test_unknown_checksums_and_known_ones(tmp_path, excerpts, monkeypatch):
     assert info.value.path.endswith('Sample_Game_3_metadata.xml')
     with pytest.raises(ValueError, match='unknown target'):
         Metrica.leave_one_domain_out('Sample_Game_9', str(tmp_path))
+
+
+def test_excerpt_as_a_transfer_target(data_root, tmp_path):
+    # The staged EPTS excerpt, whole: 2 segments of 10 steps at 0.2 s, so
+    # 3 windows of 3 + 5 steps each, 19 players and the ball on the pitch.
+    root = osp.join(data_root, 'metrica')
+    assert registry.folds('metrica_excerpt') == ['kloppy_epts_excerpt']
+    ds = registry.protocol_test_split(
+        'metrica_excerpt', root, 'loo', 'kloppy_epts_excerpt', dt=0.2,
+        obs_len=3, pred_len=5, processed_dir=str(tmp_path))
+    assert len(ds) == 6 and ds.num_agents() == 6 * 20
+    assert ds.domains == ['kloppy_epts_excerpt']
+    assert ds.schema == SPORTS_SCHEMA
+    assert [int(ds[i].start_frame) for i in range(6)] == [
+        450, 455, 460, 650, 655, 660]
+    assert all(float(s.dt) == 0.2 for s in ds)
+    # The NBA protocol (5 + 10 steps of 0.4 s) does not fit in 2 s.
+    with pytest.raises(TrackFormatError, match='no window of 5\\+10'):
+        MetricaExcerpt(root, 'test', target='kloppy_epts_excerpt',
+                       processed_dir=str(tmp_path))
+
+
+def test_excerpt_downloads_from_kloppy(tmp_path, excerpts, monkeypatch):
+    calls = []
+    monkeypatch.setattr(metrica, 'download_url',
+                        fake_download(excerpts, calls))
+    ds = MetricaExcerpt(str(tmp_path), 'test', target='kloppy_epts_excerpt',
+                        obs_len=3, pred_len=5, dt=0.2)
+    assert calls == [f'{metrica.KLOPPY_FILES_URL}/{f}' for f in (
+        'epts_metrica_tracking.txt', 'epts_metrica_metadata.xml')]
+    assert calls[0].startswith('https://raw.githubusercontent.com/PySport/'
+                               'kloppy/3.19.1/')
+    assert len(ds) == 6
+    # A file that is not the excerpt fails its sha256.
+    with open(tmp_path / 'kloppy_test_excerpts' /
+              'epts_metrica_tracking.txt', 'a') as f:
+        f.write('\n')
+    with pytest.raises(TrackFormatError, match='sha256 mismatch'):
+        MetricaExcerpt(str(tmp_path), 'test', target='kloppy_epts_excerpt',
+                       obs_len=3, pred_len=4, dt=0.2)
 
 
 def copy_lines(src, dst, edit):

@@ -72,6 +72,20 @@ def checkpoint_warnings(trained: Mapping, dataset: str,
     return out
 
 
+def check_lengths(model, dataset) -> None:
+    r"""Raises :class:`ValueError` in one line when :obj:`model` observes or
+    predicts another number of steps than :obj:`dataset`'s windows hold
+    (models without :obj:`obs_len` / :obj:`pred_len` attributes, such as
+    the constant-velocity baselines, take any window)."""
+    for name in ('obs_len', 'pred_len'):
+        want = getattr(model, name, None)
+        have = getattr(dataset, name, None)
+        if want is not None and have is not None and want != have:
+            raise ValueError(f'the model was built for {name}={want}, the '
+                             f'test windows have {name}={have}; build them '
+                             f'with {name}={want}')
+
+
 def check_finite_samples(samples: Dict[str, Tensor], batch, where: str,
                          first_window: int = 0) -> None:
     r"""Raises :class:`FloatingPointError` at the first agent of
@@ -183,6 +197,7 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
     """
     if len(dataset) == 0:
         raise ValueError(f'{dataset!r} has no scenes to evaluate')
+    check_lengths(model, dataset)
     first = dataset[0]
     dt, unit = float(first.dt), first.unit
     pred_len = dataset.pred_len

@@ -39,6 +39,21 @@ def test_evaluate_rejects_an_empty_dataset(crowds):
         evaluate(ConstantVelocity(3), crowds[2][:0], progress=False)
 
 
+def test_evaluate_rejects_windows_of_other_lengths(crowds):
+    # A model built for other window lengths than the test set's is a
+    # one-line error, not an indexing error deep in the model.
+    from metatra_pyg.models.metatra import MetaTra
+    test = crowds[2]
+    model = MetaTra(*test.schema.metadata(), obs_len=test.obs_len + 1,
+                    pred_len=test.pred_len, hidden_channels=8, latent_dim=4)
+    with pytest.raises(ValueError, match=r'obs_len=5, the test windows have '
+                       r'obs_len=4; build them with obs_len=5'):
+        evaluate(model, test, progress=False)
+    with pytest.raises(ValueError, match='pred_len=4'):
+        evaluate(ConstantVelocity(test.pred_len + 1), test, k=1,
+                 progress=False)
+
+
 class _TwoTypeScenes(list):
     # Two scenes of one player and one ball each, 2 steps of 0.4 s, with
     # the attributes evaluate reads.

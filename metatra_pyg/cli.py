@@ -434,7 +434,9 @@ def _checkpoint_file(name_or_path: str) -> str:
 def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
     r"""The model of :obj:`--checkpoint` or :obj:`--baseline`, and the
     dataset options to score it with: the command line's, on top of those
-    the checkpoint was trained with when it names the same dataset. The
+    the checkpoint was trained with when it names the same dataset, or of
+    its window lengths and step (those the dataset takes) when it names
+    another one. The
     checkpoint's :obj:`extra` is left in :obj:`args.trained` (:obj:`None`
     for a baseline)."""
     args.trained = None
@@ -448,6 +450,12 @@ def _predictor(args) -> Tuple[torch.nn.Module, Dict]:
         args.trained = extra if isinstance(extra, dict) else {}
         if isinstance(extra, dict) and extra.get('dataset') == args.dataset:
             options = {**extra.get('options', {}), **options}
+        elif isinstance(extra, dict):  # a transfer: the model's windows
+            window = {'obs_len': getattr(model, 'obs_len', None),
+                      'pred_len': getattr(model, 'pred_len', None),
+                      'dt': (extra.get('protocol') or {}).get('dt')}
+            options = {**registry.accepted_options(args.dataset, window),
+                       **options}
         return model, options
     from metatra_pyg.models.baselines import CVMS, ConstantVelocity
     pred_len = args.pred_len or registry.default_option(args.dataset,

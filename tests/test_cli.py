@@ -326,9 +326,9 @@ def test_torchrun_train_equals_one_process(tmp_path):
         assert torch.allclose(two['state_dict'][name], value, atol=1e-6)
 
 
-def save_tiny(path, extra):
+def save_tiny(path, extra, obs_len=8, pred_len=12):
     torch.manual_seed(0)
-    model = MetaTra(*SCHEMA.metadata(), obs_len=8, pred_len=12,
+    model = MetaTra(*SCHEMA.metadata(), obs_len=obs_len, pred_len=pred_len,
                     hidden_channels=8, latent_dim=4, heads=1, num_layers=1)
     save_checkpoint({'model': model_entry(model),
                      'state_dict': model.state_dict(), 'extra': extra},
@@ -363,6 +363,35 @@ def test_evaluate_checkpoint_warns_about_seen_domains_dt_and_unit(
     assert 'warning: plaza: the test data has steps of 0.5 s, the ' \
         'checkpoint was trained on steps of 0.4 s' in err
     assert 'trained in' not in err and 'station' not in err
+
+
+def test_evaluate_on_another_dataset_takes_the_models_windows(
+        tmp_path, capsys):
+    # A checkpoint of another dataset (a transfer) is scored on windows of
+    # its own lengths and step unless flags say otherwise; lengths that do
+    # not fit the model are a one-line error.
+    protocol = TrainingProtocol(SCHEMA, 0.4, 'm').to_dict()
+    trained = save_tiny(tmp_path / 'short.pt', {
+        'dataset': 'synthetic', 'fold': 'corridor', 'options': {},
+        'source_domains': ['station'], 'protocol': protocol},
+        obs_len=4, pred_len=3)
+    root = tmp_path / 'mine'
+    root.mkdir()
+    write_track_files(root)
+    out = tmp_path / 'short.json'
+    argv = ['evaluate', '--checkpoint', trained, '--dataset', 'files',
+            '--root', str(root), '--k', '2']
+    main(argv + ['--json', str(out)])
+    assert 'warning' not in capsys.readouterr().err
+    result = json.loads(out.read_text())
+    assert {k: result['protocol'][k] for k in ('obs_len', 'pred_len', 'dt')} \
+        == {'obs_len': 4, 'pred_len': 3, 'dt': 0.4}
+    with pytest.raises(SystemExit):
+        main(argv + ['--obs-len', '8'])
+    err = capsys.readouterr().err
+    assert err.strip().splitlines()[-1] == (
+        'error: the model was built for obs_len=4, the test windows have '
+        'obs_len=8; build them with obs_len=4')
 
 
 def test_done_when_own_data(tmp_path, checkpoint, capsys):

@@ -3,7 +3,7 @@ r"""Constant-velocity baselines on every dataset with staged data.
 For each dataset (ETH-UCY, SDD TrajNet in pixels, all-agent SDD in pixels,
 NBA), scores CV (K = 1) and CVM-S (K = 20, 25 degree heading noise) on the
 target test split of every fold of its leave-one-domain-out protocol with
-:func:`metatra_pyg.cli.evaluate_folds`. NBA is also scored at the 1, 2, 3
+:func:`metatra_pyg.scoring.evaluate_folds`. NBA is also scored at the 1, 2, 3
 and 4 s horizons, both at its default 5 + 10 steps of 0.4 s and at LED's
 10 + 20 steps of 0.2 s (where all four horizons are whole steps). ETH-UCY is
 scored both ways: with Social-GAN's windows (the
@@ -11,7 +11,7 @@ default) and with the windows that span a time gap dropped
 (:obj:`even_spacing=True`). Writes
 
 * ``<out>/baselines_<dataset>.json``: per variant its dataset options and
-  the :func:`~metatra_pyg.cli.evaluate_folds` result of each model,
+  the :func:`~metatra_pyg.scoring.evaluate_folds` result of each model,
 * ``<out>/baselines.md``: minADE / minFDE per fold as markdown tables, for
   every dataset with a JSON file in ``<out>`` (run now or before),
 * ``<stats_out>/<dataset>_stats.{json,png}``: per-domain density, speed and
@@ -33,7 +33,7 @@ import torch
 from tqdm import tqdm
 
 from metatra_pyg import stats
-from metatra_pyg.cli import evaluate_folds
+from metatra_pyg.scoring import evaluate_folds
 from metatra_pyg.datasets import registry
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 

@@ -64,6 +64,7 @@ MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg.experiment': 'app',
     'metatra_pyg.predict': 'app',
     'metatra_pyg.pretrained': 'app',
+    'metatra_pyg.scoring': 'app',
     'metatra_pyg.demo': 'entry',
     # the torchrun entry point (python -m metatra_pyg.meta.distributed)
     # runs metatra_pyg.experiment, so it sits above it

@@ -1,12 +1,14 @@
 r"""Builds the pretrained models shipped with the package
-(``metatra_pyg/weights/``: one checkpoint per ETH-UCY fold and
-``manifest.json``, see :mod:`metatra_pyg.pretrained`) from a committed
-benchmark.
+(``metatra_pyg/weights/``: checkpoints and ``manifest.json``, see
+:mod:`metatra_pyg.pretrained`) from committed benchmarks: one model per
+ETH-UCY fold (``eth_ucy/<held-out scene>``), the NBA model of the split by
+game (``nba/games``, meters) and the SDD model of the TrajNet split
+(``sdd/trajnet``, pixels).
 
 Selection rule (source data only): per fold, the seed with the lowest best
 source-validation minADE20 (``best_val_minADE`` of the run in the result
-JSON; the held-out scene's figures are not read to choose). The checkpoint
-is copied byte for byte from ``benchmarks/checkpoints/eth_ucy_<name>/``
+JSON; the held-out or test figures are not read to choose). The checkpoint
+is copied byte for byte from ``benchmarks/checkpoints/<benchmark>/``
 (weights only, float16), so git stores it once.
 
     python benchmarks/pretrained.py            # rewrites metatra_pyg/weights
@@ -33,22 +35,32 @@ def pick_runs(summary: Dict) -> Dict[str, Dict]:
             for fold, entry in summary['folds'].items()}
 
 
-def manifest_entries(name: str) -> List[Dict]:
-    r"""The manifest entries of benchmark :obj:`name` (and the source
-    checkpoint of each, under :obj:`"source"`)."""
-    result = osp.join('benchmarks', 'results', f'eth_ucy_{name}.json')
+#: The committed benchmarks whose models are shipped, in manifest order.
+BENCHMARKS = ('eth_ucy_dualtt_erm', 'nba_relations_erm', 'sdd_trajnet_erm')
+
+
+def manifest_entries(benchmark: str) -> List[Dict]:
+    r"""The manifest entries of :obj:`benchmark` (a result name such as
+    :obj:`"eth_ucy_dualtt_erm"`), with the source checkpoint of each under
+    :obj:`"source"`. A model is named :obj:`<dataset>/<fold>`, the fold
+    being the held-out domain, or the protocol for a standard protocol's
+    fixed split (:func:`~metatra_pyg.datasets.registry.fold_label`)."""
+    result = osp.join('benchmarks', 'results', f'{benchmark}.json')
     with open(osp.join(osp.dirname(HERE), result)) as f:
         summary = json.load(f)
+    dataset = summary.get('dataset', 'eth_ucy')
+    protocol = summary.get('split_protocol', 'loo')
     entries = []
     for fold, run in pick_runs(summary).items():
-        source = osp.join('benchmarks', 'checkpoints', f'eth_ucy_{name}',
+        source = osp.join('benchmarks', 'checkpoints', benchmark,
                           f'{fold}_s{run["seed"]}.pt')
         path = osp.join(osp.dirname(HERE), source)
         entries.append({
-            'name': f'eth_ucy/{fold}', 'dataset': 'eth_ucy', 'fold': fold,
-            'protocol': 'loo', 'file': f'eth_ucy_{fold}.pt',
+            'name': f'{dataset}/{fold}', 'dataset': dataset, 'fold': fold,
+            'protocol': protocol, 'file': f'{dataset}_{fold}.pt',
             'sha256': sha256_of(path), 'size': osp.getsize(path),
             'backbone': summary['config']['backbone'],
+            'unit': summary['protocol']['unit'],
             'source': source, 'benchmark': result,
             'selection': f'{RULE}: seed {run["seed"]} of '
                          f'{", ".join(map(str, summary["seeds"]))}',
@@ -60,13 +72,12 @@ def manifest_entries(name: str) -> List[Dict]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--name', default='dualtt_erm',
-                   help='the benchmark (benchmarks/results/eth_ucy_<name>'
-                   '.json)')
+    p.add_argument('--benchmarks', nargs='+', default=list(BENCHMARKS),
+                   help='the benchmarks (benchmarks/results/<name>.json)')
     p.add_argument('--check', action='store_true',
                    help='only compare with metatra_pyg/weights')
     args = p.parse_args()
-    entries = manifest_entries(args.name)
+    entries = [e for b in args.benchmarks for e in manifest_entries(b)]
     text = json.dumps({'models': entries}, indent=1) + '\n'
     manifest = osp.join(WEIGHTS, 'manifest.json')
     if args.check:

@@ -14,7 +14,6 @@ from metatra_pyg.pretrained import (UnknownModelError, available_models,
                                     read_manifest, sha256_of)
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
-BENCHMARK = osp.join(ROOT, 'benchmarks', 'results', 'eth_ucy_dualtt_erm.json')
 
 
 @pytest.fixture(autouse=True)
@@ -22,33 +21,52 @@ def _no_user_manifests(monkeypatch):
     monkeypatch.delenv(pretrained.MANIFESTS_VARIABLE, raising=False)
 
 
-def test_one_shipped_model_per_eth_ucy_fold_picked_on_source_data():
+#: What the package ships: benchmark -> (dataset, unit, model names).
+SHIPPED = {
+    'eth_ucy_dualtt_erm': ('eth_ucy', 'm',
+                           [f'eth_ucy/{f}' for f in ETHUCY.FOLDS]),
+    'nba_relations_erm': ('nba', 'm', ['nba/games']),
+    'sdd_trajnet_erm': ('sdd', 'px', ['sdd/trajnet']),
+}
+
+
+def test_shipped_models_are_picked_on_source_data():
+    # One model per ETH-UCY fold, the NBA split by game and the SDD TrajNet
+    # split, each the seed with the best source-validation score.
     models = available_models()
-    assert list(models) == [f'eth_ucy/{f}' for f in ETHUCY.FOLDS]
-    with open(BENCHMARK) as f:
-        runs = json.load(f)['folds']
+    assert list(models) == [n for _, _, names in SHIPPED.values()
+                            for n in names]
     total = 0
-    for fold in ETHUCY.FOLDS:
-        model = models[f'eth_ucy/{fold}']
-        assert (model.dataset, model.fold, model.protocol) == (
-            'eth_ucy', fold, 'loo')
-        # The rule: the seed with the best source-validation score.
-        seed = min(runs[fold]['runs'],
-                   key=lambda r: r['best_val_minADE'])['seed']
-        source = osp.join(ROOT, 'benchmarks', 'checkpoints',
-                          'eth_ucy_dualtt_erm', f'{fold}_s{seed}.pt')
-        assert model.info['source'] == osp.relpath(source, ROOT)
-        assert sha256_of(fetch(model)) == sha256_of(source) == model.sha256
-        assert osp.getsize(model.file) == model.size
-        total += model.size
-        ckpt = load_checkpoint(model.file)
-        assert ckpt['extra']['fold'] == fold
-        assert ckpt['extra']['dataset'] == 'eth_ucy'
-        assert {v.dtype for v in ckpt['state_dict'].values()
-                if v.is_floating_point()} == {torch.float16}
-        assert 'optimizer' not in ckpt  # weights only
-        assert checkpoint_protocol(model.file).dt == 0.4
-    assert total < 5e6  # a few MB in all
+    for benchmark, (dataset, unit, names) in SHIPPED.items():
+        with open(osp.join(ROOT, 'benchmarks', 'results',
+                           f'{benchmark}.json')) as f:
+            summary = json.load(f)
+        for name in names:
+            model = models[name]
+            fold = name.split('/')[1]
+            protocol = summary.get('split_protocol', 'loo')
+            assert (model.dataset, model.fold, model.protocol) == (
+                dataset, fold, protocol)
+            assert model.info['unit'] == unit
+            seed = min(summary['folds'][fold]['runs'],
+                       key=lambda r: r['best_val_minADE'])['seed']
+            source = osp.join(ROOT, 'benchmarks', 'checkpoints', benchmark,
+                              f'{fold}_s{seed}.pt')
+            assert model.info['source'] == osp.relpath(source, ROOT)
+            assert sha256_of(fetch(model)) == sha256_of(source) == \
+                model.sha256
+            assert osp.getsize(model.file) == model.size
+            total += model.size
+            ckpt = load_checkpoint(model.file)
+            assert ckpt['extra']['dataset'] == dataset
+            assert ckpt['extra']['fold'] == (fold if protocol == 'loo'
+                                             else None)
+            assert {v.dtype for v in ckpt['state_dict'].values()
+                    if v.is_floating_point()} == {torch.float16}
+            assert 'optimizer' not in ckpt  # weights only
+            assert checkpoint_protocol(model.file).dt == 0.4
+            assert checkpoint_protocol(model.file).unit == unit
+    assert total < 6e6  # a few MB in all
 
 
 def test_the_shipped_files_are_package_data():

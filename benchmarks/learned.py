@@ -145,10 +145,11 @@ def check_horizons(args) -> None:
 
 def collect(args, fold: Optional[str], seed: int, result: dict) -> dict:
     r"""Commits a finished run: its result JSON and selected checkpoint.
-    With ``args.weights_dtype == 'float16'`` the committed checkpoint holds
-    half-precision weights (:func:`~metatra_pyg.checkpoint.export_checkpoint`)
-    and the held-out figures are those of that checkpoint (the float32
-    figures stay in the JSON as ``minADE_float32`` / ``minFDE_float32``)."""
+    With ``args.weights_dtype`` ``'float16'`` or ``'int8'`` the committed
+    checkpoint holds half-precision or row-quantized int8 weights
+    (:func:`~metatra_pyg.checkpoint.export_checkpoint`) and the held-out
+    figures are those of that checkpoint (the float32 figures stay in the
+    JSON as ``minADE_float32`` / ``minFDE_float32``)."""
     json_path, ckpt_path = committed(args, fold, seed)
     os.makedirs(osp.dirname(json_path), exist_ok=True)
     os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
@@ -397,7 +398,7 @@ def main(dataset: str = 'eth_ucy') -> None:
                    'runs/<dataset>_<name>)')
     p.add_argument('--progress', action='store_true')
     p.add_argument('--weights-dtype', default='float32',
-                   choices=['float32', 'float16'],
+                   choices=['float32', 'float16', 'int8'],
                    help='dtype of the committed checkpoints\' weights')
     p.add_argument('--no-train', action='store_true',
                    help='only collect finished runs and write the summary')

@@ -128,11 +128,45 @@ def load_model(path: str) -> torch.nn.Module:
     except ValueError as e:
         raise ValueError(f'{path}: {e}') from e
     try:
-        model.load_state_dict(ckpt['state_dict'])
+        model.load_state_dict(checkpoint_weights(ckpt))
     except (RuntimeError, TypeError, KeyError) as e:
         raise ValueError(f'{path}: the stored weights do not fit '
                          f'{entry["class"]} ({_gist(e)})') from e
     return model.eval()
+
+
+def checkpoint_weights(ckpt: Mapping[str, Any]) -> Dict[str, torch.Tensor]:
+    r"""The :obj:`state_dict` of a loaded checkpoint, with the int8 weights
+    of an :func:`export_checkpoint` to :obj:`torch.int8` multiplied back by
+    their per-row scales (float32); other entries as stored (loading them
+    into a model casts float16 to its dtype).
+
+    Raises:
+        KeyError: When a scale names no weight.
+    """
+    state = dict(ckpt['state_dict'])
+    for key, scale in (ckpt.get('weight_scales') or {}).items():
+        state[key] = state[key].float() * scale.float()
+    return state
+
+
+def quantize_rows(weight: torch.Tensor) -> tuple:
+    r"""Symmetric int8 quantization per row (first axis) of a weight of at
+    least two dimensions.
+
+    Returns:
+        (Tensor, Tensor): :obj:`q` (int8, :obj:`weight`'s shape, in
+        :obj:`[-127, 127]`) and :obj:`scale` (float16, shape
+        :obj:`[rows, 1, ...]`) with :obj:`weight ~ q * scale`, the error of
+        an entry at most half its row's scale (plus the float16 rounding of
+        the scale).
+    """
+    w = weight.detach().float()
+    dims = tuple(range(1, w.dim()))
+    scale = (w.abs().amax(dim=dims, keepdim=True) / 127).half()
+    safe = scale.float().clamp_min(torch.finfo(torch.float32).tiny)
+    q = (w / safe).round().clamp(-127, 127).to(torch.int8)
+    return q, scale
 
 
 @dataclass(frozen=True)
@@ -184,15 +218,29 @@ def checkpoint_protocol(path: str) -> TrainingProtocol:
 def export_checkpoint(src: str, dst: str,
                       dtype: torch.dtype = torch.float16) -> None:
     r"""Writes a compact copy of checkpoint :obj:`src` to :obj:`dst`: the
-    same entries with the floating-point weights stored as :obj:`dtype`
-    (half precision halves a committed benchmark's size). :func:`load_model`
-    casts them back to the model's float32 parameters, so figures computed
-    from :obj:`dst` reproduce exactly from :obj:`dst`; they differ from those
-    of :obj:`src` by the rounding of the weights."""
+    same entries with the floating-point weights stored as :obj:`dtype`.
+    Half precision halves a committed benchmark's size; :obj:`torch.int8`
+    quarters it: every weight of two or more dimensions is stored as int8
+    with a float16 scale per row (:func:`quantize_rows`, the scales under
+    :obj:`weight_scales`), the other floating-point entries (biases, norms)
+    as float16. :func:`load_model` turns them back into the model's float32
+    parameters, so figures computed from :obj:`dst` reproduce exactly from
+    :obj:`dst`; they differ from those of :obj:`src` by the rounding of the
+    weights."""
     ckpt = load_checkpoint(src)
-    ckpt['state_dict'] = {
-        k: v.to(dtype) if v.is_floating_point() else v
-        for k, v in ckpt['state_dict'].items()}
+    state, scales = {}, {}
+    for key, value in ckpt['state_dict'].items():
+        if not value.is_floating_point():
+            state[key] = value
+        elif dtype == torch.int8 and value.dim() >= 2:
+            state[key], scales[key] = quantize_rows(value)
+        elif dtype == torch.int8:
+            state[key] = value.to(torch.float16)
+        else:
+            state[key] = value.to(dtype)
+    ckpt['state_dict'] = state
+    if scales:
+        ckpt['weight_scales'] = scales
     ckpt['weights_dtype'] = str(dtype).replace('torch.', '')
     save_checkpoint(ckpt, dst)
 

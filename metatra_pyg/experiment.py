@@ -22,8 +22,8 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from metatra_pyg.checkpoint import (TrainingProtocol, load_checkpoint,
-                                    model_entry)
+from metatra_pyg.checkpoint import (TrainingProtocol, checkpoint_weights,
+                                    load_checkpoint, model_entry)
 from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.device import resolve_device
@@ -130,7 +130,7 @@ def load_initial_weights(model: torch.nn.Module, path: str,
     if held_out != fold:
         raise ValueError(f'{path} was trained for fold {held_out!r}, not '
                          f'{fold!r}: its training may have seen the target')
-    model.load_state_dict(ckpt['state_dict'])
+    model.load_state_dict(checkpoint_weights(ckpt))
 
 
 def train_fold(dataset: str, root: str, fold: str, out_dir: str,

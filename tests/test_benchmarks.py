@@ -19,9 +19,9 @@ PER_BENCHMARK = 20 * MiB
 PER_CHECKPOINT = 1.5 * MiB
 #: The top-level keys of a weights-only ERM or MGTP checkpoint.
 ERM_KEYS = {'model', 'state_dict', 'extra', 'history', 'train_config',
-            'epoch', 'weights_dtype'}
+            'epoch', 'weights_dtype', 'weight_scales'}
 MGTP_KEYS = {'model', 'state_dict', 'extra', 'history', 'mgtp_config',
-             'outer_step', 'weights_dtype'}
+             'outer_step', 'weights_dtype', 'weight_scales'}
 
 
 @pytest.mark.parametrize('name', sorted(

@@ -5,7 +5,8 @@ import os.path as osp
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import (ResumableRun, export_checkpoint,
+from metatra_pyg.checkpoint import (ResumableRun, checkpoint_weights,
+                                    export_checkpoint, quantize_rows,
                                     load_checkpoint, load_model, model_entry,
                                     model_from_entry, save_checkpoint)
 from metatra_pyg.models import MetaTra
@@ -116,3 +117,51 @@ def test_half_precision_export_loads_as_float32(tmp_path):
     for a, b in zip(model.state_dict().values(), half.state_dict().values()):
         assert b.dtype == a.dtype
         assert torch.allclose(a, b, atol=1e-3, rtol=1e-3)
+
+
+def test_quantize_rows_bounds_the_error_per_row():
+    torch.manual_seed(0)
+    w = torch.randn(5, 3, 4) * torch.tensor([1e-3, 1., 10., 0., 2.]).view(
+        5, 1, 1)
+    q, scale = quantize_rows(w)
+    assert q.dtype == torch.int8 and scale.dtype == torch.float16
+    assert scale.shape == (5, 1, 1) and q.abs().max() <= 127
+    back = q.float() * scale.float()
+    assert torch.all((back - w).abs() <= 0.51 * scale.float() + 1e-3 *
+                     w.abs().amax(dim=(1, 2), keepdim=True))
+    assert torch.equal(back[3], torch.zeros(3, 4))  # an all-zero row
+
+
+def test_int8_export_loads_as_float32_and_continues_training(tmp_path):
+    # int8 weights with per-row scales: a quarter of the float32 file, the
+    # loaded model within the quantization step of the original, and a
+    # warm start (experiment.load_initial_weights) reads the same weights.
+    torch.manual_seed(0)
+    model = MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
+                                      'pedestrian']], hidden_channels=32,
+                    latent_dim=4, heads=2)
+    src, dst = str(tmp_path / 'best.pt'), str(tmp_path / 'int8.pt')
+    save_checkpoint({'model': model_entry(model), 'extra': {'fold': 'x'},
+                     'state_dict': model.state_dict()}, src)
+    export_checkpoint(src, dst, torch.int8)
+    ckpt = load_checkpoint(dst)
+    assert ckpt['weights_dtype'] == 'int8'
+    assert set(ckpt['weight_scales']) == {
+        k for k, v in model.state_dict().items() if v.dim() >= 2}
+    assert {v.dtype for v in ckpt['state_dict'].values()} <= {
+        torch.int8, torch.float16, torch.int64}
+    assert os.path.getsize(dst) < 0.35 * os.path.getsize(src)
+    loaded = load_model(dst)
+    for (key, a), b in zip(model.state_dict().items(),
+                           loaded.state_dict().values()):
+        assert b.dtype == a.dtype
+        step = a.abs().max() / 127 if a.dim() >= 2 else 1e-3 * a.abs().max()
+        assert (a - b).abs().max() <= step + 1e-6, key
+    assert torch.equal(checkpoint_weights(ckpt)[key], b)
+    from metatra_pyg.experiment import load_initial_weights
+    fresh = MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
+                                      'pedestrian']], hidden_channels=32,
+                    latent_dim=4, heads=2)
+    load_initial_weights(fresh, dst, 'x')
+    assert all(torch.equal(a, b) for a, b in zip(
+        loaded.state_dict().values(), fresh.state_dict().values()))

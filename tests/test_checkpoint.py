@@ -98,15 +98,25 @@ def test_bad_checkpoints_are_one_line_errors(tmp_path, content, match):
         load_model(str(tmp_path))
 
 
-def test_half_precision_export_loads_as_float32(tmp_path):
+def small_metatra(hidden_channels):
     torch.manual_seed(0)
-    model = MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
-                                      'pedestrian']], hidden_channels=8,
-                    latent_dim=4, heads=2)
-    src, dst = str(tmp_path / 'best.pt'), str(tmp_path / 'half.pt')
+    return MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
+                                     'pedestrian']],
+                   hidden_channels=hidden_channels, latent_dim=4, heads=2)
+
+
+def exported(tmp_path, model, *dtype):
+    # A float32 checkpoint of model for fold 'x' and its export_checkpoint.
+    src, dst = str(tmp_path / 'best.pt'), str(tmp_path / 'exported.pt')
     save_checkpoint({'model': model_entry(model), 'extra': {'fold': 'x'},
                      'state_dict': model.state_dict()}, src)
-    export_checkpoint(src, dst)
+    export_checkpoint(src, dst, *dtype)
+    return src, dst
+
+
+def test_half_precision_export_loads_as_float32(tmp_path):
+    model = small_metatra(8)
+    src, dst = exported(tmp_path, model)
     ckpt = load_checkpoint(dst)
     assert ckpt['weights_dtype'] == 'float16'
     assert ckpt['extra'] == {'fold': 'x'}
@@ -136,14 +146,8 @@ def test_int8_export_loads_as_float32_and_continues_training(tmp_path):
     # int8 weights with per-row scales: a quarter of the float32 file, the
     # loaded model within the quantization step of the original, and a
     # warm start (experiment.load_initial_weights) reads the same weights.
-    torch.manual_seed(0)
-    model = MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
-                                      'pedestrian']], hidden_channels=32,
-                    latent_dim=4, heads=2)
-    src, dst = str(tmp_path / 'best.pt'), str(tmp_path / 'int8.pt')
-    save_checkpoint({'model': model_entry(model), 'extra': {'fold': 'x'},
-                     'state_dict': model.state_dict()}, src)
-    export_checkpoint(src, dst, torch.int8)
+    model = small_metatra(32)
+    src, dst = exported(tmp_path, model, torch.int8)
     ckpt = load_checkpoint(dst)
     assert ckpt['weights_dtype'] == 'int8'
     assert set(ckpt['weight_scales']) == {
@@ -159,9 +163,7 @@ def test_int8_export_loads_as_float32_and_continues_training(tmp_path):
         assert (a - b).abs().max() <= step + 1e-6, key
     assert torch.equal(checkpoint_weights(ckpt)[key], b)
     from metatra_pyg.experiment import load_initial_weights
-    fresh = MetaTra(['pedestrian'], [['pedestrian', 'neighbor',
-                                      'pedestrian']], hidden_channels=32,
-                    latent_dim=4, heads=2)
+    fresh = small_metatra(32)
     load_initial_weights(fresh, dst, 'x')
     assert all(torch.equal(a, b) for a, b in zip(
         loaded.state_dict().values(), fresh.state_dict().values()))

@@ -52,7 +52,7 @@ def test_committed_checkpoints_keep_to_the_size_budget():
         assert sum(sizes) <= PER_BENCHMARK, folder
 
 
-@pytest.mark.slow  # reads all 248 checkpoints (about 20 s on 2 cores)
+@pytest.mark.slow  # reads all 258 checkpoints (about 20 s on 2 cores)
 def test_committed_checkpoints_are_weights_only():
     for path in glob.glob(osp.join(BENCHMARKS, 'checkpoints', '*', '*.pt')):
         payload = torch.load(path, map_location='cpu', weights_only=True,

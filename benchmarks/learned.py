@@ -50,6 +50,8 @@ from typing import Dict, List, Optional
 
 import torch
 
+from benchmarks.baselines import baselines
+
 from metatra_pyg.checkpoint import export_checkpoint, load_model
 from metatra_pyg.datasets import registry
 from metatra_pyg.evaluation import evaluate, horizon_steps
@@ -199,7 +201,6 @@ def transfer_scores(model, args) -> Dict[str, Dict]:
 def transfer_baselines(args) -> Dict[str, Dict]:
     r"""Constant velocity and CVM-S (K=20) on every ``--transfer`` domain,
     with :data:`EVAL`'s reduction and seed."""
-    from benchmarks.baselines import baselines
     out = {}
     for domain, test in transfer_splits(args).items():
         out[domain] = {}

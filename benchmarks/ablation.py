@@ -87,6 +87,7 @@ def arms(spec: dict, args, prefix: str) -> list:
             runs=osp.join('runs', f'{dataset}_{prefix}_{name}'),
             init=spec['arms'][name].get('init'),
             weights_dtype=spec.get('weights_dtype', 'float32'),
+            inference_only=spec.get('inference_only', False),
             command=command_line()))
     return out
 

@@ -145,27 +145,58 @@ def check_horizons(args) -> None:
         raise SystemExit(f'--horizons: {e}')
 
 
-def collect(args, fold: Optional[str], seed: int, result: dict) -> dict:
+#: Weight dtypes of committed checkpoints, finest first.
+WEIGHT_DTYPES = ('float32', 'float16', 'int8')
+
+
+def weights_format(entry) -> tuple:
+    r"""(dtype, inference-only) of a committed result or of the run
+    options (:obj:`weights_dtype`, :obj:`inference_only`)."""
+    get = entry.get if isinstance(entry, dict) else \
+        lambda key, default: getattr(entry, key, default)
+    return get('weights_dtype', 'float32'), bool(get('inference_only', False))
+
+
+def coarser(new: tuple, old: tuple) -> bool:
+    r"""Whether weights of format :obj:`new` can be made from those of
+    :obj:`old` (no finer dtype, no omitted submodule brought back)."""
+    return (WEIGHT_DTYPES.index(new[0]) >= WEIGHT_DTYPES.index(old[0])
+            and (new[1] or not old[1]))
+
+
+def collect(args, fold: Optional[str], seed: int, result: dict,
+            source: Optional[str] = None) -> dict:
     r"""Commits a finished run: its result JSON and selected checkpoint.
     With ``args.weights_dtype`` ``'float16'`` or ``'int8'`` the committed
-    checkpoint holds half-precision or row-quantized int8 weights
-    (:func:`~metatra_pyg.checkpoint.export_checkpoint`) and the held-out
+    checkpoint holds half-precision or row-quantized int8 weights, with
+    ``args.inference_only`` without the training-only submodules
+    (:func:`~metatra_pyg.checkpoint.export_checkpoint`), and the held-out
     figures are those of that checkpoint (the float32 figures stay in the
-    JSON as ``minADE_float32`` / ``minFDE_float32``)."""
+    JSON as ``minADE_float32`` / ``minFDE_float32``). :obj:`source` is the
+    checkpoint to commit (default: the run's ``best.pt``); a committed one
+    of a finer format is re-exported this way when the run folder is gone.
+    """
     json_path, ckpt_path = committed(args, fold, seed)
     os.makedirs(osp.dirname(json_path), exist_ok=True)
     os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
-    best = osp.join(args.runs, run_name(args, fold, seed), 'best.pt')
-    if args.weights_dtype == 'float32':
-        shutil.copy(best, ckpt_path)
+    source = source or osp.join(args.runs, run_name(args, fold, seed),
+                                'best.pt')
+    dtype, inference_only = weights_format(args)
+    if (dtype, inference_only) == ('float32', False):
+        shutil.copy(source, ckpt_path)
     else:
-        export_checkpoint(best, ckpt_path, getattr(torch, args.weights_dtype))
+        export_checkpoint(source, ckpt_path, getattr(torch, dtype),
+                          inference_only)
         res = score(load_model(ckpt_path), held_out_split(args, fold),
                     args.horizons)
-        result = {**result, 'weights_dtype': args.weights_dtype,
-                  'minADE_float32': result['minADE'],
-                  'minFDE_float32': result['minFDE'],
+        result = {**result, 'weights_dtype': dtype,
+                  'minADE_float32': result.get('minADE_float32',
+                                               result['minADE']),
+                  'minFDE_float32': result.get('minFDE_float32',
+                                               result['minFDE']),
                   **{k: v for k, v in res.items() if k != 'protocol'}}
+        if inference_only:
+            result['inference_only'] = True
     if args.transfer:
         result = {**result, 'transfer': transfer_scores(
             load_model(ckpt_path), args)}
@@ -215,16 +246,20 @@ def run_one(job) -> Optional[dict]:
     r"""Trains and scores one (fold, seed), unless it is already committed
     or (with --no-train) not finished."""
     fold, seed, args = job
-    json_path, _ = committed(args, fold, seed)
+    json_path, ckpt_path = committed(args, fold, seed)
     run_dir = osp.join(args.runs, run_name(args, fold, seed))
     label = registry.fold_label(fold, args.protocol)
     done = osp.join(run_dir, 'result.json')
     if osp.isfile(json_path):
         with open(json_path) as f:
             result = json.load(f)
-        if (result.get('weights_dtype', 'float32') == args.weights_dtype
-                or not osp.isfile(done)):
+        have, want = weights_format(result), weights_format(args)
+        if have == want:
             return result
+        if not osp.isfile(done):  # re-export the committed checkpoint
+            if not coarser(want, have) or not osp.isfile(ckpt_path):
+                return result
+            return collect(args, fold, seed, result, ckpt_path)
     if osp.isfile(done):  # finished: (re)commit it
         with open(done) as f:
             return collect(args, fold, seed, json.load(f))
@@ -401,6 +436,9 @@ def main(dataset: str = 'eth_ucy') -> None:
     p.add_argument('--weights-dtype', default='float32',
                    choices=['float32', 'float16', 'int8'],
                    help='dtype of the committed checkpoints\' weights')
+    p.add_argument('--inference-only', action='store_true',
+                   help='commit checkpoints without the training-only '
+                   'submodules (they predict, but cannot start a run)')
     p.add_argument('--no-train', action='store_true',
                    help='only collect finished runs and write the summary')
     args = p.parse_args()
@@ -423,6 +461,7 @@ def main(dataset: str = 'eth_ucy') -> None:
          f'--config {osp.relpath(args.config)}', f'--name {args.name}',
          f'--seeds {" ".join(map(str, args.seeds))}',
          f'--weights-dtype {args.weights_dtype}']
+        + (['--inference-only'] if args.inference_only else [])
         + ([f'--horizons {" ".join(map(str, args.horizons))}']
            if args.horizons else [])
         + ([f"--options '{json.dumps(args.options)}'"]

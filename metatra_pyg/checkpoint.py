@@ -128,11 +128,30 @@ def load_model(path: str) -> torch.nn.Module:
     except ValueError as e:
         raise ValueError(f'{path}: {e}') from e
     try:
-        model.load_state_dict(checkpoint_weights(ckpt))
+        load_weights(model, ckpt)
     except (RuntimeError, TypeError, KeyError) as e:
         raise ValueError(f'{path}: the stored weights do not fit '
                          f'{entry["class"]} ({_gist(e)})') from e
     return model.eval()
+
+
+def load_weights(model: torch.nn.Module, ckpt: Mapping[str, Any]) -> None:
+    r"""Loads the weights of a loaded checkpoint into :obj:`model`
+    (:func:`checkpoint_weights`). An inference-only checkpoint (see
+    :func:`export_checkpoint`) may lack exactly the submodules it names
+    under :obj:`inference_only`; they keep :obj:`model`'s values.
+
+    Raises:
+        RuntimeError: When a weight is missing (outside those submodules),
+            unexpected or of another shape.
+    """
+    omitted = tuple(f'{name}.' for name in ckpt.get('inference_only') or ())
+    missing, unexpected = model.load_state_dict(checkpoint_weights(ckpt),
+                                                strict=not omitted)
+    missing = [key for key in missing if not key.startswith(omitted)]
+    if missing or unexpected:
+        raise RuntimeError(f'missing weights {missing[:3]}, unexpected '
+                           f'weights {unexpected[:3]}')
 
 
 def checkpoint_weights(ckpt: Mapping[str, Any]) -> Dict[str, torch.Tensor]:
@@ -216,7 +235,8 @@ def checkpoint_protocol(path: str) -> TrainingProtocol:
 
 
 def export_checkpoint(src: str, dst: str,
-                      dtype: torch.dtype = torch.float16) -> None:
+                      dtype: torch.dtype = torch.float16,
+                      inference_only: bool = False) -> None:
     r"""Writes a compact copy of checkpoint :obj:`src` to :obj:`dst`: the
     same entries with the floating-point weights stored as :obj:`dtype`.
     Half precision halves a committed benchmark's size; :obj:`torch.int8`
@@ -226,10 +246,25 @@ def export_checkpoint(src: str, dst: str,
     as float16. :func:`load_model` turns them back into the model's float32
     parameters, so figures computed from :obj:`dst` reproduce exactly from
     :obj:`dst`; they differ from those of :obj:`src` by the rounding of the
-    weights."""
+    weights.
+
+    With :obj:`inference_only`, the submodules that the model class names in
+    :obj:`training_only` (e.g. the posterior encoder of
+    :class:`~metatra_pyg.models.MetaTra`, a quarter of its weights) are left
+    out and listed under :obj:`inference_only`: the copy predicts and
+    encodes exactly as a full one, but it cannot start a training run
+    (:func:`~metatra_pyg.experiment.load_initial_weights` refuses it)."""
     ckpt = load_checkpoint(src)
+    omitted = ()
+    if inference_only:
+        omitted = tuple(ckpt.get('inference_only') or getattr(
+            model_from_entry(ckpt['model']), 'training_only', ()))
+        ckpt['inference_only'] = list(omitted)
+    prefixes = tuple(f'{name}.' for name in omitted)
     state, scales = {}, {}
     for key, value in ckpt['state_dict'].items():
+        if prefixes and key.startswith(prefixes):
+            continue
         if not value.is_floating_point():
             state[key] = value
         elif dtype == torch.int8 and value.dim() >= 2:

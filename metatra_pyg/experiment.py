@@ -22,8 +22,8 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from metatra_pyg.checkpoint import (TrainingProtocol, checkpoint_weights,
-                                    load_checkpoint, model_entry)
+from metatra_pyg.checkpoint import (TrainingProtocol, load_checkpoint,
+                                    load_weights, model_entry)
 from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.device import resolve_device
@@ -122,6 +122,10 @@ def load_initial_weights(model: torch.nn.Module, path: str,
     after checking that it holds the same model and was trained without the
     domain :obj:`fold`."""
     ckpt = load_checkpoint(path)
+    if ckpt.get('inference_only'):
+        raise ValueError(f'{path} is an inference-only checkpoint (it lacks '
+                         f'{", ".join(ckpt["inference_only"])}); start from '
+                         f'a full one')
     if ckpt['model'] != model_entry(model):
         raise ValueError(f'{path} holds {ckpt["model"]["class"]} with '
                          f'another config than the run\'s '
@@ -130,7 +134,7 @@ def load_initial_weights(model: torch.nn.Module, path: str,
     if held_out != fold:
         raise ValueError(f'{path} was trained for fold {held_out!r}, not '
                          f'{fold!r}: its training may have seen the target')
-    model.load_state_dict(checkpoint_weights(ckpt))
+    load_weights(model, ckpt)
 
 
 def train_fold(dataset: str, root: str, fold: str, out_dir: str,

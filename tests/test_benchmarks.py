@@ -6,6 +6,7 @@ import json
 import importlib
 import os
 import os.path as osp
+import shutil
 
 import pytest
 import torch
@@ -19,9 +20,10 @@ PER_BENCHMARK = 20 * MiB
 PER_CHECKPOINT = 1.5 * MiB
 #: The top-level keys of a weights-only ERM or MGTP checkpoint.
 ERM_KEYS = {'model', 'state_dict', 'extra', 'history', 'train_config',
-            'epoch', 'weights_dtype', 'weight_scales'}
+            'epoch', 'weights_dtype', 'weight_scales', 'inference_only'}
 MGTP_KEYS = {'model', 'state_dict', 'extra', 'history', 'mgtp_config',
-             'outer_step', 'weights_dtype', 'weight_scales'}
+             'outer_step', 'weights_dtype', 'weight_scales',
+             'inference_only'}
 
 
 @pytest.mark.parametrize('name', sorted(
@@ -111,6 +113,25 @@ def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
         edge_types = torch.load(ckpt, weights_only=True)['model']['config'][
             'edge_types']
         assert ('interacts' in str(edge_types)) == (name == 'merged')
+    # A committed benchmark re-exported in a coarser format once its run
+    # folders are gone: int8, inference-only, figures re-scored from the
+    # new files (the float32 ones kept); a finer format is not made up.
+    merged = ['--dataset', 'synthetic', '--folds', 'plaza', '--seeds', '0',
+              '--config', str(tmp_path / 'tiny.json'), '--name', 'merged',
+              '--options', json.dumps({**frames, 'relations': 'merged'}),
+              '--no-train']
+    shutil.rmtree(tmp_path / 'runs' / 'synthetic_merged')
+    run_json = tmp_path / 'results' / 'synthetic_merged_runs' / 'plaza_s0.json'
+    before = json.loads(run_json.read_text())
+    assert run_module(learned, merged + [
+        '--weights-dtype', 'int8', '--inference-only'], monkeypatch) == 0
+    after = json.loads(run_json.read_text())
+    assert after['weights_dtype'] == 'int8' and after['inference_only']
+    assert after['minADE_float32'] == before['minADE']
+    assert torch.load(ckpt, weights_only=True)['inference_only']
+    assert run_module(learned, merged + ['--weights-dtype', 'float16'],
+                      monkeypatch) == 0
+    assert json.loads(run_json.read_text()) == after
     # The typed run was also scored zero-shot on every synthetic domain
     # (the options of --options updated by --transfer-options), next to
     # the baselines on the same windows; reproduce re-scores those too.

@@ -167,3 +167,33 @@ def test_int8_export_loads_as_float32_and_continues_training(tmp_path):
     load_initial_weights(fresh, dst, 'x')
     assert all(torch.equal(a, b) for a, b in zip(
         loaded.state_dict().values(), fresh.state_dict().values()))
+
+
+def test_inference_only_export_predicts_like_a_full_one(tmp_path):
+    # The training-only submodules are left out (a quarter of the weights),
+    # the loaded model's other weights equal those of the full export, and
+    # a warm start from it is refused in one line.
+    model = small_metatra(32)
+    src, full = exported(tmp_path, model, torch.int8)
+    slim = str(tmp_path / 'slim.pt')
+    export_checkpoint(src, slim, torch.int8, inference_only=True)
+    ckpt = load_checkpoint(slim)
+    assert ckpt['inference_only'] == ['future_encoder', 'cvae.posterior']
+    kept = {k for k in model.state_dict()
+            if not k.startswith(('future_encoder.', 'cvae.posterior.'))}
+    assert set(ckpt['state_dict']) == kept
+    assert set(ckpt['weight_scales']) <= kept
+    assert os.path.getsize(slim) < 0.85 * os.path.getsize(full)
+    a, b = load_model(full).state_dict(), load_model(slim).state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in kept)
+    again = str(tmp_path / 'again.pt')  # exporting it again keeps the list
+    export_checkpoint(slim, again, torch.float16, inference_only=True)
+    assert load_checkpoint(again)['inference_only'] == ckpt['inference_only']
+    from metatra_pyg.experiment import load_initial_weights
+    with pytest.raises(ValueError, match='inference-only checkpoint'):
+        load_initial_weights(small_metatra(32), slim, 'x')
+    del ckpt['state_dict']['decoder.stages.0.encoder.bias_ih']  # not listed
+    broken = str(tmp_path / 'broken.pt')
+    save_checkpoint(ckpt, broken)
+    with pytest.raises(ValueError, match='do not fit.*decoder.stages.0'):
+        load_model(broken)

@@ -23,11 +23,16 @@ class LatentTrajectoryModel(torch.nn.Module):
     r"""Base class of CVAE trajectory predictors over scene graphs.
 
     Subclasses set :obj:`node_types` (List[str]), :obj:`scale` (float) and
-    :obj:`cvae` (:class:`~metatra_pyg.nn.CVAE`) in their constructor.
+    :obj:`cvae` (:class:`~metatra_pyg.nn.CVAE`) in their constructor, and
+    name in :attr:`training_only` the submodules that only the training
+    loss reads (the posterior side of the CVAE), which an inference-only
+    checkpoint leaves out (:func:`~metatra_pyg.checkpoint.export_checkpoint`).
     """
     node_types: List[str]
     scale: float
     cvae: CVAE
+    #: Submodules (dotted names) that :meth:`sample` never runs.
+    training_only: Tuple[str, ...] = ('cvae.posterior', )
 
     def check_node_types(self, batch: HeteroData) -> None:
         r"""Raises :class:`ValueError` if :obj:`batch` lacks a node type of

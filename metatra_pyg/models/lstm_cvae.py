@@ -55,6 +55,8 @@ class LSTMCVAE(LatentTrajectoryModel):
         zeta (float): KL weight.
         scale (float): Coordinates are divided by it on input.
     """
+    training_only = ('future_encoder', 'cvae.posterior')
+
     def __init__(self, node_types: Sequence[str], obs_len: int = 8,
                  pred_len: int = 12, hidden_channels: int = 64,
                  latent_dim: int = 16, zeta: float = 1.0,

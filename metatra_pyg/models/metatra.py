@@ -89,6 +89,8 @@ class MetaTra(LatentTrajectoryModel):
         edge_features (bool): Relative positions and displacements as edge
             features of the relation attention.
     """
+    training_only = ('future_encoder', 'cvae.posterior')
+
     def __init__(self, node_types: Sequence[str],
                  edge_types: Sequence[Sequence[str]], obs_len: int = 8,
                  pred_len: int = 12, hidden_channels: int = 64,

@@ -85,3 +85,16 @@ def test_a_missing_node_type_is_named(splits):
                      hidden_channels=8, latent_dim=3)
     with pytest.raises(ValueError, match='cyclist'):
         model.loss(batch)
+
+
+def test_sampling_never_runs_the_training_only_submodules(splits):
+    batch = Batch.from_data_list([splits[0][i] for i in range(3)])
+    model = tiny().eval()
+    before = model.sample(batch, k=4, generator=torch.Generator())
+    with torch.no_grad():
+        for name in model.training_only:
+            for p in model.get_submodule(name).parameters():
+                p.fill_(float('nan'))
+    after = model.sample(batch, k=4, generator=torch.Generator())
+    assert torch.equal(before['pedestrian'], after['pedestrian'])
+    assert not torch.isfinite(model.loss(batch))

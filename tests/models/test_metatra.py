@@ -166,3 +166,19 @@ def test_scenes_with_other_relations_are_refused():
         sample(net, scenes())
     with pytest.raises(ValueError, match='lack the relations'):
         net.loss(scenes())
+
+
+def test_sampling_never_runs_the_training_only_submodules():
+    # What an inference-only checkpoint leaves out (MetaTra.training_only)
+    # may be NaN without changing a sample or an encoding.
+    batch, net = scenes(), model(input_frame='heading', edge_features=True)
+    before, (h, _) = sample(net, batch), net.encode(batch)
+    with torch.no_grad():
+        for name in net.training_only:
+            for p in net.get_submodule(name).parameters():
+                p.fill_(float('nan'))
+    assert net.training_only == ('future_encoder', 'cvae.posterior')
+    assert all(torch.equal(before[nt], out) for nt, out in
+               sample(net, batch).items())
+    assert torch.equal(net.encode(batch)[0], h)
+    assert not torch.isfinite(net.loss(batch))

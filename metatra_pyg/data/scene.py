@@ -35,6 +35,7 @@ on agent-frame nodes, :func:`time_expanded_edge_index`; written once by
 :class:`~metatra_pyg.data.transforms.TimeExpand`) right: it is offset by the
 number of agent-frame nodes ``N * T`` of each scene, not by ``N``.
 """
+import functools
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Tuple
 
@@ -59,6 +60,13 @@ def num_frame_nodes(store: NodeStorage) -> int:
     return store.x.size(0) * store.x.size(1)
 
 
+@functools.lru_cache(maxsize=4096)
+def _offsets(num_src: int, num_dst: int) -> Tensor:
+    # The [2, 1] index offset of an edge type (shared: collation only reads
+    # it).
+    return torch.tensor([[num_src], [num_dst]])
+
+
 class SceneGraph(HeteroData):
     r"""A scene graph (the layout of the module docstring). PyG offsets the
     optional :obj:`time_edge_index` of an edge type by the agent-frame node
@@ -67,10 +75,15 @@ class SceneGraph(HeteroData):
     :obj:`i * T + t` with :obj:`i` the batch's agent index."""
     def __inc__(self, key: str, value: Any,
                 store: Optional[Any] = None, *args, **kwargs) -> Any:
-        if key == TIME_EDGE_INDEX and isinstance(store, EdgeStorage):
+        if isinstance(store, EdgeStorage) and 'index' in key:
+            # PyG's rule (offset by the node counts), with the counts read
+            # off x: PyG infers them anew for every key, which made this
+            # the most expensive part of collating a batch.
             src, _, dst = store._key
-            return torch.tensor([[num_frame_nodes(self[src])],
-                                 [num_frame_nodes(self[dst])]])
+            src, dst = self.get_node_store(src), self.get_node_store(dst)
+            if key == TIME_EDGE_INDEX:
+                return _offsets(num_frame_nodes(src), num_frame_nodes(dst))
+            return _offsets(src.x.size(0), dst.x.size(0))
         return super().__inc__(key, value, store, *args, **kwargs)
 
 

@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneBuilder,
@@ -78,6 +79,24 @@ def test_batching_keeps_types_absent_in_first_scene():
     assert pc.frame_edge_index.size(1) == 16
     assert batch.origin.shape == (2, 2)
     assert batch.domain == ['a', 'b']
+
+
+def test_batch_offsets_follow_pyg_rule():
+    # SceneGraph reads the node counts off x when it offsets the edge
+    # indices (faster than PyG's inference); the batch equals the one PyG
+    # builds from plain HeteroData copies, with a node type empty in some
+    # scenes.
+    builder = SceneBuilder(SCHEMA, 8, 12)
+    scenes = (scenes_from_tracks(toy_tracks(['pedestrian'] * 2), builder, 'a')
+              + scenes_from_tracks(toy_tracks(['pedestrian', 'pedestrian',
+                                               'cyclist']), builder, 'b'))
+    ours = Batch.from_data_list(scenes)
+    pyg = Batch.from_data_list([HeteroData.from_dict(s.to_dict())
+                                for s in scenes])
+    for et in SCHEMA.edge_types:
+        for key in ('edge_index', 'frame_edge_index'):
+            assert torch.equal(ours[et][key], pyg[et][key]), (et, key)
+    assert ours['pedestrian', 'neighbor', 'pedestrian'].edge_index.max() > 1
 
 
 def test_team_relation():

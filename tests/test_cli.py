@@ -247,7 +247,7 @@ def published_recipe():
 
 
 def test_train_defaults_are_the_published_recipe(capsys):
-    from metatra_pyg.cli import effective_config
+    from metatra_pyg.cli.run_config import effective_config
     from metatra_pyg.experiment import merge_config
     main(['train', '--print-config'])
     config = json.loads(capsys.readouterr().out)

@@ -460,7 +460,7 @@ def test_unexpected_errors_are_one_line_too(base, capsys, monkeypatch):
         raise TypeError("unsupported operand type(s) for +: 'int' and "
                         "'str'")
 
-    monkeypatch.setattr(cli, 'cmd_predict', broken)
+    monkeypatch.setattr(cli.parser, 'cmd_predict', broken)
     err = assert_one_line_error(base, PREDICT, DATA, 'TypeError: '
                                 'unsupported operand', capsys)
     assert '--debug shows the traceback' in err
@@ -478,7 +478,7 @@ def test_keyboard_interrupt_is_one_line(base, capsys, monkeypatch):
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli, 'cmd_predict', interrupted)
+    monkeypatch.setattr(cli.parser, 'cmd_predict', interrupted)
     with pytest.raises(SystemExit) as e:
         cli.main(expand(base, PREDICT))
     assert e.value.code == 130
@@ -515,7 +515,7 @@ def test_version(capsys):
         cli.main(['--version'])
     assert e.value.code == 0
     assert capsys.readouterr().out.strip() == \
-        f'metatra-pyg {cli.package_version()}'
+        f'metatra-pyg {cli.arguments.package_version()}'
 
 
 @pytest.mark.parametrize('command', ['stats', 'evaluate', 'train', 'demo',

@@ -172,7 +172,7 @@ def test_the_graph_sees_known_imports():
     assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.experiment']
     assert 'metatra_pyg.viz' in GRAPH['metatra_pyg.predict']  # in a function
     assert 'metatra_pyg.data.relations' in GRAPH['metatra_pyg.data.scene']
-    assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.cli']
+    assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.cli.checks']
     assert 'metatra_pyg.io.text' in GRAPH['metatra_pyg.io.trajnet']
     assert 'metatra_pyg.io.integrity' in GRAPH['metatra_pyg.datasets.base']
 
@@ -190,9 +190,12 @@ def test_every_import_goes_down_the_layers():
 
 
 def test_nothing_imports_the_cli():
-    users = [m for m, targets in GRAPH.items() if 'metatra_pyg.cli' in
-             targets]
+    # Only the command line's own modules import it.
+    users = [m for m, targets in GRAPH.items()
+             if layer_of(m) != 'cli' and any(layer_of(t) == 'cli'
+                                             for t in targets)]
     assert not users
+    assert layer_of('metatra_pyg.cli.commands') == 'cli'
 
 
 def test_no_import_circle():

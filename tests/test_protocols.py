@@ -170,8 +170,8 @@ def test_train_and_evaluate_on_trajnet(data_root, tmp_path, monkeypatch,
     root = osp.join(data_root, 'sdd')
     # The scenes option is not on the command line: add it to the dataset
     # options of every command.
-    options = cli._dataset_options
-    monkeypatch.setattr(cli, '_dataset_options',
+    options = cli.checks.dataset_options
+    monkeypatch.setattr(cli.commands, 'dataset_options',
                         lambda args: {**options(args), 'recordings': SCENES})
     config = tmp_path / 'tiny.json'
     config.write_text(json.dumps(TINY))

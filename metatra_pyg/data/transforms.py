@@ -20,6 +20,7 @@ holds in the unscaled scene).
 
 :class:`Compose` them with :func:`augmentation` from a config dict.
 """
+import copy
 import math
 from typing import Dict, List, Optional
 
@@ -74,7 +75,10 @@ class LinearSceneMap(BaseTransform):
         mat = self.matrix()
         if mat is None:
             return data
-        data = data.clone()
+        # A shallow copy: new x and y tensors replace the old ones in the
+        # copy's node stores, and the rest (edges, ids) is shared, not
+        # copied, so the input scene is left as it was.
+        data = copy.copy(data)
         for nt in data.node_types:
             store = data[nt]
             x = store.x

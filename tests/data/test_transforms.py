@@ -57,6 +57,22 @@ def test_scale_scales_positions_displacements_and_future():
         RandomScale(0.0, 1.0)
 
 
+def test_maps_leave_their_input_and_share_its_edges():
+    # The maps replace x and y in a shallow copy: the input scene keeps its
+    # tensors, and the edges are the same tensors, not copies.
+    data = scene()
+    before = {k: v.clone() for k, v in data['pedestrian'].items()}
+    et = ('pedestrian', 'neighbor', 'pedestrian')
+    for t in (RandomRotation(generator=torch.Generator().manual_seed(0)),
+              RandomFlip(p=1.0), RandomScale(2.0, 2.0)):
+        out = t(data)
+        assert out is not data
+        assert out[et].edge_index is data[et].edge_index
+        assert not torch.equal(out['pedestrian'].y, data['pedestrian'].y)
+        for key, value in before.items():
+            assert torch.equal(data['pedestrian'][key], value), key
+
+
 def test_rotation_angle_is_bounded():
     data = scene()
     out = RandomRotation(max_degrees=0.0)(data)

@@ -18,16 +18,16 @@ holds in the unscaled scene).
   domains whose agents walk faster or slower (ETH-UCY's eth scene: 2.3 m/s
   on average against 0.6-1.4 m/s in the other scenes).
 
-:class:`Compose` them with :func:`augmentation` from a config dict.
+:func:`augmentation` chains them from a config dict (:class:`SceneMaps`).
 """
 import copy
 import math
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence
 
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
-from torch_geometric.transforms import BaseTransform, Compose
+from torch_geometric.transforms import BaseTransform
 
 from metatra_pyg.data.scene import (TIME_EDGE_INDEX, SceneGraph,
                                     time_edge_index_dict)
@@ -72,20 +72,52 @@ class LinearSceneMap(BaseTransform):
         raise NotImplementedError
 
     def forward(self, data: HeteroData) -> HeteroData:
-        mat = self.matrix()
-        if mat is None:
-            return data
-        # A shallow copy: new x and y tensors replace the old ones in the
-        # copy's node stores, and the rest (edges, ids) is shared, not
-        # copied, so the input scene is left as it was.
-        data = copy.copy(data)
-        for nt in data.node_types:
-            store = data[nt]
-            x = store.x
-            store.x = torch.cat([x[..., :2] @ mat, x[..., 2:4] @ mat,
-                                 x[..., 4:]], dim=-1)
-            store.y = store.y @ mat
+        return apply_maps(data, [self.matrix()])
+
+
+def apply_maps(data: HeteroData, matrices: List[Optional[Tensor]]
+               ) -> HeteroData:
+    r"""A copy of :obj:`data` with the :obj:`[2, 2]` maps applied one after
+    another (:obj:`None` entries skipped) to every node type's positions,
+    displacements (:obj:`x[..., :4]`) and future :obj:`y`.
+
+    The copy is shallow: new :obj:`x` and :obj:`y` tensors replace the old
+    ones in the copy's node stores, and the rest (edges, ids) is shared, not
+    copied, so the input scene is left as it was."""
+    matrices = [mat for mat in matrices if mat is not None]
+    if not matrices:
         return data
+    data = copy.copy(data)
+    for nt in data.node_types:
+        store = data[nt]
+        x, y = store.x, store.y
+        for mat in matrices:
+            x = torch.cat([x[..., :2] @ mat, x[..., 2:4] @ mat, x[..., 4:]],
+                          dim=-1)
+            y = y @ mat
+        store.x, store.y = x, y
+    return data
+
+
+class SceneMaps(BaseTransform):
+    r"""Several :class:`LinearSceneMap` transforms in a row: each draws its
+    map in turn and the maps are applied in that order, so the output
+    equals that of :obj:`Compose(transforms)`, from one copy of the scene
+    instead of one per map.
+
+    Args:
+        transforms (Sequence[LinearSceneMap]): The maps, first applied
+            first.
+    """
+    def __init__(self, transforms: Sequence[LinearSceneMap]) -> None:
+        self.transforms = list(transforms)
+
+    def forward(self, data: HeteroData) -> HeteroData:
+        return apply_maps(data, [t.matrix() for t in self.transforms])
+
+    def __repr__(self) -> str:
+        inner = ', '.join(repr(t) for t in self.transforms)
+        return f'{self.__class__.__name__}([{inner}])'
 
 
 class RandomRotation(LinearSceneMap):
@@ -168,14 +200,15 @@ def augmentation(config: Dict) -> Optional[BaseTransform]:
             (``[low, high]`` or ``None``); missing keys are off.
 
     Returns:
-        The transforms composed in the order scale, flip, rotation, or
-        :obj:`None` when all are off.
+        The transforms in the order scale, flip, rotation (a
+        :class:`SceneMaps` when there are several), or :obj:`None` when all
+        are off.
     """
     unknown = set(config) - {'rotate', 'flip', 'scale'}
     if unknown:
         raise KeyError(f'unknown augment keys {sorted(unknown)}; expected '
                        f'rotate, flip, scale')
-    transforms: List[BaseTransform] = []
+    transforms: List[LinearSceneMap] = []
     if config.get('scale'):
         transforms.append(RandomScale(*config['scale']))
     if config.get('flip'):
@@ -184,4 +217,4 @@ def augmentation(config: Dict) -> Optional[BaseTransform]:
         transforms.append(RandomRotation())
     if not transforms:
         return None
-    return transforms[0] if len(transforms) == 1 else Compose(transforms)
+    return transforms[0] if len(transforms) == 1 else SceneMaps(transforms)

@@ -9,7 +9,7 @@ from torch_geometric.transforms import BaseTransform, Compose
 from metatra_pyg.data import (NeighborRelation, SceneBuilder, SceneSchema,
                               Tracks, scenes_from_tracks)
 from metatra_pyg.data.transforms import (RandomFlip, RandomRotation,
-                                         RandomScale, augmentation)
+                                         RandomScale, SceneMaps, augmentation)
 
 
 def scene():
@@ -91,8 +91,24 @@ def test_augmentation_from_config():
     assert isinstance(augmentation({'rotate': True}), RandomRotation)
     composed = augmentation({'rotate': True, 'flip': True,
                              'scale': [0.7, 2.0]})
-    assert isinstance(composed, Compose)
+    assert isinstance(composed, SceneMaps)
     kinds = [type(t) for t in composed.transforms]
     assert kinds == [RandomScale, RandomFlip, RandomRotation]
+    assert repr(composed).startswith('SceneMaps([RandomScale(0.7, 2.0), ')
+
+
+def test_scene_maps_equal_the_composed_transforms():
+    # One copy of the scene instead of one per map, the same numbers: the
+    # maps draw in turn from their generators and apply in order.
+    def maps(seed):
+        g = torch.Generator().manual_seed(seed)
+        return [RandomScale(0.5, 2.0, generator=g),
+                RandomFlip(generator=g), RandomRotation(generator=g)]
+    data = scene()
+    chained, composed = SceneMaps(maps(3)), Compose(maps(3))
+    for _ in range(6):  # the flip is drawn both ways
+        a, b = chained(data), composed(data)
+        for key in ('x', 'y'):
+            assert torch.equal(a['pedestrian'][key], b['pedestrian'][key])
     with pytest.raises(KeyError, match='unknown augment keys'):
         augmentation({'shear': True})

@@ -13,6 +13,10 @@ initialised weights** (timing does not depend on training):
 * **training throughput**: agents per second (wall and process CPU) of
   :meth:`MetaTra.loss` plus backward on batches of 32 ETH-UCY test windows
   (the training batch size), collated once beforehand;
+* **a training epoch**: one pass over the zara1 test windows as a run
+  trains on them (shuffled batches of 32, the default augmentation,
+  loading and collating included, Adam), in process CPU seconds, with the
+  share of the loading alone;
 * **scene-size scaling**: :meth:`MetaTra.sample` with K=20 on one synthetic
   scene of 10 to 1,000 pedestrians (constant density, 2 m^2 per agent), time
   and peak memory. Memory is the peak resident set during one call minus the
@@ -26,8 +30,10 @@ average (:func:`os.getloadavg`) before and after. Writes
 ``benchmarks/results/speed.json`` and ``benchmarks/results/speed.md``.
 
     python benchmarks/speed.py --repeats 3
+    python -m benchmarks.speed --parts train_epoch --out /tmp/epoch
 """
 import argparse
+import copy
 import json
 import multiprocessing as mp
 import os
@@ -43,6 +49,7 @@ from torch_geometric.loader import DataLoader
 from tqdm import tqdm
 
 from metatra_pyg.data import SceneBuilder, Tracks
+from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.data.windowing import sliding_windows
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 from metatra_pyg.evaluation import evaluate
@@ -51,6 +58,9 @@ from metatra_pyg.models.metatra import MetaTra
 
 HERE = osp.dirname(osp.abspath(__file__))
 SCENE_SIZES = (10, 30, 100, 300, 1000)
+#: What ``--parts`` can measure, in the order measured.
+PARTS = ('full_evaluation', 'window_latency', 'train_throughput',
+         'train_epoch', 'scene_scaling')
 K = 20
 
 
@@ -193,42 +203,96 @@ def scene_scaling(schema, repeats: int) -> List[Dict]:
     return out
 
 
+def train_epoch(dataset: ETHUCY, repeats: int) -> Dict:
+    r"""One training epoch as a run pays it: shuffled batches of 32 scenes
+    with the default augmentation (:func:`~metatra_pyg.data.transforms.
+    augmentation`), loading and collating included, forward, backward and
+    an Adam step; and the loading alone (the same epoch without the
+    model). The scenes are read once first, as a run's later epochs find
+    them."""
+    torch.manual_seed(0)
+    model = make_model(dataset).train()
+    optimizer = torch.optim.Adam(model.parameters())
+    dataset = copy.copy(dataset)
+    dataset.transform = augmentation(DEFAULT_CONFIG['augment'])
+    for i in range(len(dataset)):
+        dataset[i]
+
+    def loader():
+        return DataLoader(dataset, batch_size=32, shuffle=True)
+
+    def epoch() -> None:
+        for batch in loader():
+            optimizer.zero_grad()
+            model.loss(batch).backward()
+            optimizer.step()
+
+    def loading() -> None:
+        for _ in loader():
+            pass
+
+    agents = int(dataset._data['pedestrian'].num_nodes)
+    out = {'windows': len(dataset), 'agents': agents,
+           'epoch': repeat(epoch, repeats), 'loading': repeat(loading,
+                                                              repeats)}
+    out['agents_per_cpu_s_median'] = agents / out['epoch']['cpu_median_s']
+    out['loading_share'] = (out['loading']['cpu_median_s'] /
+                            out['epoch']['cpu_median_s'])
+    return out
+
+
 def markdown(result: Dict) -> str:
-    full = result['full_evaluation']
     lines = [
         '# MetaTra speed (CPU)', '',
         f"{result['machine']}; torch {result['torch']}; random weights; "
         f"model {result['model']}.",
         f"Load average before/after: {result['load_before']} / "
-        f"{result['load_after']} (shared machine).", '',
-        f"## Full ETH-UCY test evaluation (K={K}, "
-        f"{result['windows']} windows, {result['agents']} agents)", '',
-        '| threads | wall min (s) | wall median (s) | CPU min (s) |',
-        '| --- | --- | --- | --- |']
-    for key, row in full.items():
-        lines.append(f"| {key.split('_')[1]} | {row['wall_min_s']:.2f} | "
-                     f"{row['wall_median_s']:.2f} | {row['cpu_min_s']:.2f} |")
-    lat, tr = result['window_latency'], result['train_throughput']
-    lines += ['', '## Per-window latency (batch of 1, K=20, 1 thread)', '',
-              f"{lat['windows']} windows, median {lat['agents_median']} "
-              f"agents: min {lat['ms_min']:.1f} ms, median "
-              f"{lat['ms_median']:.1f} ms.", '',
-              '## Training throughput (forward + backward, batch 32, '
-              '1 thread)', '',
-              f"{tr['agents']} agents in {tr['batches']} batches: "
-              f"{tr['agents_per_s_best']:.0f} agents/s best, "
-              f"{tr['agents_per_s_median']:.0f} median "
-              f"({tr['agents_per_cpu_s_median']:.0f} per CPU second).", '',
-              '## One synthetic scene (K=20, 1 thread)', '',
-              '| agents | frame edges (neighbor, group) | wall min (ms) | '
-              'wall median (ms) | peak RSS growth (MB) |',
-              '| --- | --- | --- | --- | --- |']
-    for row in result['scene_scaling']:
-        e = row['frame_edges']
-        lines.append(f"| {row['agents']} | {e.get('neighbor')}, "
-                     f"{e.get('group')} | {1e3 * row['wall_min_s']:.1f} | "
-                     f"{1e3 * row['wall_median_s']:.1f} | "
-                     f"{row['peak_rss_growth_mb']:.1f} |")
+        f"{result['load_after']} (shared machine)."]
+    if 'full_evaluation' in result:
+        lines += [
+            '', f"## Full ETH-UCY test evaluation (K={K}, "
+            f"{result['windows']} windows, {result['agents']} agents)", '',
+            '| threads | wall min (s) | wall median (s) | CPU min (s) |',
+            '| --- | --- | --- | --- |']
+        for key, row in result['full_evaluation'].items():
+            lines.append(f"| {key.split('_')[1]} | {row['wall_min_s']:.2f} "
+                         f"| {row['wall_median_s']:.2f} | "
+                         f"{row['cpu_min_s']:.2f} |")
+    if 'window_latency' in result:
+        lat = result['window_latency']
+        lines += ['', '## Per-window latency (batch of 1, K=20, 1 thread)',
+                  '', f"{lat['windows']} windows, median "
+                  f"{lat['agents_median']} agents: min {lat['ms_min']:.1f} "
+                  f"ms, median {lat['ms_median']:.1f} ms."]
+    if 'train_throughput' in result:
+        tr = result['train_throughput']
+        lines += ['', '## Training throughput (forward + backward, batch 32, '
+                  '1 thread, batches collated beforehand)', '',
+                  f"{tr['agents']} agents in {tr['batches']} batches: "
+                  f"{tr['agents_per_s_best']:.0f} agents/s best, "
+                  f"{tr['agents_per_s_median']:.0f} median "
+                  f"({tr['agents_per_cpu_s_median']:.0f} per CPU second)."]
+    if 'train_epoch' in result:
+        ep = result['train_epoch']
+        lines += ['', '## A training epoch (zara1 test windows, augmentation, '
+                  'loading, forward, backward, Adam; 1 thread)', '',
+                  f"{ep['windows']} windows, {ep['agents']} agents: epoch "
+                  f"{ep['epoch']['cpu_median_s']:.2f} CPU-s median "
+                  f"({ep['agents_per_cpu_s_median']:.0f} agents per CPU "
+                  f"second), of which loading "
+                  f"{ep['loading']['cpu_median_s']:.2f} CPU-s "
+                  f"({100 * ep['loading_share']:.0f} %)."]
+    if 'scene_scaling' in result:
+        lines += ['', '## One synthetic scene (K=20, 1 thread)', '',
+                  '| agents | frame edges (neighbor, group) | wall min (ms) | '
+                  'wall median (ms) | peak RSS growth (MB) |',
+                  '| --- | --- | --- | --- | --- |']
+        for row in result['scene_scaling']:
+            e = row['frame_edges']
+            lines.append(f"| {row['agents']} | {e.get('neighbor')}, "
+                         f"{e.get('group')} | {1e3 * row['wall_min_s']:.1f} "
+                         f"| {1e3 * row['wall_median_s']:.1f} | "
+                         f"{row['peak_rss_growth_mb']:.1f} |")
     return '\n'.join(lines) + '\n'
 
 
@@ -240,6 +304,8 @@ def main() -> None:
     parser.add_argument('--latency-windows', type=int, default=100)
     parser.add_argument('--train-batches', type=int, default=20)
     parser.add_argument('--out', default=osp.join(HERE, 'results', 'speed'))
+    parser.add_argument('--parts', nargs='+', default=list(PARTS),
+                        choices=PARTS, help='what to measure')
     args = parser.parse_args()
 
     torch.set_num_threads(1)
@@ -255,12 +321,20 @@ def main() -> None:
         'agents': sum(int(d._data['pedestrian'].num_nodes) for d in tests),
         'load_before': load_before,
     }
-    result['full_evaluation'] = full_evaluation(model, tests, args.repeats)
-    result['window_latency'] = window_latency(model, tests,
-                                              args.latency_windows)
-    result['train_throughput'] = train_throughput(
-        model, tests, args.train_batches, args.repeats)
-    result['scene_scaling'] = scene_scaling(tests[0].schema, args.repeats)
+    parts = {
+        'full_evaluation': lambda: full_evaluation(model, tests,
+                                                   args.repeats),
+        'window_latency': lambda: window_latency(model, tests,
+                                                 args.latency_windows),
+        'train_throughput': lambda: train_throughput(
+            model, tests, args.train_batches, args.repeats),
+        'train_epoch': lambda: train_epoch(tests[FOLDS.index('zara1')],
+                                           args.repeats),
+        'scene_scaling': lambda: scene_scaling(tests[0].schema,
+                                               args.repeats)}
+    for part in PARTS:
+        if part in args.parts:
+            result[part] = parts[part]()
     result['load_after'] = [round(v, 2) for v in os.getloadavg()]
     os.makedirs(osp.dirname(args.out), exist_ok=True)
     with open(args.out + '.json', 'w') as f:

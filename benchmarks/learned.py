@@ -434,7 +434,7 @@ def main(dataset: str = 'eth_ucy') -> None:
                    'runs/<dataset>_<name>)')
     p.add_argument('--progress', action='store_true')
     p.add_argument('--weights-dtype', default='float32',
-                   choices=['float32', 'float16', 'int8'],
+                   choices=WEIGHT_DTYPES,
                    help='dtype of the committed checkpoints\' weights')
     p.add_argument('--inference-only', action='store_true',
                    help='commit checkpoints without the training-only '

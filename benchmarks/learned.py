@@ -149,12 +149,11 @@ def check_horizons(args) -> None:
 WEIGHT_DTYPES = ('float32', 'float16', 'int8')
 
 
-def weights_format(entry) -> tuple:
+def weights_format(entry: Dict) -> tuple:
     r"""(dtype, inference-only) of a committed result or of the run
-    options (:obj:`weights_dtype`, :obj:`inference_only`)."""
-    get = entry.get if isinstance(entry, dict) else \
-        lambda key, default: getattr(entry, key, default)
-    return get('weights_dtype', 'float32'), bool(get('inference_only', False))
+    options (``vars(args)``): :obj:`weights_dtype`, :obj:`inference_only`."""
+    return (entry.get('weights_dtype', 'float32'),
+            bool(entry.get('inference_only', False)))
 
 
 def coarser(new: tuple, old: tuple) -> bool:
@@ -181,7 +180,7 @@ def collect(args, fold: Optional[str], seed: int, result: dict,
     os.makedirs(osp.dirname(ckpt_path), exist_ok=True)
     source = source or osp.join(args.runs, run_name(args, fold, seed),
                                 'best.pt')
-    dtype, inference_only = weights_format(args)
+    dtype, inference_only = weights_format(vars(args))
     if (dtype, inference_only) == ('float32', False):
         shutil.copy(source, ckpt_path)
     else:
@@ -253,7 +252,7 @@ def run_one(job) -> Optional[dict]:
     if osp.isfile(json_path):
         with open(json_path) as f:
             result = json.load(f)
-        have, want = weights_format(result), weights_format(args)
+        have, want = weights_format(result), weights_format(vars(args))
         if have == want:
             return result
         if not osp.isfile(done):  # re-export the committed checkpoint

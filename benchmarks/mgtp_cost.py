@@ -31,7 +31,7 @@ import statistics
 import torch
 from benchmarks.learned import HERE, arm_config, commit, default_root
 
-from metatra_pyg.checkpoint import checkpoint_weights, load_checkpoint
+from metatra_pyg.checkpoint import load_checkpoint, load_weights
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.experiment import build_model
 from metatra_pyg.meta.mgtp import (MGTPConfig, MetaOptimizer, meta_gradient,
@@ -126,7 +126,7 @@ def main() -> None:
     ckpt = osp.join(HERE, 'checkpoints', 'eth_ucy_ablation_erm', 'hotel_s0.pt')
     if osp.isfile(ckpt):
         trained = build_model(config, train_set)
-        trained.load_state_dict(checkpoint_weights(load_checkpoint(ckpt)))
+        load_weights(trained, load_checkpoint(ckpt))
         second_order['ablation_erm_hotel_s0'] = second_order_share(
             trained, sampler, args.repeats)
     report = {

@@ -55,6 +55,7 @@ from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.experiment import DEFAULT_CONFIG
 from metatra_pyg.models.metatra import MetaTra
+from metatra_pyg.train import TrainConfig, epoch_loader
 
 HERE = osp.dirname(osp.abspath(__file__))
 SCENE_SIZES = (10, 30, 100, 300, 1000)
@@ -204,12 +205,13 @@ def scene_scaling(schema, repeats: int) -> List[Dict]:
 
 
 def train_epoch(dataset: ETHUCY, repeats: int) -> Dict:
-    r"""One training epoch as a run pays it: shuffled batches of 32 scenes
-    with the default augmentation (:func:`~metatra_pyg.data.transforms.
-    augmentation`), loading and collating included, forward, backward and
-    an Adam step; and the loading alone (the same epoch without the
-    model). The scenes are read once first, as a run's later epochs find
-    them."""
+    r"""One training epoch as a run pays it: the batches of
+    :func:`~metatra_pyg.train.epoch_loader` under the default training
+    config (shuffled, 32 scenes), with the default augmentation
+    (:func:`~metatra_pyg.data.transforms.augmentation`), loading and
+    collating included, forward, backward and an Adam step; and the
+    loading alone (the same epoch without the model). The scenes are read
+    once first, as a run's later epochs find them."""
     torch.manual_seed(0)
     model = make_model(dataset).train()
     optimizer = torch.optim.Adam(model.parameters())
@@ -218,17 +220,16 @@ def train_epoch(dataset: ETHUCY, repeats: int) -> Dict:
     for i in range(len(dataset)):
         dataset[i]
 
-    def loader():
-        return DataLoader(dataset, batch_size=32, shuffle=True)
+    config = TrainConfig(**DEFAULT_CONFIG['train'])
 
     def epoch() -> None:
-        for batch in loader():
+        for batch in epoch_loader(dataset, config, 0):
             optimizer.zero_grad()
             model.loss(batch).backward()
             optimizer.step()
 
     def loading() -> None:
-        for _ in loader():
+        for _ in epoch_loader(dataset, config, 0):
             pass
 
     agents = int(dataset._data['pedestrian'].num_nodes)

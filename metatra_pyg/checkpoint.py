@@ -91,15 +91,25 @@ def model_entry(model: torch.nn.Module) -> Dict[str, Any]:
     return {'class': type(model).__name__, 'config': dict(model.config)}
 
 
-def model_from_entry(entry: Dict[str, Any]) -> torch.nn.Module:
-    r"""Rebuilds a model from :func:`model_entry` (a fresh initialisation;
-    :func:`load_model` adds the stored weights). The class is looked up in
+def model_class(entry: Dict[str, Any]) -> type:
+    r"""The class a :func:`model_entry` names, looked up in
     :data:`MODEL_MODULES`."""
     for name in MODEL_MODULES:
         module = importlib.import_module(name)
         if hasattr(module, entry['class']):
-            return getattr(module, entry['class'])(**entry['config'])
+            return getattr(module, entry['class'])
     raise ValueError(f'unknown model class {entry["class"]!r}')
+
+
+def model_from_entry(entry: Dict[str, Any]) -> torch.nn.Module:
+    r"""Rebuilds a model from :func:`model_entry` (a fresh initialisation;
+    :func:`load_model` adds the stored weights)."""
+    return model_class(entry)(**entry['config'])
+
+
+def _prefixes(submodules) -> tuple:
+    # The state_dict key prefixes of submodules named by dotted names.
+    return tuple(f'{name}.' for name in submodules or ())
 
 
 def load_model(path: str) -> torch.nn.Module:
@@ -145,7 +155,7 @@ def load_weights(model: torch.nn.Module, ckpt: Mapping[str, Any]) -> None:
         RuntimeError: When a weight is missing (outside those submodules),
             unexpected or of another shape.
     """
-    omitted = tuple(f'{name}.' for name in ckpt.get('inference_only') or ())
+    omitted = _prefixes(ckpt.get('inference_only'))
     missing, unexpected = model.load_state_dict(checkpoint_weights(ckpt),
                                                 strict=not omitted)
     missing = [key for key in missing if not key.startswith(omitted)]
@@ -255,12 +265,10 @@ def export_checkpoint(src: str, dst: str,
     encodes exactly as a full one, but it cannot start a training run
     (:func:`~metatra_pyg.experiment.load_initial_weights` refuses it)."""
     ckpt = load_checkpoint(src)
-    omitted = ()
-    if inference_only:
-        omitted = tuple(ckpt.get('inference_only') or getattr(
-            model_from_entry(ckpt['model']), 'training_only', ()))
-        ckpt['inference_only'] = list(omitted)
-    prefixes = tuple(f'{name}.' for name in omitted)
+    if inference_only and not ckpt.get('inference_only'):
+        ckpt['inference_only'] = list(getattr(model_class(ckpt['model']),
+                                              'training_only', ()))
+    prefixes = _prefixes(ckpt.get('inference_only'))
     state, scales = {}, {}
     for key, value in ckpt['state_dict'].items():
         if prefixes and key.startswith(prefixes):

@@ -8,7 +8,9 @@ options stored in the JSON; ETH-UCY leave-one-scene-out for the JSON files
 that predate them) with the evaluation stored in the JSON, prints each
 figure next to the committed one, and exits with status 1 if any differs by
 more than ``--tolerance`` (in the dataset's unit). Runs scored zero-shot on
-another dataset (``--transfer``) are re-scored there too.
+another dataset (``--transfer``) are re-scored there too, and the files of
+:mod:`benchmarks.rescore` (other dataset options, the checkpoints of the
+benchmark their ``checkpoints_of`` names) with their options.
 
     METATRA_DATA=../shared/data python -m benchmarks.reproduce
 
@@ -49,12 +51,15 @@ def check(model, test, run: dict, evaluation: dict, tolerance: float,
 def reproduce(path: str, tolerance: float) -> bool:
     with open(path) as f:
         summary = json.load(f)
-    name = osp.splitext(osp.basename(path))[0]
+    name = summary.get('checkpoints_of',
+                       osp.splitext(osp.basename(path))[0])
     dataset = summary.get('dataset', 'eth_ucy')
     protocol = summary.get('split_protocol', registry.LEAVE_ONE_OUT)
     transfer = summary.get('transfer')
     ok = True
-    print(f'{name}: {summary["method"]}, protocol {summary["protocol"]}')
+    print(f'{osp.basename(path)}: {summary["method"]}, protocol '
+          f'{summary["protocol"]}, dataset options '
+          f'{summary.get("dataset_options", {})}')
     for fold, entry in summary['folds'].items():
         test = registry.protocol_test_split(
             dataset, default_root(dataset), protocol,
@@ -76,6 +81,14 @@ def reproduce(path: str, tolerance: float) -> bool:
     return ok
 
 
+def checkpoints_of(path: str) -> str:
+    r"""The checkpoint folder (under ``benchmarks/checkpoints``) of a result
+    JSON: its ``checkpoints_of``, else its own name."""
+    with open(path) as f:
+        return json.load(f).get('checkpoints_of',
+                                osp.splitext(osp.basename(path))[0])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('results', nargs='*', help='result JSON files (default: '
@@ -87,8 +100,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     paths = args.results or sorted(
         p for p in glob.glob(osp.join(HERE, 'results', '*.json'))
-        if osp.isdir(osp.join(HERE, 'checkpoints',
-                              osp.splitext(osp.basename(p))[0])))
+        if osp.isdir(osp.join(HERE, 'checkpoints', checkpoints_of(p))))
     if not paths:
         sys.exit('no committed results with checkpoints found')
     ok = all([reproduce(p, args.tolerance) for p in paths])

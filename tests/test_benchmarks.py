@@ -149,6 +149,28 @@ def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
         assert figures['num_windows'] > 0
     assert set(summary['transfer']['baselines']['plaza']) == {'cv', 'cvm-s'}
     assert run_module(reproduce, [], monkeypatch) == 0
+    # benchmarks.rescore scores the committed checkpoints under other
+    # dataset options, next to the baselines; reproduce checks its file
+    # against the same checkpoints and fails on a changed figure.
+    rescore = importlib.import_module('benchmarks.rescore')
+    monkeypatch.setattr(rescore, 'HERE', str(tmp_path))
+    shorter = {'frames_per_split': {'train': 40, 'val': 30, 'test': 24}}
+    assert run_module(rescore, ['synthetic_typed', '--options',
+                                json.dumps(shorter), '--suffix', 'short'],
+                      monkeypatch) == 0
+    path = tmp_path / 'results' / 'synthetic_typed_short.json'
+    short = json.loads(path.read_text())
+    assert short['checkpoints_of'] == 'synthetic_typed'
+    assert short['dataset_options'] == shorter
+    rescored = short['folds']['plaza']['runs'][0]
+    assert rescored['source_minADE'] == run['minADE']
+    assert rescored['num_windows'] < run['num_windows']
+    assert set(short['folds']['plaza']['baselines']) == {'cv', 'cvm-s'}
+    assert (tmp_path / 'results' / 'synthetic_typed_short.md').exists()
+    assert run_module(reproduce, [str(path)], monkeypatch) == 0
+    rescored['minADE'] += 0.01
+    path.write_text(json.dumps(short))
+    assert run_module(reproduce, [str(path)], monkeypatch) == 1
     # A transfer dataset that cannot be built stops before any training.
     code = run_module(learned, [
         '--dataset', 'synthetic', '--folds', 'plaza', '--seeds', '1',

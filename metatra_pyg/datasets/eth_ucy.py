@@ -15,7 +15,20 @@ Domains follow the folds: a file's domain is the fold it is the test set of
 :obj:`"zara3"` (:obj:`crowds_zara03`) and :obj:`"uni_examples"`; they are
 filmed at the same places as zara and univ, and the standard protocol trains
 on them in every fold.
+
+**The eth scale of MID's files.** MID's ``process_data.py`` (Gu et al., CVPR
+2022; repository Gutianpei/MID) multiplies the positions of the eth fold's
+test scene by 0.6 before it writes its processed files, and code bases that
+evaluate on those files report eth in that unit. :obj:`eth_test_scale`
+reproduces the convention (``ETHUCY(root, 'test', target='eth',
+eth_test_scale=0.6)``): the eth test scene's positions are multiplied by it
+when the file is read, so the model sees the scaled scene, the relations are
+computed on it and the errors come out in the scaled unit. Every other split
+and fold ignores it (``leave_one_domain_out(fold, root, eth_test_scale=0.6)``
+is MID's convention on every fold). The library's own figures use 1
+(meters).
 """
+import math
 import os.path as osp
 import re
 from dataclasses import replace
@@ -149,6 +162,9 @@ class ETHUCY(TrajectoryDataset):
         even_spacing (bool): Drop the windows that span a time gap (frames
             more than 10 apart where nobody is present); :obj:`False` (the
             default) keeps them, exactly as Social-GAN does.
+        eth_test_scale (float): Factor on the positions of the eth fold's
+            test split (other folds and splits ignore it); 0.6 is MID's
+            convention (see the module docstring). (default: :obj:`1.0`)
     """
     FOLDS = FOLDS
     node_types = ('pedestrian', )
@@ -162,12 +178,22 @@ class ETHUCY(TrajectoryDataset):
                  force_reload: bool = False, min_agents: int = 2,
                  even_spacing: bool = False,
                  processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None) -> None:
+                 pre_filter: Optional[Callable] = None,
+                 eth_test_scale: float = 1.0) -> None:
         if target is None:
             raise ValueError(f'ETHUCY needs target, the held-out scene (one '
                              f'of {FOLDS})')
         _check_choice('target', target, FOLDS)
+        if (isinstance(eth_test_scale, bool)
+                or not isinstance(eth_test_scale, (int, float))
+                or not (eth_test_scale > 0
+                        and math.isfinite(eth_test_scale))):
+            raise ValueError(f'eth_test_scale must be a positive number '
+                             f'(got {eth_test_scale!r})')
         self.target = target
+        #: The factor on the positions of this split's files.
+        self.position_scale = (float(eth_test_scale)
+                               if (split, target) == ('test', 'eth') else 1.0)
         self.relations = relation_rules(relations, RELATIONS)
         super().__init__(root, split, obs_len, pred_len, min_agents,
                          processed_dir, transform, pre_transform, pre_filter,
@@ -191,7 +217,10 @@ class ETHUCY(TrajectoryDataset):
         return {name: SHA256[name] for name in self.raw_file_names}
 
     def processing_options(self) -> Dict[str, Any]:
-        return {**super().processing_options(), 'target': self.target}
+        options = {**super().processing_options(), 'target': self.target}
+        if self.position_scale != 1.0:
+            options['position_scale'] = self.position_scale
+        return options
 
     @property
     def raw_file_names(self) -> List[str]:
@@ -203,4 +232,8 @@ class ETHUCY(TrajectoryDataset):
                          osp.join(self.raw_dir, osp.dirname(name)))
 
     def read_tracks(self) -> DomainTables:
-        return read_scene_files(self.raw_dir, self.raw_file_names)
+        tables = read_scene_files(self.raw_dir, self.raw_file_names)
+        if self.position_scale == 1.0:
+            return tables
+        return [(domain, replace(tracks, xy=tracks.xy * self.position_scale))
+                for domain, tracks in tables]

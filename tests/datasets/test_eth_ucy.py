@@ -255,6 +255,38 @@ def test_options_change_the_cache(eth_root, hotel_test, tmp_path):
     assert hotel_test.processed_file_names != default.processed_file_names
 
 
+def test_eth_test_scale_is_mids_convention(eth_root, tmp_path):
+    meters = ETHUCY(eth_root, 'test', target='eth',
+                    processed_dir=str(tmp_path))
+    scaled = ETHUCY(eth_root, 'test', target='eth', eth_test_scale=0.6,
+                    processed_dir=str(tmp_path))
+    assert scaled.processed_file_names != meters.processed_file_names
+    assert len(scaled) == len(meters) == 70
+    for i in (0, 35, 69):
+        a, b = meters[i], scaled[i]
+        for key in ('x', 'y'):
+            assert torch.allclose(b[PED][key], 0.6 * a[PED][key], atol=1e-5)
+        assert torch.allclose(b.origin, 0.6 * a.origin, atol=1e-5)
+    # The relations are computed on the scaled scene: 3 m reach further.
+    assert (scaled._data[NEIGHBOR].edge_index.size(1) >
+            meters._data[NEIGHBOR].edge_index.size(1))
+
+
+@pytest.mark.parametrize('fold,split', [('hotel', 'test'), ('eth', 'val')])
+def test_eth_test_scale_leaves_other_splits_alone(eth_root, fold, split):
+    default = ETHUCY(eth_root, split, target=fold)
+    other = ETHUCY(eth_root, split, target=fold, eth_test_scale=0.6)
+    assert other.position_scale == 1.0
+    assert other.processed_file_names == default.processed_file_names
+
+
+@pytest.mark.parametrize('value', [0, -0.6, float('nan'), float('inf'),
+                                   True, '0.6'])
+def test_bad_eth_test_scale(eth_root, value):
+    with pytest.raises(ValueError, match='eth_test_scale must be a positive'):
+        ETHUCY(eth_root, 'test', target='eth', eth_test_scale=value)
+
+
 def test_leave_one_domain_out(eth_root, tmp_path, monkeypatch):
     # Only the first 25 annotated frames of each file, to keep this fast.
     read = eth_ucy.read_social_gan_txt

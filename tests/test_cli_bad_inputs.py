@@ -316,6 +316,11 @@ CASES = [
      "argument --relations: choose typed or merged (got 'collapsed')"),
     ('files-not-files', CV + ['--files', 'a.txt'], USAGE,
      '--files: the dataset eth_ucy has no --files'),
+    ('eth-test-scale-not-eth-ucy', FILES + ['--eth-test-scale', '0.6'],
+     USAGE, '--eth-test-scale: the dataset files has no --eth-test-scale; '
+     '--eth-test-scale is for eth_ucy'),
+    ('eth-test-scale-zero', CV + ['--eth-test-scale', '0'], USAGE,
+     'argument --eth-test-scale: must be a finite number > 0'),
     ('stats-out-exists', ['stats', '--dataset', 'files', '--root',
                           '{d}/mine', '--out', '{d}/stats_out'], USAGE,
      '--out (json): the output {d}/stats_out/files_stats.json exists; pass '

@@ -193,11 +193,17 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
                    'default); merged: one relation type, "interacts", with '
                    'the same edges (does typing help?); a model is scored '
                    'on scenes with the relations it was trained with')
+    p.add_argument('--eth-test-scale', type=positive_float,
+                   help='factor on the positions of the eth test scene ('
+                   + ', '.join(datasets_taking('eth_test_scale')) + '; '
+                   '0.6 is MID\'s convention, in whose unit many published '
+                   'eth figures are; default 1: meters)')
 
 
 #: The dataset flags, by constructor option.
 DATASET_OPTIONS = ('obs_len', 'pred_len', 'unit', 'dt', 'min_agents',
-                   'source_dt', 'classes', 'files', 'relations')
+                   'source_dt', 'classes', 'files', 'relations',
+                   'eth_test_scale')
 
 
 #: The dataset flags that domain_tables (stats, the folds of your files)

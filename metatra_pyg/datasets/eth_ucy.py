@@ -23,7 +23,8 @@ evaluate on those files report eth in that unit. :obj:`eth_test_scale`
 reproduces the convention (``ETHUCY(root, 'test', target='eth',
 eth_test_scale=0.6)``): the eth test scene's positions are multiplied by it
 when the file is read, so the model sees the scaled scene, the relations are
-computed on it and the errors come out in the scaled unit. Every other split
+computed on it and the errors come out in the scaled unit (the scenes'
+:obj:`unit` is :obj:`"0.6 m"`). Every other split
 and fold ignores it (``leave_one_domain_out(fold, root, eth_test_scale=0.6)``
 is MID's convention on every fold). The library's own figures use 1
 (meters).
@@ -219,7 +220,7 @@ class ETHUCY(TrajectoryDataset):
     def processing_options(self) -> Dict[str, Any]:
         options = {**super().processing_options(), 'target': self.target}
         if self.position_scale != 1.0:
-            options['position_scale'] = self.position_scale
+            options['eth_test_scale'] = self.position_scale
         return options
 
     @property
@@ -235,5 +236,8 @@ class ETHUCY(TrajectoryDataset):
         tables = read_scene_files(self.raw_dir, self.raw_file_names)
         if self.position_scale == 1.0:
             return tables
-        return [(domain, replace(tracks, xy=tracks.xy * self.position_scale))
+        # The unit says so: figures of the scaled scene are in its unit.
+        scale = self.position_scale
+        return [(domain, replace(tracks, xy=tracks.xy * scale,
+                                 unit=f'{scale:g} {tracks.unit}'))
                 for domain, tracks in tables]

@@ -267,6 +267,7 @@ def test_eth_test_scale_is_mids_convention(eth_root, tmp_path):
         for key in ('x', 'y'):
             assert torch.allclose(b[PED][key], 0.6 * a[PED][key], atol=1e-5)
         assert torch.allclose(b.origin, 0.6 * a.origin, atol=1e-5)
+        assert (a.unit, b.unit) == ('m', '0.6 m')
     # The relations are computed on the scaled scene: 3 m reach further.
     assert (scaled._data[NEIGHBOR].edge_index.size(1) >
             meters._data[NEIGHBOR].edge_index.size(1))

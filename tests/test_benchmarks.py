@@ -55,6 +55,15 @@ def test_committed_checkpoints_keep_to_the_size_budget():
 
 
 @pytest.mark.slow  # reads all 258 checkpoints (about 20 s on 2 cores)
+def test_readme_size_table_is_current():
+    # The table of benchmarks/README.md is what benchmarks.checkpoint_sizes
+    # prints for the committed checkpoints.
+    sizes = importlib.import_module('benchmarks.checkpoint_sizes')
+    table = sizes.markdown([sizes.benchmark_row(f) for f in CHECKPOINTS])
+    with open(osp.join(BENCHMARKS, 'README.md')) as f:
+        assert table in f.read()
+
+
 def test_committed_checkpoints_are_weights_only():
     for path in glob.glob(osp.join(BENCHMARKS, 'checkpoints', '*', '*.pt')):
         payload = torch.load(path, map_location='cpu', weights_only=True,

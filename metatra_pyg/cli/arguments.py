@@ -196,8 +196,8 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--eth-test-scale', type=positive_float,
                    help='factor on the positions of the eth test scene ('
                    + ', '.join(datasets_taking('eth_test_scale')) + '; '
-                   '0.6 is MID\'s convention, in whose unit many published '
-                   'eth figures are; default 1: meters)')
+                   '0.6 is MID\'s convention: figures computed on MID\'s '
+                   'processed files are in that unit; default 1: meters)')
 
 
 #: The dataset flags, by constructor option.

@@ -228,17 +228,21 @@ def transfer_scores(model, args) -> Dict[str, Dict]:
             for domain, test in transfer_splits(args).items()}
 
 
+def baseline_scores(test, evaluation: Dict = EVAL) -> Dict[str, Dict]:
+    r"""Constant velocity (K=1) and CVM-S (K=20) on :obj:`test`, with the
+    batch size, reduction and seed of :obj:`evaluation`."""
+    out = {}
+    for name, (model, k) in baselines(test.pred_len).items():
+        res = evaluate(model, test, progress=False, **{**evaluation, 'k': k})
+        out[name] = {m: res[m] for m in ('minADE', 'minFDE')}
+    return out
+
+
 def transfer_baselines(args) -> Dict[str, Dict]:
     r"""Constant velocity and CVM-S (K=20) on every ``--transfer`` domain,
     with :data:`EVAL`'s reduction and seed."""
-    out = {}
-    for domain, test in transfer_splits(args).items():
-        out[domain] = {}
-        for name, (model, k) in baselines(test.pred_len).items():
-            res = evaluate(model, test, progress=False,
-                           **{**EVAL, 'k': k})
-            out[domain][name] = {m: res[m] for m in ('minADE', 'minFDE')}
-    return out
+    return {domain: baseline_scores(test)
+            for domain, test in transfer_splits(args).items()}
 
 
 def run_one(job) -> Optional[dict]:

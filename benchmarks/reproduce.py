@@ -48,11 +48,16 @@ def check(model, test, run: dict, evaluation: dict, tolerance: float,
     return ok
 
 
-def reproduce(path: str, tolerance: float) -> bool:
-    with open(path) as f:
-        summary = json.load(f)
-    name = summary.get('checkpoints_of',
+def checkpoints_of(path: str, summary: dict) -> str:
+    r"""The checkpoint folder (under ``benchmarks/checkpoints``) of the
+    result JSON :obj:`path` holding :obj:`summary`: its ``checkpoints_of``,
+    else its own name."""
+    return summary.get('checkpoints_of',
                        osp.splitext(osp.basename(path))[0])
+
+
+def reproduce(path: str, summary: dict, tolerance: float) -> bool:
+    name = checkpoints_of(path, summary)
     dataset = summary.get('dataset', 'eth_ucy')
     protocol = summary.get('split_protocol', registry.LEAVE_ONE_OUT)
     transfer = summary.get('transfer')
@@ -81,14 +86,6 @@ def reproduce(path: str, tolerance: float) -> bool:
     return ok
 
 
-def checkpoints_of(path: str) -> str:
-    r"""The checkpoint folder (under ``benchmarks/checkpoints``) of a result
-    JSON: its ``checkpoints_of``, else its own name."""
-    with open(path) as f:
-        return json.load(f).get('checkpoints_of',
-                                osp.splitext(osp.basename(path))[0])
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('results', nargs='*', help='result JSON files (default: '
@@ -98,12 +95,18 @@ def main() -> None:
     p.add_argument('--threads', type=int, default=1)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    paths = args.results or sorted(
-        p for p in glob.glob(osp.join(HERE, 'results', '*.json'))
-        if osp.isdir(osp.join(HERE, 'checkpoints', checkpoints_of(p))))
-    if not paths:
+    summaries = {}
+    for p in args.results or sorted(
+            glob.glob(osp.join(HERE, 'results', '*.json'))):
+        with open(p) as f:
+            summaries[p] = json.load(f)
+    if not args.results:
+        summaries = {p: s for p, s in summaries.items() if osp.isdir(
+            osp.join(HERE, 'checkpoints', checkpoints_of(p, s)))}
+    if not summaries:
         sys.exit('no committed results with checkpoints found')
-    ok = all([reproduce(p, args.tolerance) for p in paths])
+    ok = all([reproduce(p, s, args.tolerance)
+              for p, s in summaries.items()])
     print('all figures reproduced' if ok else 'some figures differ')
     sys.exit(0 if ok else 1)
 

@@ -27,8 +27,8 @@ from typing import Dict, List
 import torch
 from tqdm import tqdm
 
-from benchmarks.baselines import baselines
-from benchmarks.learned import commit, default_root, markdown, mean_std
+from benchmarks.learned import (baseline_scores, commit, default_root,
+                                markdown, mean_std)
 
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.datasets import registry
@@ -67,14 +67,7 @@ def rescore(name: str, options: Dict, suffix: str, command: str) -> Dict:
         fold = {'runs': runs}
         for m in ('minADE', 'minFDE'):
             fold[m], fold[f'{m}_std'] = mean_std([r[m] for r in runs])
-        fold['baselines'] = {
-            model_name: {m: res[m] for m in ('minADE', 'minFDE')}
-            for model_name, (predictor, k) in baselines(
-                test.pred_len).items()
-            for res in [evaluate(predictor, test, k=k, progress=False,
-                                 batch_size=evaluation['batch_size'],
-                                 reduction=evaluation['reduction'],
-                                 seed=evaluation['seed'])]}
+        fold['baselines'] = baseline_scores(test, evaluation)
         folds[label] = fold
     average = {'seeds': sorted(s for s, rs in per_seed.items()
                                if len(rs) == len(folds))}

@@ -88,6 +88,9 @@ class MetaTra(LatentTrajectoryModel):
             or :obj:`"heading_speed"` (see the module docstring).
         edge_features (bool): Relative positions and displacements as edge
             features of the relation attention.
+        extrapolation (str): The decoder's future for a zero output,
+            :obj:`"position"` or :obj:`"velocity"` (constant velocity in the
+            decoder's frame; see :class:`~metatra_pyg.nn.ResidualDecoder`).
     """
     training_only = ('future_encoder', 'cvae.posterior')
 
@@ -98,7 +101,8 @@ class MetaTra(LatentTrajectoryModel):
                  dropout: float = 0.0, zeta: float = 1.0, eta: float = 1.0,
                  variety_k: int = 0, scale: float = 1.0,
                  input_frame: str = 'scene',
-                 edge_features: bool = False) -> None:
+                 edge_features: bool = False,
+                 extrapolation: str = 'position') -> None:
         super().__init__()
         if input_frame not in INPUT_FRAMES:
             raise ValueError(f'input_frame must be one of {INPUT_FRAMES} '
@@ -111,7 +115,8 @@ class MetaTra(LatentTrajectoryModel):
             hidden_channels=hidden_channels, latent_dim=latent_dim,
             heads=heads, num_layers=num_layers, dropout=dropout, zeta=zeta,
             eta=eta, variety_k=variety_k, scale=scale,
-            input_frame=input_frame, edge_features=edge_features)
+            input_frame=input_frame, edge_features=edge_features,
+            extrapolation=extrapolation)
         self.node_types = node_types
         self.obs_len, self.pred_len = obs_len, pred_len
         self.zeta, self.eta = zeta, eta
@@ -133,7 +138,7 @@ class MetaTra(LatentTrajectoryModel):
                          hidden_channels)
         self.decoder = ResidualDecoder(2 * hidden_channels, latent_dim,
                                        2 * hidden_channels, obs_len,
-                                       pred_len)
+                                       pred_len, extrapolation=extrapolation)
 
     def reset_parameters(self) -> None:
         for module in (self.encoder, self.future_encoder, self.cvae,

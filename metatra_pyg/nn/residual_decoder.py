@@ -15,10 +15,13 @@ adds its outputs as corrections to both the future and the reconstruction.
 
 Coordinates: the trajectory is handled in the frame of its last observed
 position. The future is predicted as per-step displacements and cumulated
-from the last observed position, which keeps outputs small, makes the
-constant-position guess the zero output, and lets corrections act on
-velocities; the returned future and reconstruction are positions in the frame
-of the input :obj:`past` (e.g. relative to the scene origin, so
+from the last observed position, which keeps outputs small and lets
+corrections act on velocities. A zero output of the stages means an
+extrapolation (:obj:`extrapolation`): the agent stays at its last position
+(:obj:`"position"`), or every predicted step repeats its last observed
+displacement (:obj:`"velocity"`, the constant-velocity guess, which the
+stages then correct). The returned future and reconstruction are positions
+in the frame of the input :obj:`past` (e.g. relative to the scene origin, so
 :func:`metatra_pyg.data.absolute` restores absolute coordinates).
 
 The encoder is a :class:`torch.nn.GRUCell` unrolled over the observed steps
@@ -39,6 +42,9 @@ from torch_geometric.nn.resolver import activation_resolver
 
 #: Sample rows (samples times agents) decoded at once.
 DECODE_ROWS = 4096
+
+#: What the decoder predicts for a zero output of its stages.
+EXTRAPOLATIONS = ('position', 'velocity')
 
 
 class DecodedTrajectory(NamedTuple):
@@ -142,14 +148,26 @@ class ResidualDecoder(torch.nn.Module):
             observed trajectory of :obj:`T_obs * 2` values well.
             (default: :obj:`32`)
         act (str, optional): MLP hidden activation. (default: :obj:`"relu"`)
+        extrapolation (str, optional): The future of a zero output,
+            :obj:`"position"` (constant position) or :obj:`"velocity"`
+            (constant velocity: every predicted step repeats the last
+            observed displacement); see the module docstring.
+            (default: :obj:`"position"`)
     """
     def __init__(self, in_channels: int, latent_dim: int,
                  hidden_channels: int, obs_len: int, pred_len: int,
                  num_stages: int = 2, encoder_channels: int = 32,
-                 act: str = 'relu'):
+                 act: str = 'relu', extrapolation: str = 'position'):
         super().__init__()
         if num_stages < 1:
             raise ValueError(f'num_stages must be >= 1 (got {num_stages})')
+        if extrapolation not in EXTRAPOLATIONS:
+            raise ValueError(f'extrapolation must be one of {EXTRAPOLATIONS}'
+                             f' (got {extrapolation!r})')
+        if extrapolation == 'velocity' and obs_len < 2:
+            raise ValueError('extrapolation="velocity" needs obs_len >= 2 '
+                             f'(got {obs_len})')
+        self.extrapolation = extrapolation
         self.in_channels = in_channels
         self.latent_dim = latent_dim
         self.hidden_channels = hidden_channels
@@ -199,7 +217,9 @@ class ResidualDecoder(torch.nn.Module):
         # The stages on some agents: h [n, H], z [K, n, d], past [n, T, 2].
         last = past[:, -1:]
         local = past - last
-        residual, steps, recon = local, 0., 0.
+        residual, recon = local, 0.
+        steps = (last - past[:, -2:-1]).unsqueeze(0) \
+            if self.extrapolation == 'velocity' else 0.
         for stage in self.stages:
             out = stage(h, z, residual)
             steps, recon = steps + out.future, recon + out.past
@@ -225,4 +245,5 @@ class ResidualDecoder(torch.nn.Module):
                 f'latent_dim={self.latent_dim}, '
                 f'hidden_channels={self.hidden_channels}, '
                 f'obs_len={self.obs_len}, pred_len={self.pred_len}, '
-                f'num_stages={len(self.stages)})')
+                f'num_stages={len(self.stages)}, '
+                f'extrapolation={self.extrapolation!r})')

@@ -50,10 +50,13 @@ def sample(net, batch):
     return net.sample(batch, k=5, generator=torch.Generator().manual_seed(1))
 
 
-@pytest.mark.parametrize('edge_features', [False, True])
+@pytest.mark.parametrize('edge_features,extrapolation',
+                         [(False, 'position'), (True, 'position'),
+                          (True, 'velocity')])
 def test_heading_frame_is_rotation_and_translation_equivariant(
-        edge_features):
-    net = model(input_frame='heading', edge_features=edge_features)
+        edge_features, extrapolation):
+    net = model(input_frame='heading', edge_features=edge_features,
+                extrapolation=extrapolation)
     batch = scenes()
     a = math.radians(71)
     turn = torch.tensor([[math.cos(a), math.sin(a)],

@@ -8,11 +8,13 @@ from metatra_pyg.nn.residual_decoder import ResidualDecoder
 H, D, OBS, PRED = 5, 3, 4, 6
 
 
-def make_decoder(num_stages=2, dtype=torch.float32, seed=0):
+def make_decoder(num_stages=2, dtype=torch.float32, seed=0,
+                 extrapolation='position'):
     torch.manual_seed(seed)
     return ResidualDecoder(H, D, hidden_channels=8, obs_len=OBS,
                            pred_len=PRED, num_stages=num_stages,
-                           encoder_channels=4).to(dtype)
+                           encoder_channels=4,
+                           extrapolation=extrapolation).to(dtype)
 
 
 def inputs(n=7, k=3, seed=1):
@@ -65,6 +67,38 @@ def test_zero_output_is_the_constant_position_guess():
     last = past[:, -1:]
     assert torch.allclose(out.future, last.expand(3, -1, PRED, -1))
     assert torch.allclose(out.past, last.expand(3, -1, OBS, -1))
+
+
+def test_zero_output_of_velocity_extrapolation_is_constant_velocity():
+    decoder = make_decoder(extrapolation='velocity')
+    for stage in decoder.stages:
+        zero_output(stage)
+    h, z, past = inputs()
+    out = decoder(h, z, past)
+    last, step = past[:, -1], past[:, -1] - past[:, -2]
+    steps = torch.arange(1, PRED + 1, dtype=past.dtype).view(-1, 1)
+    expected = last[:, None] + steps * step[:, None]  # [N, PRED, 2]
+    assert torch.allclose(out.future, expected.expand(3, -1, -1, -1),
+                          atol=1e-5)
+    assert torch.allclose(out.past, last[:, None].expand(3, -1, OBS, -1))
+
+
+def test_velocity_extrapolation_adds_the_last_step_to_every_step():
+    # Same weights, both extrapolations: the futures differ by t * v.
+    h, z, past = inputs()
+    a = make_decoder()(h, z, past)
+    b = make_decoder(extrapolation='velocity')(h, z, past)
+    step = past[:, -1] - past[:, -2]
+    t = torch.arange(1, PRED + 1, dtype=past.dtype).view(-1, 1)
+    assert torch.allclose(b.future - a.future, t * step[:, None], atol=1e-5)
+    assert torch.equal(a.past, b.past)
+
+
+def test_bad_extrapolation_raises():
+    with pytest.raises(ValueError, match='extrapolation must be one of'):
+        ResidualDecoder(H, D, 8, OBS, PRED, extrapolation='accel')
+    with pytest.raises(ValueError, match='obs_len >= 2'):
+        ResidualDecoder(H, D, 8, 1, PRED, extrapolation='velocity')
 
 
 def test_future_cumulates_displacements_from_the_last_position():

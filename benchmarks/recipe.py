@@ -14,7 +14,15 @@ are the ``erm`` arm of ``benchmarks/results/ablation.json``, listed as
 * ``heading_edge_scale``: plus spatial / speed scale augmentation, factors
   log-uniform in [0.7, 2.0];
 * ``heading_speed_edge``: the heading frame divided by each agent's mean
-  observed step length.
+  observed step length;
+* on top of ``heading_edge_scale``: ``_flip`` (random flips), ``_no_variety``
+  (the CVAE objective alone), ``_zeta01`` and ``_zeta001`` (KL weight 0.1
+  and 0.01), ``_layers2`` (two transformer layers), ``_hidden128``,
+  ``_lr2e3`` (learning rate 2e-3), ``_cv`` (the decoder corrects a
+  constant-velocity guess, ``extrapolation="velocity"``) and ``_zeta01_cv``;
+  ``_control`` is ``heading_edge_scale`` itself, run again beside them,
+  because a CPU second buys a different amount of training on another
+  machine or under another load.
 
 Budget: the spec's training CPU seconds per run on one thread (validation and
 the final test excluded). **Selection rule**: the recipe is chosen by the

@@ -45,7 +45,8 @@ from types import SimpleNamespace
 
 from benchmarks.learned import (HERE, arm_config, check_horizons,
                                 check_transfer, commit,
-                                default_root, markdown, run_one, summarize)
+                                default_root, run_one, summarize,
+                                write_summary)
 
 from metatra_pyg.datasets import registry
 
@@ -68,7 +69,9 @@ def arms(spec: dict, args, prefix: str) -> list:
     with an ``init`` entry (a committed benchmark name, e.g.
     ``"ablation_erm"``) starts each run from that benchmark's checkpoint of
     the same fold and seed; an arm's ``options`` update the spec's dataset
-    ``options`` (e.g. ``{"relations": "merged"}``)."""
+    ``options`` (e.g. ``{"relations": "merged"}``); an arm's
+    ``weights_dtype`` and ``inference_only`` override the spec's (e.g. a
+    larger model committed in int8)."""
     out = []
     dataset = spec.get('dataset', 'eth_ucy')
     for name in spec['arms']:
@@ -86,8 +89,10 @@ def arms(spec: dict, args, prefix: str) -> list:
             transfer_options=spec.get('transfer_options', {}),
             runs=osp.join('runs', f'{dataset}_{prefix}_{name}'),
             init=spec['arms'][name].get('init'),
-            weights_dtype=spec.get('weights_dtype', 'float32'),
-            inference_only=spec.get('inference_only', False),
+            weights_dtype=spec['arms'][name].get(
+                'weights_dtype', spec.get('weights_dtype', 'float32')),
+            inference_only=spec['arms'][name].get(
+                'inference_only', spec.get('inference_only', False)),
             command=command_line()))
     return out
 
@@ -120,12 +125,8 @@ def run_arms(spec: dict, args, prefix: str) -> list:
             continue
         summary = summarize(mine, arm)
         summary['arm'] = arm.arm
-        out = osp.join(HERE, 'results', f'{arm.dataset}_{arm.name}')
-        with open(out + '.json', 'w') as f:
-            json.dump(summary, f, indent=1)
-        with open(out + '.md', 'w') as f:
-            f.write(markdown(summary))
-        summaries.append(summary)
+        summaries.append(write_summary(
+            osp.join(HERE, 'results', f'{arm.dataset}_{arm.name}'), summary))
     return summaries
 
 

@@ -85,6 +85,8 @@ def arm_config(spec: dict, name: str) -> tuple:
     method = arm.pop('method')
     arm.pop('init', None)  # see ablation.arms
     arm.pop('options', None)  # dataset options, see ablation.arms
+    for key in ('weights_dtype', 'inference_only'):  # see ablation.arms
+        arm.pop(key, None)
     override = copy.deepcopy(spec['base'])
     for section, values in arm.items():
         override.setdefault(section, {}).update(values)
@@ -364,6 +366,29 @@ def summarize(results, args) -> dict:
     }
 
 
+def run_figures(summary: dict) -> list:
+    r"""The (fold, seed, minADE, minFDE) of every run of a summary."""
+    return sorted((r['fold'], r['seed'], r['minADE'], r['minFDE'])
+                  for e in summary['folds'].values() for r in e['runs'])
+
+
+def write_summary(out: str, summary: dict) -> dict:
+    r"""Writes :obj:`summary` to :obj:`out` ``.json`` and ``.md`` and
+    returns it, unless the JSON there already summarises the same runs: then
+    that file stays (with the commit and command that ran them) and is
+    returned."""
+    if osp.isfile(out + '.json'):
+        with open(out + '.json') as f:
+            old = json.load(f)
+        if run_figures(old) == run_figures(summary):
+            return old
+    with open(out + '.json', 'w') as f:
+        json.dump(summary, f, indent=1)
+    with open(out + '.md', 'w') as f:
+        f.write(markdown(summary))
+    return summary
+
+
 def markdown(summary: dict) -> str:
     unit = summary['protocol'].get('unit', 'm')
     rows = [f'| fold | minADE20 ({unit}) | minFDE20 ({unit}) | windows | '
@@ -488,12 +513,8 @@ def main(dataset: str = 'eth_ucy') -> None:
     results = [r for r in results if r is not None]
     if not results:
         raise SystemExit('no finished run yet')
-    summary = summarize(results, args)
-    out = osp.join(HERE, 'results', prefix)
-    with open(out + '.json', 'w') as f:
-        json.dump(summary, f, indent=1)
-    with open(out + '.md', 'w') as f:
-        f.write(markdown(summary))
+    summary = write_summary(osp.join(HERE, 'results', prefix),
+                            summarize(results, args))
     print(markdown(summary))
 
 

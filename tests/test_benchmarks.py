@@ -191,3 +191,23 @@ def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
     # A protocol the dataset does not have is a one-line usage error.
     assert run_module(learned, ['--dataset', 'synthetic', '--protocol',
                                 'trajnet'], monkeypatch) == 2
+
+
+def test_a_summary_of_unchanged_runs_keeps_its_commit(tmp_path, monkeypatch):
+    # Collecting finished runs again must not stamp them with the commit of
+    # the checkout that collected them; a new run rewrites the summary.
+    learned = importlib.import_module('benchmarks.learned')
+    monkeypatch.setattr(learned, 'markdown', lambda s: s['commit'] + '\n')
+
+    def summary(commit, ade):
+        return {'commit': commit, 'folds': {'eth': {'runs': [
+            {'fold': 'eth', 'seed': 0, 'minADE': ade, 'minFDE': 1.0}]}}}
+
+    out = str(tmp_path / 'eth_ucy_arm')
+    assert learned.write_summary(out, summary('old', 0.5))['commit'] == 'old'
+    assert learned.write_summary(out, summary('new', 0.5))['commit'] == 'old'
+    with open(out + '.json') as f:
+        assert json.load(f)['commit'] == 'old'
+    assert learned.write_summary(out, summary('new', 0.4))['commit'] == 'new'
+    with open(out + '.md') as f:
+        assert f.read() == 'new\n'

@@ -76,20 +76,23 @@ def commit() -> str:
                           capture_output=True, text=True).stdout.strip()
 
 
+#: The entries of a spec's arm that are not run config sections (see
+#: :func:`benchmarks.ablation.arms`).
+ARM_SETTINGS = ('method', 'init', 'options', 'weights_dtype',
+                'inference_only')
+
+
 def arm_config(spec: dict, name: str) -> tuple:
     r"""The method and run config of arm :obj:`name` of a benchmark spec
     (``benchmarks/configs/ablation.json`` and friends): the spec's ``base``
     config updated with the arm's sections, with the spec's budget of
     training CPU seconds (:func:`metatra_pyg.experiment.with_budget`)."""
-    arm = dict(spec['arms'][name])
-    method = arm.pop('method')
-    arm.pop('init', None)  # see ablation.arms
-    arm.pop('options', None)  # dataset options, see ablation.arms
-    for key in ('weights_dtype', 'inference_only'):  # see ablation.arms
-        arm.pop(key, None)
+    arm = spec['arms'][name]
     override = copy.deepcopy(spec['base'])
     for section, values in arm.items():
-        override.setdefault(section, {}).update(values)
+        if section not in ARM_SETTINGS:
+            override.setdefault(section, {}).update(values)
+    method = arm['method']
     return method, with_budget(merge_config(override), method,
                                spec['budget_cpu_seconds'])
 

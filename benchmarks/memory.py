@@ -39,7 +39,8 @@ import numpy as np
 from benchmarks.speed import resident_kb, repeat
 
 HERE = osp.dirname(osp.abspath(__file__))
-CHECKPOINT = osp.join(HERE, 'checkpoints', 'eth_ucy_dualtt_erm', 'eth_s0.pt')
+CHECKPOINT = osp.join(HERE, 'checkpoints', 'eth_ucy_dualtt_erm_second',
+                      'eth_s0.pt')
 K = 20
 
 

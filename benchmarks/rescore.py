@@ -14,7 +14,8 @@ the checkpoints it read (``checkpoints_of``), so ``benchmarks/reproduce.py``
 re-scores it too.
 
     METATRA_DATA=../shared/data python -m benchmarks.rescore \
-        eth_ucy_dualtt_erm eth_ucy_dualtt_erm_first \
+        eth_ucy_dualtt_erm eth_ucy_dualtt_erm_second \
+        eth_ucy_dualtt_erm_first \
         --options '{"eth_test_scale": 0.6}' --suffix mid_eth
 """
 import argparse

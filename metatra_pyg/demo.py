@@ -12,7 +12,7 @@ import os
 import os.path as osp
 import sys
 import time
-from typing import Dict
+from typing import Dict, Optional
 
 import torch
 
@@ -27,10 +27,18 @@ from metatra_pyg.stats import (domain_statistics, format_table,
 from metatra_pyg.train import TrainConfig, seed_everything, train
 from metatra_pyg.viz import plot_scene
 
+#: The demo's small model. Its input frame, KL weight and extrapolation are
+#: the ones ``benchmarks/demo_recipe.py`` picks by the lowest best
+#: source-validation minADE20 (the target domain plays no part in the choice).
+DEMO_MODEL = dict(hidden_channels=32, latent_dim=8, num_layers=1,
+                  variety_k=20, input_frame='heading', edge_features=True,
+                  zeta=0.1, extrapolation='velocity')
+
 
 def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
              seed: int = 0, data_root: str = 'datasets/synthetic',
-             progress: bool = True) -> Dict:
+             progress: bool = True,
+             model_options: Optional[Dict] = None) -> Dict:
     r"""Runs the demo and returns the report (also written as JSON).
 
     Args:
@@ -40,6 +48,8 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
         seed (int): Seed of data, initialisation and sampling.
         data_root (str): Where the generated scenes are cached.
         progress (bool): Show progress bars.
+        model_options (Dict, optional): :class:`MetaTra` options that replace
+            those of :obj:`DEMO_MODEL`.
     """
     start = time.perf_counter()
     os.makedirs(out, exist_ok=True)
@@ -62,8 +72,8 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
 
     seed_everything(seed)
     model = MetaTra(*train_set.schema.metadata(), obs_len=train_set.obs_len,
-                    pred_len=train_set.pred_len, hidden_channels=32,
-                    latent_dim=8, num_layers=1, variety_k=20)
+                    pred_len=train_set.pred_len,
+                    **{**DEMO_MODEL, **(model_options or {})})
     config = TrainConfig(epochs=epochs, batch_size=32, lr=2e-3, lr_step=3,
                          seed=seed,
                          threads=torch.get_num_threads(), progress=progress)
@@ -93,6 +103,7 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
     report = {'target': target, 'source_domains': train_set.domains,
               'num_train_windows': len(train_set),
               'num_val_windows': len(val_set), 'statistics': stats,
+              'model': model.config,
               'training': {'epochs': epochs, 'history': history,
                            'config': best['train_config']},
               'results': results,

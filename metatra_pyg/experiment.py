@@ -37,8 +37,9 @@ METHODS = ('erm', 'mgtp')
 #: The package's run config (``metatra_pyg/configs/default.json``): the
 #: recipe of the ETH-UCY benchmark (``benchmarks/recipe.py`` chose it on
 #: source validation): heading-frame inputs with edge features, the
-#: best-of-20 variety term, rotation and scale augmentation, and 240 s of
-#: training CPU time. MGTP runs serial Adam with the outer step averaging the
+#: best-of-20 variety term, KL weight 0.1, a decoder that corrects a
+#: constant-velocity extrapolation, rotation and scale augmentation, and 10
+#: epochs. MGTP runs serial Adam with the outer step averaging the
 #: paths, because the paper's literal rule barely trains at affordable
 #: budgets (see :mod:`metatra_pyg.meta.mgtp` and
 #: ``benchmarks/mgtp_variants.py``).

@@ -154,7 +154,10 @@ def test_learned_benchmark_on_another_dataset(tmp_path, monkeypatch):
     assert set(run['transfer']) == domains
     assert set(summary['folds']['plaza']['transfer']) == domains
     for figures in run['transfer'].values():
-        assert 0 < figures['minADE'] <= figures['minFDE']
+        # (no order between the two: a barely trained model may end closer
+        # than it starts)
+        assert 0 < figures['minADE'] < float('inf')
+        assert 0 < figures['minFDE'] < float('inf')
         assert figures['num_windows'] > 0
     assert set(summary['transfer']['baselines']['plaza']) == {'cv', 'cvm-s'}
     assert run_module(reproduce, [], monkeypatch) == 0
@@ -211,3 +214,14 @@ def test_a_summary_of_unchanged_runs_keeps_its_commit(tmp_path, monkeypatch):
     assert learned.write_summary(out, summary('new', 0.4))['commit'] == 'new'
     with open(out + '.md') as f:
         assert f.read() == 'new\n'
+
+
+def test_the_demo_model_is_the_pick_of_its_source_selection():
+    # benchmarks/demo_recipe.py picks by source validation only; the demo
+    # must run what it picked.
+    from metatra_pyg.demo import DEMO_MODEL
+    with open(osp.join(BENCHMARKS, 'results', 'demo_recipe.json')) as f:
+        summary = json.load(f)
+    best = min(summary['arms'], key=lambda r: r['best_val_minADE'])
+    assert summary['picked'] == best['arm']
+    assert {k: DEMO_MODEL[k] for k in best['options']} == best['options']

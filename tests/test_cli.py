@@ -259,17 +259,18 @@ def test_train_defaults_are_the_published_recipe(capsys):
     model, train = config['model'], config['train']
     assert (model['hidden_channels'], model['num_layers'],
             model['latent_dim'], model['variety_k'], model['input_frame'],
-            model['edge_features']) == (64, 1, 16, 20, 'heading', True)
+            model['edge_features'], model['zeta'], model['extrapolation']
+            ) == (64, 1, 16, 20, 'heading', True, 0.1, 'velocity')
     assert (train['lr'], train['lr_step'], train['lr_gamma'],
-            train['batch_size'], train['grad_clip'], train['max_seconds']
-            ) == (1e-3, 5, 0.5, 32, 1.0, 240.0)
+            train['batch_size'], train['grad_clip'], train['epochs'],
+            train['max_seconds']) == (1e-3, 5, 0.5, 32, 1.0, 10, 0.0)
     assert config['augment'] == {'rotate': True, 'flip': False,
                                  'scale': [0.7, 2.0]}
     with open(osp.join(ROOT, 'benchmarks', 'README.md')) as f:
         readme = f.read()
     assert ('Adam 1e-3 halved every 5 epochs, 32-scene batches, gradients\n'
             '  clipped at 1.0') in readme
-    assert '**Budget: 240 s of training CPU time per run' in readme
+    assert '**Budget: 10 epochs per run on one thread' in readme
 
 
 def test_print_config_shows_the_overrides(tmp_path, capsys):

@@ -87,7 +87,7 @@ def test_with_budget_sets_the_methods_section():
     config = merge_config()
     assert with_budget(config, 'erm', 60)['train']['max_seconds'] == 60.0
     assert with_budget(config, 'mgtp', 60)['mgtp']['max_seconds'] == 60.0
-    assert config['train']['max_seconds'] == 240.0  # a copy
+    assert config['train']['max_seconds'] == 0.0  # a copy
     with pytest.raises(ValueError, match='method'):
         with_budget(config, 'sgd', 60)
 

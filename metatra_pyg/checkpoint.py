@@ -17,6 +17,7 @@ import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, Mapping, Optional
 
+from filelock import FileLock, Timeout
 import torch
 
 # Re-exported: the atomic file helpers were defined here first.
@@ -292,7 +293,10 @@ class ResumableRun:
     r"""The checkpoints of a training run that can be killed and resumed:
     :obj:`last.pt` after every step (weights, optimizer, RNG state,
     history), :obj:`best.pt` whenever the validation minADE improves, and
-    :obj:`history.json` at the end. Shared by ERM and MGTP training.
+    :obj:`history.json` at the end. Shared by ERM and MGTP training. From
+    :meth:`resume` to :meth:`finish` the writing process holds the folder's
+    :obj:`run.lock`: a second process resuming the same folder meanwhile
+    gets :obj:`RuntimeError` instead of training it twice.
 
     Args:
         out_dir (str): The run folder.
@@ -332,12 +336,28 @@ class ResumableRun:
         self.steps, self.best = f'{step_name}s', f'best_{step_name}'
         self.history: Dict[str, Any] = {self.steps: [], self.best: None,
                                         'best_val_minADE': None}
+        self._lock: Optional[FileLock] = None
+
+    def _claim(self) -> None:
+        r"""Holds the run folder's :obj:`run.lock` until :meth:`finish` (or
+        the end of the process), so that two processes never train the same
+        folder at once."""
+        self._lock = FileLock(os.path.join(self.out_dir, 'run.lock'))
+        try:
+            self._lock.acquire(timeout=0)
+        except Timeout:
+            self._lock = None
+            raise RuntimeError(
+                f'{self.out_dir} is being trained by another process (its '
+                f'run.lock is held); wait for it or use another output '
+                f'folder') from None
 
     def resume(self) -> int:
         r"""Loads :obj:`last.pt` when there is one and returns the index of
         the next step (0 for a new run). The temporary files of checkpoint
         writes that a kill interrupted are removed first."""
         if self.is_main:
+            self._claim()
             for path in (self.last_path, self.best_path):
                 remove_temp_files(path)
         read = self.share is None or self.is_main
@@ -394,4 +414,7 @@ class ResumableRun:
             text = json.dumps(self.history, indent=1).encode()
             atomic_write(os.path.join(self.out_dir, 'history.json'),
                          lambda f: f.write(text))
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
         return self.history

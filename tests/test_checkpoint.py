@@ -63,7 +63,24 @@ def test_resume_removes_leftovers_of_killed_checkpoint_writes(tmp_path):
     other.write_bytes(b'not ours')
     assert run.resume() == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == [live.name,
-                                                          other.name]
+                                                          other.name,
+                                                          'run.lock']
+
+
+def test_a_run_folder_is_trained_by_one_run_at_a_time(tmp_path):
+    def run():
+        model = torch.nn.Linear(2, 2)
+        model.config = {}
+        optimizer = torch.optim.SGD(model.parameters(), lr=0.1)
+        return ResumableRun(str(tmp_path), model, optimizer, 'config', {},
+                            'epoch', 'epoch')
+    first = run()
+    assert first.resume() == 0
+    first.record(0, {'loss': 1.0})
+    with pytest.raises(RuntimeError, match='another process'):
+        run().resume()  # its own lock file handle: as another process
+    first.finish()
+    assert run().resume() == 1  # free again, and resumes after epoch 0
 
 
 def test_failed_write_keeps_the_old_checkpoint(tmp_path):

@@ -22,7 +22,11 @@ are the ``erm`` arm of ``benchmarks/results/ablation.json``, listed as
   constant-velocity guess, ``extrapolation="velocity"``) and ``_zeta01_cv``;
   ``_control`` is ``heading_edge_scale`` itself, run again beside them,
   because a CPU second buys a different amount of training on another
-  machine or under another load.
+  machine or under another load;
+* on top of ``heading_edge_scale_zeta01_cv`` (the second batch's pick):
+  ``_heads8``, ``_latent32``, ``_wd1e4`` (Adam weight decay 1e-4),
+  ``_batch64`` (64-scene batches), ``_cosine`` (a cosine schedule over 5
+  epochs after one warm-up epoch) and ``_control`` (the pick, run again).
 
 Budget: the spec's training CPU seconds per run on one thread (validation and
 the final test excluded). **Selection rule**: the recipe is chosen by the

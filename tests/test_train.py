@@ -111,6 +111,22 @@ def test_a_cpu_budget_ends_the_epoch_early_and_validates(tmp_path):
     assert again.calls == 0
 
 
+def test_weight_decay_reaches_the_optimizer_and_shrinks_the_weights(
+        tmp_path):
+    data, val = Lines(str(tmp_path / 'd')), Lines(str(tmp_path / 'd'), 'val')
+    norms = {}
+    for decay in (0.0, 10.0):
+        torch.manual_seed(0)
+        model = TinyModel()
+        config = TrainConfig(epochs=2, batch_size=8, lr=1e-2, val_k=1,
+                             weight_decay=decay, progress=False, threads=1)
+        train(model, data, val, config, str(tmp_path / str(decay)))
+        last = load_checkpoint(str(tmp_path / str(decay) / 'last.pt'))
+        assert last['optimizer']['param_groups'][0]['weight_decay'] == decay
+        norms[decay] = sum(p.norm() for p in model.parameters())
+    assert norms[10.0] < norms[0.0]
+
+
 def test_cosine_schedule_warms_up_then_decays_to_zero():
     from metatra_pyg.train import lr_scheduler
     param = torch.nn.Parameter(torch.zeros(1))

@@ -135,6 +135,9 @@ class TrainConfig:
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f'lr_schedule must be one of {LR_SCHEDULES} '
                              f'(got {self.lr_schedule!r})')
+        if not self.weight_decay >= 0:
+            raise ValueError(f'weight_decay must be >= 0 (got '
+                             f'{self.weight_decay})')
         if self.sampling not in SAMPLINGS:
             raise ValueError(f'sampling must be one of {SAMPLINGS} (got '
                              f'{self.sampling!r})')

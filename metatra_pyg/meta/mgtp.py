@@ -75,6 +75,10 @@ defaults are the behaviour above):
   to at most that norm, as :func:`torch.nn.utils.clip_grad_norm_` does
   ERM's gradient (:obj:`TrainConfig.grad_clip`), before the SGD or Adam
   step (the look-ahead gradient is not clipped).
+* *Weight decay*: :obj:`weight_decay` adds :math:`w\,\theta` to each
+  serial update's (clipped) meta-gradient, as :class:`torch.optim.Adam`'s
+  :obj:`weight_decay` does ERM's (:obj:`TrainConfig.weight_decay`); the
+  look-ahead :math:`\theta'` is not decayed.
 * *Schedule*: :obj:`lr_step` / :obj:`lr_gamma` decay the learning rate like
   ERM's ``"step"`` schedule, by :obj:`lr_gamma` every :obj:`lr_step`
   *MGTP epochs* (:func:`learning_rates`). An MGTP epoch is as many drawn
@@ -128,7 +132,7 @@ LR_DECAYS = ('serial', 'outer', 'both')
 #: checkpoints only when not at their defaults, so that those runs resume
 #: (see :func:`~metatra_pyg.train.stored_config`).
 LATE_FIELDS = ('task_sampling', 'domain_groups', 'metamix_keep_variety',
-               'lr_step', 'lr_gamma', 'lr_decay', 'epochs')
+               'lr_step', 'lr_gamma', 'lr_decay', 'epochs', 'weight_decay')
 
 
 class MetaLearnable(Protocol):
@@ -216,6 +220,9 @@ class MGTPConfig:
         grad_clip (float): Max norm of each serial update's meta-gradient
             (0: none), with the semantics of ERM's
             :obj:`TrainConfig.grad_clip` (see the module docstring).
+        weight_decay (float): L2 weight decay of the serial update, with
+            the semantics of ERM's :obj:`TrainConfig.weight_decay` (see the
+            module docstring).
         lr_step (int): MGTP epochs between learning-rate decays (0: none;
             see the module docstring).
         lr_gamma (float): Decay factor of the schedule.
@@ -256,6 +263,7 @@ class MGTPConfig:
     metamix: str = 'paper'
     metamix_keep_variety: bool = False
     grad_clip: float = 0.0
+    weight_decay: float = 0.0
     lr_step: int = 0
     lr_gamma: float = 0.5
     lr_decay: str = 'serial'
@@ -289,6 +297,9 @@ class MGTPConfig:
         if not self.epochs >= 0:
             raise ValueError(f'MGTPConfig.epochs must be >= 0 (got '
                              f'{self.epochs})')
+        if not self.weight_decay >= 0:
+            raise ValueError(f'MGTPConfig.weight_decay must be >= 0 (got '
+                             f'{self.weight_decay})')
         if self.lr_step < 0 or self.lr_gamma <= 0:
             raise ValueError(f'MGTPConfig.lr_step must be >= 0 and lr_gamma '
                              f'> 0 (got {self.lr_step}, {self.lr_gamma})')
@@ -489,7 +500,8 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
                              Tensor, Tensor]:
     r"""One serial update of :math:`\theta` with the meta-gradient
     :math:`\nabla_\theta(L_S(\theta) + L_T(\theta'))` (see
-    :func:`meta_gradient`, clipped to :obj:`config.grad_clip`): an SGD step
+    :func:`meta_gradient`, clipped to :obj:`config.grad_clip`, plus
+    :obj:`config.weight_decay` times :math:`\theta`): an SGD step
     of size :math:`\lambda`, or with :obj:`config.serial_optimizer="adam"`
     an :func:`adam_step`.
 
@@ -513,6 +525,9 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
         norm = torch.nn.utils.get_total_norm(list(grads.values()))
         scale = float(torch.clamp(config.grad_clip / (norm + 1e-6), max=1.0))
         grads = {n: g * scale for n, g in grads.items()}
+    if config.weight_decay:
+        grads = {n: g + config.weight_decay * params[n].detach()
+                 for n, g in grads.items()}
     lr = config.inner_lr if lr is None else lr
     if config.serial_optimizer == 'adam':
         new, moments = adam_step(params, grads, moments, step, lr)

@@ -1,4 +1,4 @@
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import pytest
 import torch
@@ -340,6 +340,37 @@ def test_grad_clip_bounds_the_serial_update_like_erm(crowds, clip):
     assert float(step.norm()) == pytest.approx(expected, rel=1e-5)
 
 
+@pytest.mark.parametrize('serial_optimizer', ['sgd', 'adam'])
+def test_weight_decay_of_the_serial_update_is_torchs(crowds,
+                                                     serial_optimizer):
+    # The serial update with weight decay w is the torch optimizer's step
+    # (SGD or Adam, weight_decay=w) on the same clipped meta-gradient.
+    torch.manual_seed(0)
+    model, task = SmoothNet(), a_task(crowds)
+    params = {n: p.detach().clone().requires_grad_()
+              for n, p in model.named_parameters()}
+    config = MGTPConfig(inner_lr=0.1, grad_clip=0.05, weight_decay=0.3,
+                        serial_optimizer=serial_optimizer, metamix='off',
+                        **SMALL)
+    moments = {f'{k}.{n}': torch.zeros_like(p) for n, p in params.items()
+               for k in ('exp_avg', 'exp_avg_sq')}
+    grads, _, _ = meta_gradient(model, params, task, config.inner_lr)
+    new, _, _, _ = serial_update(model, params, task, config, moments)
+    copies = [torch.nn.Parameter(p.detach().clone()) for p in
+              params.values()]
+    for c, g in zip(copies, grads.values()):
+        c.grad = g.clone()
+    torch.nn.utils.clip_grad_norm_(copies, config.grad_clip)
+    cls = torch.optim.SGD if serial_optimizer == 'sgd' else torch.optim.Adam
+    cls(copies, lr=config.inner_lr, weight_decay=config.weight_decay).step()
+    assert torch.allclose(flat(new), flat(dict(enumerate(copies))),
+                          atol=1e-7)
+    plain, _, _, _ = serial_update(
+        model, params, task, replace(config, weight_decay=0.0),
+        moments)
+    assert not torch.allclose(flat(new), flat(plain), atol=1e-4)
+
+
 def test_learning_rate_schedule_is_erms_step_schedule_in_mgtp_epochs():
     # 2 paths x 2 serial steps x 2 tasks x 5 scenes = 40 scenes per outer
     # step; with N = 100 scenes an MGTP epoch is 2.5 outer steps.
@@ -428,6 +459,7 @@ def test_keep_variety_reaches_the_meta_test_loss(crowds, monkeypatch):
 
 def test_new_options_are_validated_and_stored_only_when_set():
     for bad in (dict(lr_decay='inner'), dict(lr_step=-1),
+                dict(weight_decay=-1e-4), dict(weight_decay=float('nan')),
                 dict(lr_gamma=0.0), dict(task_sampling='uniform'),
                 dict(domain_groups='scenes'),
                 dict(domain_groups={'zara3': 3})):
@@ -438,7 +470,7 @@ def test_new_options_are_validated_and_stored_only_when_set():
     config = MGTPConfig(task_sampling='proportional', lr_step=2,
                         domain_groups='merged', metamix_keep_variety=True)
     assert set(LATE_FIELDS) - set(stored_config(config, LATE_FIELDS)) == {
-        'lr_gamma', 'lr_decay', 'epochs'}
+        'lr_gamma', 'lr_decay', 'epochs', 'weight_decay'}
 
 
 def test_resume_with_the_parity_options_is_exact(crowds, tmp_path):

@@ -91,7 +91,14 @@ def test_agents_enter_and_leave(domain_tracks):
 
 def test_domains_differ_in_density_speed_and_acceleration(domain_tracks):
     stats = {name: crowd_statistics(t) for name, t in domain_tracks.items()}
-    density = [stats[n][0] for n in DENSITY_ASCENDING]
+    # The simulation is chaotic (congestion in the corridor): one seed's
+    # density moves with small numerical differences between installs (seed
+    # 0 alone stopped passing with a fresh install of 2026-12-18, old code
+    # included), and the corridor's spans 19-28 agents over seeds 0-3. The
+    # order holds for the mean over three seeds.
+    density = [np.mean([stats[n][0]] + [
+        crowd_statistics(generate_domain(DOMAINS[n], NUM_FRAMES, seed=s))[0]
+        for s in (1, 2)]) for n in DENSITY_ASCENDING]
     speed = [stats[n][1] for n in SPEED_DESCENDING]
     assert all(b > 1.1 * a for a, b in zip(density, density[1:])), density
     assert all(a > 1.1 * b for a, b in zip(speed, speed[1:])), speed

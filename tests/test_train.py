@@ -125,6 +125,9 @@ def test_weight_decay_reaches_the_optimizer_and_shrinks_the_weights(
         assert last['optimizer']['param_groups'][0]['weight_decay'] == decay
         norms[decay] = sum(p.norm() for p in model.parameters())
     assert norms[10.0] < norms[0.0]
+    for bad in (-1e-4, float('nan')):
+        with pytest.raises(ValueError, match='weight_decay'):
+            TrainConfig(weight_decay=bad)
 
 
 def test_cosine_schedule_warms_up_then_decays_to_zero():

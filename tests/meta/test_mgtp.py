@@ -313,6 +313,17 @@ def flat(tensors):
     return torch.cat([t.detach().reshape(-1) for t in tensors.values()])
 
 
+def clipped_copies(params, grads, clip):
+    # ERM's side: parameter copies holding `grads` clipped by
+    # torch.nn.utils.clip_grad_norm_, ready for a torch optimizer step.
+    copies = [torch.nn.Parameter(p.detach().clone()) for p in
+              params.values()]
+    for c, g in zip(copies, grads.values()):
+        c.grad = g.clone()
+    torch.nn.utils.clip_grad_norm_(copies, clip)
+    return copies
+
+
 @pytest.mark.parametrize('clip', [0.05, 1e6])
 def test_grad_clip_bounds_the_serial_update_like_erm(crowds, clip):
     torch.manual_seed(0)
@@ -328,11 +339,7 @@ def test_grad_clip_bounds_the_serial_update_like_erm(crowds, clip):
     step = flat(new) - flat(params)
     assert float(step.norm()) <= config.inner_lr * clip * (1 + 1e-6)
     # ERM's rule: torch.nn.utils.clip_grad_norm_ on the same gradient.
-    copies = [torch.nn.Parameter(p.detach().clone()) for p in
-              params.values()]
-    for c, g in zip(copies, grads.values()):
-        c.grad = g.clone()
-    torch.nn.utils.clip_grad_norm_(copies, clip)
+    copies = clipped_copies(params, grads, clip)
     clipped = torch.cat([c.grad.reshape(-1) for c in copies])
     assert torch.allclose(step, -config.inner_lr * clipped, rtol=1e-9,
                           atol=1e-15)
@@ -356,14 +363,11 @@ def test_weight_decay_of_the_serial_update_is_torchs(crowds,
                for k in ('exp_avg', 'exp_avg_sq')}
     grads, _, _ = meta_gradient(model, params, task, config.inner_lr)
     new, _, _, _ = serial_update(model, params, task, config, moments)
-    copies = [torch.nn.Parameter(p.detach().clone()) for p in
-              params.values()]
-    for c, g in zip(copies, grads.values()):
-        c.grad = g.clone()
-    torch.nn.utils.clip_grad_norm_(copies, config.grad_clip)
+    copies = clipped_copies(params, grads, config.grad_clip)
     cls = torch.optim.SGD if serial_optimizer == 'sgd' else torch.optim.Adam
     cls(copies, lr=config.inner_lr, weight_decay=config.weight_decay).step()
-    assert torch.allclose(flat(new), flat(dict(enumerate(copies))),
+    assert torch.allclose(flat(new), torch.cat([c.detach().reshape(-1)
+                                                for c in copies]),
                           atol=1e-7)
     plain, _, _, _ = serial_update(
         model, params, task, replace(config, weight_decay=0.0),

@@ -138,16 +138,29 @@ def cpu_seconds(summary: dict) -> dict:
             'max': max(used)}
 
 
+def seed_averages(summary: dict) -> dict:
+    r"""seed -> minADE averaged over the arm's folds, for every seed that
+    has a run on each of them."""
+    folds = summary['folds'].values()
+    by_seed = [{r['seed']: r['minADE'] for r in e['runs']} for e in folds]
+    seeds = set.intersection(*(set(s) for s in by_seed))
+    return {seed: statistics.mean(s[seed] for s in by_seed)
+            for seed in sorted(seeds)}
+
+
 def table(summaries: list, spec: dict, label) -> str:
     r"""The comparison table: one row per arm, mean ± std over seeds per
     fold and (with several folds) for the average over folds, the change
-    against the ``erm`` arm (when there is one) and the CPU seconds used."""
+    against the ``erm`` arm (when there is one) on the mean and per seed
+    (each seed's average over the folds against ERM's of the same seed),
+    and the CPU seconds used."""
     folds = list(summaries[0]['folds'])
     several = len(folds) > 1
     erm = next((s for s in summaries if s['arm'] == 'erm'), None)
     header = (['arm'] + [f'{f} ADE/FDE' for f in folds]
               + (['average ADE/FDE'] if several else [])
-              + (['vs ERM (ADE)'] if erm else []) + ['train CPU s'])
+              + (['vs ERM (ADE)', 'per seed vs ERM (ADE)'] if erm else [])
+              + ['train CPU s'])
     rows = ['| ' + ' | '.join(header) + ' |',
             '|' + ' --- |' * len(header)]
     for s in summaries:
@@ -169,9 +182,22 @@ def table(summaries: list, spec: dict, label) -> str:
                            erm['folds'][folds[0]]['minADE']))
             cells.append(f'{100 * (ours / base - 1):+.1f} %'
                          if ours is not None and base is not None else '')
+            mine, erms = seed_averages(s), seed_averages(erm)
+            cells.append(', '.join(
+                f'{100 * (mine[seed] / erms[seed] - 1):+.1f} %'
+                for seed in mine if seed in erms))
         cells.append(f'{cpu_seconds(s)["mean"]:.0f}')
         rows.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(rows) + '\n'
+
+
+def runs_commit(summaries: list):
+    r"""The commit of the arms' runs, as their summaries record it (kept
+    when unchanged runs are collected again): one commit, or arm -> commit
+    when the arms ran different code."""
+    commits = {s['arm']: s.get('commit', commit()) for s in summaries}
+    return (next(iter(commits.values())) if len(set(commits.values())) == 1
+            else commits)
 
 
 def write(summaries: list, spec: dict, name: str, description: str,
@@ -196,7 +222,7 @@ def write(summaries: list, spec: dict, name: str, description: str,
             for s in summaries},
         'dataset': dataset,
         'split_protocol': spec.get('protocol', registry.LEAVE_ONE_OUT),
-        'spec': spec, 'commit': commit(),
+        'spec': spec, 'commit': runs_commit(summaries),
         'command': command_line(),
     }
     with open(out + '.json', 'w') as f:

@@ -225,3 +225,35 @@ def test_the_demo_model_is_the_pick_of_its_source_selection():
     best = min(summary['arms'], key=lambda r: r['best_val_minADE'])
     assert summary['picked'] == best['arm']
     assert {k: DEMO_MODEL[k] for k in best['options']} == best['options']
+
+
+def test_ablation_table_compares_every_seed_with_erm():
+    # Per seed, the arm's average over the folds against ERM's of the same
+    # seed; a seed without a run on every fold is left out of it.
+    ablation = importlib.import_module('benchmarks.ablation')
+
+    def arm(name, runs):
+        folds = {}
+        for fold, ades in runs.items():
+            folds[fold] = {
+                'minADE': sum(ades.values()) / len(ades), 'minADE_std': 0.0,
+                'minFDE': 1.0, 'minFDE_std': 0.0,
+                'runs': [{'seed': seed, 'minADE': ade,
+                          'train_cpu_seconds': 10.0}
+                         for seed, ade in ades.items()]}
+        return {'arm': name, 'folds': folds, 'average': {
+            'minADE': 0.35, 'minADE_std': 0.0, 'minFDE': 1.0,
+            'minFDE_std': 0.0}}
+
+    erm = arm('erm', {'a': {0: 0.2, 1: 0.4}, 'b': {0: 0.4, 1: 0.4}})
+    ml = arm('ml', {'a': {0: 0.36, 1: 0.3, 2: 0.1}, 'b': {0: 0.3, 1: 0.3}})
+    assert ablation.seed_averages(ml) == pytest.approx({0: 0.33, 1: 0.3})
+    rows = ablation.table([erm, ml], {}, str).splitlines()
+    assert rows[0].split(' | ')[-2] == 'per seed vs ERM (ADE)'
+    assert rows[2].split(' | ')[-2] == '+0.0 %, +0.0 %'
+    assert rows[3].split(' | ')[-2] == '+10.0 %, -25.0 %'
+    # The comparison names the commit that its arms' runs record.
+    erm['commit'] = ml['commit'] = 'abc'
+    assert ablation.runs_commit([erm, ml]) == 'abc'
+    ml['commit'] = 'def'
+    assert ablation.runs_commit([erm, ml]) == {'erm': 'abc', 'ml': 'def'}

@@ -148,19 +148,28 @@ def seed_averages(summary: dict) -> dict:
             for seed in sorted(seeds)}
 
 
+def source_validation(summary: dict) -> float:
+    r"""Mean over an arm's runs of the source-validation minADE20 of the
+    selected checkpoint: what picks among arms without the target."""
+    return statistics.mean(r['best_val_minADE']
+                           for e in summary['folds'].values()
+                           for r in e['runs'])
+
+
 def table(summaries: list, spec: dict, label) -> str:
     r"""The comparison table: one row per arm, mean ± std over seeds per
     fold and (with several folds) for the average over folds, the change
     against the ``erm`` arm (when there is one) on the mean and per seed
     (each seed's average over the folds against ERM's of the same seed),
-    and the CPU seconds used."""
+    the mean source-validation minADE20 (:func:`source_validation`) and
+    the CPU seconds used."""
     folds = list(summaries[0]['folds'])
     several = len(folds) > 1
     erm = next((s for s in summaries if s['arm'] == 'erm'), None)
     header = (['arm'] + [f'{f} ADE/FDE' for f in folds]
               + (['average ADE/FDE'] if several else [])
               + (['vs ERM (ADE)', 'per seed vs ERM (ADE)'] if erm else [])
-              + ['train CPU s'])
+              + ['source val ADE', 'train CPU s'])
     rows = ['| ' + ' | '.join(header) + ' |',
             '|' + ' --- |' * len(header)]
     for s in summaries:
@@ -186,6 +195,7 @@ def table(summaries: list, spec: dict, label) -> str:
             cells.append(', '.join(
                 f'{100 * (mine[seed] / erms[seed] - 1):+.1f} %'
                 for seed in mine if seed in erms))
+        cells.append(f'{source_validation(s):.4f}')
         cells.append(f'{cpu_seconds(s)["mean"]:.0f}')
         rows.append('| ' + ' | '.join(cells) + ' |')
     return '\n'.join(rows) + '\n'

@@ -229,7 +229,8 @@ def test_the_demo_model_is_the_pick_of_its_source_selection():
 
 def test_ablation_table_compares_every_seed_with_erm():
     # Per seed, the arm's average over the folds against ERM's of the same
-    # seed; a seed without a run on every fold is left out of it.
+    # seed (a seed without a run on every fold is left out of it), and the
+    # source validation of the selected checkpoints, mean over all runs.
     ablation = importlib.import_module('benchmarks.ablation')
 
     def arm(name, runs):
@@ -239,6 +240,7 @@ def test_ablation_table_compares_every_seed_with_erm():
                 'minADE': sum(ades.values()) / len(ades), 'minADE_std': 0.0,
                 'minFDE': 1.0, 'minFDE_std': 0.0,
                 'runs': [{'seed': seed, 'minADE': ade,
+                          'best_val_minADE': ade / 2,
                           'train_cpu_seconds': 10.0}
                          for seed, ade in ades.items()]}
         return {'arm': name, 'folds': folds, 'average': {
@@ -249,9 +251,11 @@ def test_ablation_table_compares_every_seed_with_erm():
     ml = arm('ml', {'a': {0: 0.36, 1: 0.3, 2: 0.1}, 'b': {0: 0.3, 1: 0.3}})
     assert ablation.seed_averages(ml) == pytest.approx({0: 0.33, 1: 0.3})
     rows = ablation.table([erm, ml], {}, str).splitlines()
-    assert rows[0].split(' | ')[-2] == 'per seed vs ERM (ADE)'
-    assert rows[2].split(' | ')[-2] == '+0.0 %, +0.0 %'
-    assert rows[3].split(' | ')[-2] == '+10.0 %, -25.0 %'
+    assert rows[0].split(' | ')[-3:-1] == ['per seed vs ERM (ADE)',
+                                           'source val ADE']
+    assert rows[2].split(' | ')[-3:-1] == ['+0.0 %, +0.0 %', '0.1750']
+    # (source validation: the mean over all five runs, seed 2 included)
+    assert rows[3].split(' | ')[-3:-1] == ['+10.0 %, -25.0 %', '0.1360']
     # The comparison names the commit that its arms' runs record.
     erm['commit'] = ml['commit'] = 'abc'
     assert ablation.runs_commit([erm, ml]) == 'abc'

@@ -20,13 +20,22 @@ outer step of C paths of J serial updates costs C x J serial updates; the
 benchmarks' equal-compute budgets are in these same CPU seconds. Writes
 ``benchmarks/results/mgtp_cost.{json,md}``.
 
+``--spec`` measures the ``ml`` arm of another arms spec (e.g. the current
+recipe's ``benchmarks/configs/mgtp_recipe.json``), ``--trained`` names the
+committed benchmark whose ``hotel_s0`` checkpoint gives the trained weights
+(it must hold the training-only submodules, i.e. not be inference-only) and
+``--name`` the results' file name::
+
     python -m benchmarks.mgtp_cost
+    python -m benchmarks.mgtp_cost --spec benchmarks/configs/mgtp_recipe.json \
+        --trained eth_ucy_dualtt_erm --name mgtp_cost_recipe
 """
 import argparse
 import copy
 import json
 import os.path as osp
 import statistics
+import sys
 
 import torch
 from benchmarks.learned import HERE, arm_config, commit, default_root
@@ -82,9 +91,16 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--root', default=default_root())
     p.add_argument('--repeats', type=int, default=10)
+    p.add_argument('--spec', default=osp.join(HERE, 'configs',
+                                              'ablation.json'),
+                   help='the arms spec whose "ml" arm is measured')
+    p.add_argument('--trained', default='eth_ucy_ablation_erm',
+                   help='the committed benchmark of the trained weights')
+    p.add_argument('--name', default='mgtp_cost',
+                   help='the results\' name under benchmarks/results/')
     args = p.parse_args()
     torch.set_num_threads(1)
-    with open(osp.join(HERE, 'configs', 'ablation.json')) as f:
+    with open(args.spec) as f:
         spec = json.load(f)
     _, config = arm_config(spec, 'ml')
     train_set = ETHUCY.leave_one_domain_out('hotel', args.root)[0]
@@ -123,12 +139,13 @@ def main() -> None:
     erm = figures['erm_step']
     second_order = {'random_init': second_order_share(
         model, sampler, args.repeats)}
-    ckpt = osp.join(HERE, 'checkpoints', 'eth_ucy_ablation_erm', 'hotel_s0.pt')
+    ckpt = osp.join(HERE, 'checkpoints', args.trained, 'hotel_s0.pt')
     if osp.isfile(ckpt):
         trained = build_model(config, train_set)
         load_weights(trained, load_checkpoint(ckpt))
-        second_order['ablation_erm_hotel_s0'] = second_order_share(
-            trained, sampler, args.repeats)
+        key = args.trained.replace('eth_ucy_', '', 1) + '_hotel_s0'
+        second_order[key] = second_order_share(trained, sampler,
+                                               args.repeats)
     report = {
         'benchmark': 'CPU seconds of an MGTP serial update vs an ERM step',
         'fold': 'hotel', 'batch_size': batch_size, 'threads': 1,
@@ -137,8 +154,10 @@ def main() -> None:
         'outer_step_c4_j4_relative_to_erm_step': {
             k: 16 * v / erm for k, v in figures.items() if k != 'erm_step'},
         'second_order_term': second_order,
-        'commit': commit(), 'command': 'python -m benchmarks.mgtp_cost'}
-    out = osp.join(HERE, 'results', 'mgtp_cost')
+        'spec': osp.relpath(args.spec, osp.dirname(HERE)),
+        'commit': commit(), 'command': ' '.join(
+            ['python -m benchmarks.mgtp_cost'] + sys.argv[1:])}
+    out = osp.join(HERE, 'results', args.name)
     with open(out + '.json', 'w') as f:
         json.dump(report, f, indent=1)
     rows = ['| step | CPU s (median) | x ERM step | C=J=4 outer step, x ERM '

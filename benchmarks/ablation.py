@@ -166,6 +166,7 @@ def table(summaries: list, spec: dict, label) -> str:
     folds = list(summaries[0]['folds'])
     several = len(folds) > 1
     erm = next((s for s in summaries if s['arm'] == 'erm'), None)
+    erm_seeds = seed_averages(erm) if erm else {}
     header = (['arm'] + [f'{f} ADE/FDE' for f in folds]
               + (['average ADE/FDE'] if several else [])
               + (['vs ERM (ADE)', 'per seed vs ERM (ADE)'] if erm else [])
@@ -191,10 +192,10 @@ def table(summaries: list, spec: dict, label) -> str:
                            erm['folds'][folds[0]]['minADE']))
             cells.append(f'{100 * (ours / base - 1):+.1f} %'
                          if ours is not None and base is not None else '')
-            mine, erms = seed_averages(s), seed_averages(erm)
+            mine = seed_averages(s)
             cells.append(', '.join(
-                f'{100 * (mine[seed] / erms[seed] - 1):+.1f} %'
-                for seed in mine if seed in erms))
+                f'{100 * (mine[seed] / erm_seeds[seed] - 1):+.1f} %'
+                for seed in mine if seed in erm_seeds))
         cells.append(f'{source_validation(s):.4f}')
         cells.append(f'{cpu_seconds(s)["mean"]:.0f}')
         rows.append('| ' + ' | '.join(cells) + ' |')
@@ -205,7 +206,8 @@ def runs_commit(summaries: list):
     r"""The commit of the arms' runs, as their summaries record it (kept
     when unchanged runs are collected again): one commit, or arm -> commit
     when the arms ran different code."""
-    commits = {s['arm']: s.get('commit', commit()) for s in summaries}
+    commits = {s['arm']: s['commit'] if 'commit' in s else commit()
+               for s in summaries}
     return (next(iter(commits.values())) if len(set(commits.values())) == 1
             else commits)
 

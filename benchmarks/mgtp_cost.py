@@ -35,9 +35,9 @@ import copy
 import json
 import os.path as osp
 import statistics
-import sys
 
 import torch
+from benchmarks.ablation import command_line
 from benchmarks.learned import HERE, arm_config, commit, default_root
 
 from metatra_pyg.checkpoint import load_checkpoint, load_weights
@@ -155,8 +155,7 @@ def main() -> None:
             k: 16 * v / erm for k, v in figures.items() if k != 'erm_step'},
         'second_order_term': second_order,
         'spec': osp.relpath(args.spec, osp.dirname(HERE)),
-        'commit': commit(), 'command': ' '.join(
-            ['python -m benchmarks.mgtp_cost'] + sys.argv[1:])}
+        'commit': commit(), 'command': command_line()}
     out = osp.join(HERE, 'results', args.name)
     with open(out + '.json', 'w') as f:
         json.dump(report, f, indent=1)

@@ -33,6 +33,7 @@ import sys
 
 import torch
 
+from benchmarks.ablation import command_line
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.data.domains import resolve_domain_groups
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
@@ -185,8 +186,7 @@ def main() -> None:
                    'seeds': args.seeds, 'scenes_per_domain': args.scenes,
                    'agents_per_domain': args.per_domain,
                    'domains': 'merged source scenes + target',
-                   'command': ' '.join(['python', '-m', 'benchmarks.tsne']
-                                       + sys.argv[1:]),
+                   'command': command_line(),
                    'results': results}, f, indent=1)
     print(text)
 

@@ -40,10 +40,9 @@ import json
 import multiprocessing as mp
 import os.path as osp
 import statistics
-import sys
 from types import SimpleNamespace
 
-from benchmarks.learned import (HERE, arm_config, check_horizons,
+from benchmarks.learned import (HERE, arm_config, check_horizons, command_line,
                                 check_transfer, commit,
                                 default_root, run_one, summarize,
                                 write_summary)
@@ -52,16 +51,6 @@ from metatra_pyg.datasets import registry
 
 #: Which components an arm has (the columns of the paper's table).
 COMPONENTS = ('ML', 'SPT', 'MM')
-
-
-def command_line() -> str:
-    r"""The command that regenerates this benchmark's results: the one
-    that ran it (:obj:`python -m benchmarks.<name> ...`), without
-    ``--no-train``."""
-    spec = getattr(sys.modules['__main__'], '__spec__', None)
-    program = ['-m', spec.name] if spec else [osp.relpath(sys.argv[0])]
-    return ' '.join(['python', *program]
-                    + [a for a in sys.argv[1:] if a != '--no-train'])
 
 
 def arms(spec: dict, args, prefix: str) -> list:

@@ -44,6 +44,7 @@ import os.path as osp
 import shutil
 import statistics
 import subprocess
+import sys
 import time
 from types import SimpleNamespace
 from typing import Dict, List, Optional
@@ -74,6 +75,16 @@ def commit() -> str:
     r"""The git commit of the checkout that ran a benchmark."""
     return subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=HERE,
                           capture_output=True, text=True).stdout.strip()
+
+
+def command_line() -> str:
+    r"""The command that regenerates this benchmark's results: the one
+    that ran it (:obj:`python -m benchmarks.<name> ...`), without
+    ``--no-train``."""
+    spec = getattr(sys.modules['__main__'], '__spec__', None)
+    program = ['-m', spec.name] if spec else [osp.relpath(sys.argv[0])]
+    return ' '.join(['python', *program]
+                    + [a for a in sys.argv[1:] if a != '--no-train'])
 
 
 #: The entries of a spec's arm that are not run config sections (see

@@ -37,8 +37,8 @@ import os.path as osp
 import statistics
 
 import torch
-from benchmarks.ablation import command_line
-from benchmarks.learned import HERE, arm_config, commit, default_root
+from benchmarks.learned import HERE, arm_config, command_line, commit, \
+    default_root
 
 from metatra_pyg.checkpoint import load_checkpoint, load_weights
 from metatra_pyg.datasets.eth_ucy import ETHUCY

@@ -33,7 +33,7 @@ import sys
 
 import torch
 
-from benchmarks.ablation import command_line
+from benchmarks.learned import command_line
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.data.domains import resolve_domain_groups
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS

@@ -21,7 +21,9 @@ go to ``runs/eth_ucy_ablation_<arm>``, per-run JSON and checkpoints are
 committed under ``benchmarks/results/eth_ucy_ablation_<arm>_runs`` and
 ``benchmarks/checkpoints/eth_ucy_ablation_<arm>`` (so
 ``benchmarks/reproduce.py`` re-checks them), and the comparison goes to
-``benchmarks/results/ablation.{json,md}``. Killed runs resume.
+``benchmarks/results/ablation.{json,md}``. Killed runs resume. ``--arms``
+trains only some of the spec's arms (a long study split over sessions); the
+tables still collect every arm's finished runs.
 
 A spec may name another ``dataset`` (a name of
 :mod:`metatra_pyg.datasets.registry`; ``eth_ucy`` by default), its
@@ -34,6 +36,9 @@ dataset instead of ``eth_ucy``.
     python -m benchmarks.ablation --jobs 2
     python -m benchmarks.ablation --spec benchmarks/configs/long_budget.json \
         --name long_budget --folds eth hotel --jobs 2
+    python -m benchmarks.ablation --name mgtp_recipe_epochs \
+        --spec benchmarks/configs/mgtp_recipe_epochs.json \
+        --arms erm ml_first_order --jobs 2
 """
 import argparse
 import json
@@ -60,7 +65,12 @@ def arms(spec: dict, args, prefix: str) -> list:
     the same fold and seed; an arm's ``options`` update the spec's dataset
     ``options`` (e.g. ``{"relations": "merged"}``); an arm's
     ``weights_dtype`` and ``inference_only`` override the spec's (e.g. a
-    larger model committed in int8)."""
+    larger model committed in int8). With ``args.arms``, only those arms
+    train; the others only collect their finished runs."""
+    unknown = sorted(set(args.arms or ()) - set(spec['arms']))
+    if unknown:
+        raise SystemExit(f'--arms: {", ".join(unknown)} not in the spec '
+                         f'(it has {", ".join(spec["arms"])})')
     out = []
     dataset = spec.get('dataset', 'eth_ucy')
     for name in spec['arms']:
@@ -69,7 +79,9 @@ def arms(spec: dict, args, prefix: str) -> list:
             arm=name, name=f'{prefix}_{name}', method=method,
             run_config=config, folds=args.folds, seeds=spec['seeds'],
             threads=1, root=args.root, progress=False,
-            no_train=args.no_train, dataset=dataset,
+            no_train=args.no_train or name not in (args.arms or
+                                                   spec['arms']),
+            dataset=dataset,
             protocol=spec.get('protocol', registry.LEAVE_ONE_OUT),
             options={**spec.get('options', {}),
                      **spec['arms'][name].get('options', {})},
@@ -93,7 +105,7 @@ def run_arms(spec: dict, args, prefix: str) -> list:
     if not args.no_train:  # process the caches once, before any worker
         done = []
         for arm in runs:
-            if arm.options in done:
+            if arm.no_train or arm.options in done:
                 continue
             done.append(arm.options)
             for fold in args.folds:
@@ -252,6 +264,9 @@ def run_benchmark(doc: str, name: str, description: str, label) -> None:
                    '$METATRA_DATA/<the spec\'s dataset folder>)')
     p.add_argument('--spec', default=osp.join(HERE, 'configs', name + '.json'))
     p.add_argument('--folds', nargs='+')
+    p.add_argument('--arms', nargs='+', help='train only these arms of the '
+                   'spec (default: all); the table still collects every '
+                   'arm\'s finished runs')
     p.add_argument('--jobs', type=int, default=2,
                    help='runs in parallel (one process and thread each)')
     p.add_argument('--no-train', action='store_true',

@@ -261,3 +261,23 @@ def test_ablation_table_compares_every_seed_with_erm():
     assert ablation.runs_commit([erm, ml]) == 'abc'
     ml['commit'] = 'def'
     assert ablation.runs_commit([erm, ml]) == {'erm': 'abc', 'ml': 'def'}
+
+
+def test_ablation_trains_only_the_named_arms():
+    # --arms trains a subset of the spec; the other arms only collect their
+    # finished runs, and an arm the spec does not have is a one-line error.
+    from types import SimpleNamespace
+    ablation = importlib.import_module('benchmarks.ablation')
+    spec = {'seeds': [0], 'base': {}, 'budget_cpu_seconds': 0, 'arms': {
+        'erm': {'method': 'erm'}, 'ml': {'method': 'mgtp'}}}
+    args = SimpleNamespace(folds=['eth'], root='.', no_train=False,
+                           arms=['ml'])
+    runs = {a.arm: a.no_train for a in ablation.arms(spec, args, 'x')}
+    assert runs == {'erm': True, 'ml': False}
+    args.arms = None
+    assert not any(a.no_train for a in ablation.arms(spec, args, 'x'))
+    args.no_train = True
+    assert all(a.no_train for a in ablation.arms(spec, args, 'x'))
+    args.arms = ['ml', 'spt']
+    with pytest.raises(SystemExit, match='--arms: spt not in the spec'):
+        ablation.arms(spec, args, 'x')

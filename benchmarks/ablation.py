@@ -47,9 +47,9 @@ import os.path as osp
 import statistics
 from types import SimpleNamespace
 
-from benchmarks.learned import (HERE, arm_config, check_horizons, command_line,
-                                check_transfer, commit,
-                                default_root, run_one, summarize,
+from benchmarks.learned import (HERE, arm_config, check_horizons,
+                                check_transfer, command_line, commit,
+                                default_root, load_spec, run_one, summarize,
                                 write_summary)
 
 from metatra_pyg.datasets import registry
@@ -274,8 +274,7 @@ def run_benchmark(doc: str, name: str, description: str, label) -> None:
     p.add_argument('--name', default=name, help='name of the results (use '
                    'another with another --spec)')
     args = p.parse_args()
-    with open(args.spec) as f:
-        spec = json.load(f)
+    spec = load_spec(args.spec)
     dataset = spec.get('dataset', 'eth_ucy')
     args.root = args.root or default_root(dataset)
     args.folds = args.folds or spec.get('folds') or registry.protocol_folds(

@@ -56,8 +56,8 @@ from benchmarks.baselines import baselines
 from metatra_pyg.checkpoint import export_checkpoint, load_model
 from metatra_pyg.datasets import registry
 from metatra_pyg.evaluation import evaluate, horizon_steps
-from metatra_pyg.experiment import (load_config, merge_config, train_fold,
-                                    with_budget)
+from metatra_pyg.experiment import (load_config, merge_config,
+                                    resolve_extends, train_fold, with_budget)
 
 HERE = osp.dirname(osp.abspath(__file__))
 #: The evaluation protocol of every committed number (reproduce.py uses it).
@@ -91,6 +91,19 @@ def command_line() -> str:
 #: :func:`benchmarks.ablation.arms`).
 ARM_SETTINGS = ('method', 'init', 'options', 'weights_dtype',
                 'inference_only')
+
+
+def load_spec(path: str) -> dict:
+    r"""A benchmark spec (``benchmarks/configs/ablation.json`` and
+    friends). Its ``base`` run config may start from a run config file: an
+    ``"extends"`` entry, a path relative to the spec's folder (e.g.
+    ``{"extends": "recipe_current.json", "train": {"epochs": 1000}}``, see
+    :func:`~metatra_pyg.experiment.resolve_extends`)."""
+    with open(path) as f:
+        spec = json.load(f)
+    spec['base'] = resolve_extends(spec.get('base', {}), osp.dirname(path),
+                                   f'{path}: base')
+    return spec
 
 
 def arm_config(spec: dict, name: str) -> tuple:

@@ -38,7 +38,7 @@ import statistics
 
 import torch
 from benchmarks.learned import HERE, arm_config, command_line, commit, \
-    default_root
+    default_root, load_spec
 
 from metatra_pyg.checkpoint import load_checkpoint, load_weights
 from metatra_pyg.datasets.eth_ucy import ETHUCY
@@ -100,8 +100,7 @@ def main() -> None:
                    help='the results\' name under benchmarks/results/')
     args = p.parse_args()
     torch.set_num_threads(1)
-    with open(args.spec) as f:
-        spec = json.load(f)
+    spec = load_spec(args.spec)
     _, config = arm_config(spec, 'ml')
     train_set = ETHUCY.leave_one_domain_out('hotel', args.root)[0]
     torch.manual_seed(0)

@@ -20,7 +20,8 @@ import multiprocessing as mp
 import os.path as osp
 import platform
 
-from benchmarks.learned import HERE, arm_config, commit, default_root
+from benchmarks.learned import HERE, arm_config, commit, default_root, \
+    load_spec
 
 from metatra_pyg.experiment import train_fold
 
@@ -72,8 +73,7 @@ def main() -> None:
     p.add_argument('--jobs', type=int, default=2)
     p.add_argument('--runs', default=osp.join('runs', 'mgtp_variants'))
     args = p.parse_args()
-    with open(args.spec) as f:
-        spec = json.load(f)
+    spec = load_spec(args.spec)
     jobs = [(name, spec, args) for name in spec['arms']]
     with mp.get_context('spawn').Pool(args.jobs) as pool:
         results = pool.map(run_variant, jobs, chunksize=1)

@@ -38,7 +38,8 @@ import statistics
 
 import torch
 
-from benchmarks.learned import EVAL, HERE, arm_config, commit, default_root
+from benchmarks.learned import EVAL, HERE, arm_config, commit, default_root, \
+    load_spec
 from benchmarks.recipe import arm_rows
 
 from metatra_pyg.checkpoint import load_model
@@ -164,8 +165,7 @@ def main() -> None:
     p.add_argument('--jobs', type=int, default=2)
     p.add_argument('--no-train', action='store_true')
     args = p.parse_args()
-    with open(args.spec) as f:
-        args.spec = json.load(f)
+    args.spec = load_spec(args.spec)
     arms = list(args.spec['arms'])
     jobs = [(arm, a, b, seed, args) for seed in args.spec['seeds']
             for arm in arms for a, b in itertools.combinations(FOLDS, 2)]

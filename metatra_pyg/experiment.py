@@ -14,9 +14,15 @@ A run config is a JSON-able dict with the sections
   :func:`metatra_pyg.data.transforms.augmentation`).
 
 The method (``erm`` or ``mgtp``) picks which of ``train`` / ``mgtp`` is used.
+A run config file may start from another one: with an ``"extends"`` entry
+(a path relative to the file's folder) its sections update that file's key
+by key (:func:`read_config`), so a variant of a recipe names only what
+differs, e.g. ``{"extends": "recipe_current.json", "model": {"scale":
+25.0}}``.
 """
 import copy
 import json
+import os.path as osp
 from importlib import resources
 from typing import Dict, Optional, Tuple
 
@@ -48,21 +54,36 @@ DEFAULT_CONFIG: Dict = json.loads(
     .read_text())
 
 
+def update_config(base: Dict, override: Dict) -> Dict:
+    r"""A copy of the run config sections :obj:`base` updated section by
+    section, key by key, with :obj:`override`. A different ``backbone``
+    replaces the ``model`` section instead of updating it. Nothing is
+    validated (see :func:`merge_config`)."""
+    config = copy.deepcopy(base)
+    override = copy.deepcopy(override)
+    if 'backbone' in override:
+        if override['backbone'] != config.get('backbone',
+                                              DEFAULT_CONFIG['backbone']):
+            config['model'] = {}
+        config['backbone'] = override.pop('backbone')
+    for section, values in override.items():
+        if isinstance(values, dict) and isinstance(config.get(section), dict):
+            config[section].update(values)
+        else:
+            config[section] = values
+    return config
+
+
 def merge_config(override: Optional[Dict] = None) -> Dict:
     r""":obj:`DEFAULT_CONFIG` updated section by section with
-    :obj:`override`. A different ``backbone`` replaces the ``model``
-    section instead of updating it; unknown sections or keys raise."""
-    config = copy.deepcopy(DEFAULT_CONFIG)
-    override = copy.deepcopy(override or {})
-    backbone = override.pop('backbone', config['backbone'])
-    if backbone != config['backbone']:
-        config['model'] = {}
-    config['backbone'] = backbone
-    for section, values in override.items():
-        if section not in config:
+    :obj:`override` (:func:`update_config`); unknown sections or keys
+    raise."""
+    override = override or {}
+    for section in override:
+        if section not in DEFAULT_CONFIG:
             raise KeyError(f'unknown config section {section!r}; expected '
-                           f'{sorted(config)}')
-        config[section].update(values)
+                           f'{sorted(DEFAULT_CONFIG)}')
+    config = update_config(DEFAULT_CONFIG, override)
     TrainConfig(**config['train'])  # validates the keys
     MGTPConfig(**config['mgtp'])
     augmentation(config['augment'])
@@ -82,13 +103,70 @@ def with_budget(config: Dict, method: str, seconds: float) -> Dict:
     return config
 
 
+#: The entry of a run config that names the run config file it updates.
+EXTENDS = 'extends'
+
+
+def resolve_extends(config: Dict, folder: str, where: str,
+                    chain: Tuple[str, ...] = ()) -> Dict:
+    r"""The run config sections :obj:`config` with its ``"extends"`` entry
+    resolved: the sections of that file (a path relative to
+    :obj:`folder`, read with :func:`read_config`, itself possibly extending
+    another) updated with :obj:`config`'s (:func:`update_config`). Errors
+    name :obj:`where`, e.g. ``"a.json: extends b.json: no such file"``;
+    :obj:`chain` holds the files already on the way, so that a cycle is an
+    error instead of a recursion."""
+    config = dict(config)
+    parent = config.pop(EXTENDS, None)
+    if parent is None:
+        return config
+    if not isinstance(parent, str) or not parent:
+        raise ValueError(f'{where}: "{EXTENDS}" must be the path of a run '
+                         f'config file, not {json.dumps(parent)}')
+    path = osp.normpath(osp.join(folder, parent))
+    if osp.realpath(path) in chain:
+        raise ValueError(f'{where}: extends {path}, which extends it back')
+    base = read_config(path, f'{where}: extends {path}', chain)
+    return update_config(base, config)
+
+
+def read_config(path: str, where: Optional[str] = None,
+                chain: Tuple[str, ...] = ()) -> Dict:
+    r"""The sections of the JSON run config file :obj:`path` before the
+    defaults (:func:`merge_config` adds them and validates), with its
+    ``"extends"`` chain resolved (:func:`resolve_extends`). A byte-order
+    mark and CRLF line ends are fine. Errors are one line naming
+    :obj:`where` (default: the path), or for bad JSON the file, line and
+    column."""
+    where = where or path
+    if osp.isdir(path):
+        raise IsADirectoryError(f'{where}: is a folder, not a JSON file')
+    if not osp.isfile(path):
+        raise FileNotFoundError(f'{where}: no such file')
+    try:
+        with open(path, encoding='utf-8-sig') as f:
+            text = f.read()
+    except UnicodeDecodeError:
+        raise ValueError(f'{where}: not UTF-8 text') from None
+    try:
+        config = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f'{path}:{e.lineno}:{e.colno}: not valid JSON '
+                         f'({e.msg})') from None
+    if not isinstance(config, dict):
+        raise ValueError(f'{where}: a run config is a JSON object of the '
+                         f'sections {", ".join(sorted(DEFAULT_CONFIG))}, '
+                         f'not a {type(config).__name__}')
+    return resolve_extends(config, osp.dirname(path), where,
+                           (*chain, osp.realpath(path)))
+
+
 def load_config(path: Optional[str]) -> Dict:
-    r"""Reads a JSON run config (or the defaults when :obj:`path` is
-    :obj:`None`)."""
+    r"""Reads a JSON run config file (:func:`read_config`) onto the
+    defaults, or the defaults when :obj:`path` is :obj:`None`."""
     if path is None:
         return merge_config()
-    with open(path) as f:
-        return merge_config(json.load(f))
+    return merge_config(read_config(path))
 
 
 def build_model(config: Dict, dataset) -> torch.nn.Module:

@@ -11,6 +11,8 @@ import shutil
 import pytest
 import torch
 
+from metatra_pyg.experiment import read_config
+
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 BENCHMARKS = osp.join(ROOT, 'benchmarks')
 CHECKPOINTS = sorted(glob.glob(osp.join(BENCHMARKS, 'checkpoints', '*')))
@@ -281,3 +283,32 @@ def test_ablation_trains_only_the_named_arms():
     args.arms = ['ml', 'spt']
     with pytest.raises(SystemExit, match='--arms: spt not in the spec'):
         ablation.arms(spec, args, 'x')
+
+
+@pytest.mark.parametrize('name', sorted(
+    os.listdir(osp.join(BENCHMARKS, 'configs'))))
+def test_committed_configs_load(name):
+    # Every committed spec's arms and every run config merge onto the
+    # defaults, with the "extends" of a spec's base or of a run config
+    # resolved from the configs folder.
+    learned = importlib.import_module('benchmarks.learned')
+    path = osp.join(BENCHMARKS, 'configs', name)
+    with open(path) as f:
+        raw = json.load(f)
+    if 'arms' not in raw:
+        learned.load_config(path)
+        return
+    spec = learned.load_spec(path)
+    for arm in spec['arms']:
+        assert learned.arm_config(spec, arm)[0] in ('erm', 'mgtp')
+    if 'extends' in raw['base']:  # the extended file, updated key by key
+        parent = read_config(osp.join(BENCHMARKS, 'configs',
+                                      raw['base']['extends']))
+        assert 'extends' not in spec['base']
+        for section, values in parent.items():
+            if not isinstance(values, dict):  # the backbone
+                assert spec['base'][section] == values
+                continue
+            for key, value in values.items():
+                assert spec['base'][section][key] == raw['base'].get(
+                    section, {}).get(key, value), (section, key)

@@ -5,8 +5,9 @@ import torch
 
 from metatra_pyg.checkpoint import load_checkpoint, load_model
 from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
-                                    hold_out_source, merge_config,
-                                    train_fold, with_budget)
+                                    hold_out_source, load_config,
+                                    merge_config, read_config, train_fold,
+                                    update_config, with_budget)
 from metatra_pyg.meta import PathGroup
 from metatra_pyg.models import LSTMCVAE, MetaTra
 from metatra_pyg.predict import checkpoint_protocol
@@ -24,6 +25,58 @@ def test_merge_config_sections_and_backbones():
         merge_config({'train': {'epoch': 2}})
     with pytest.raises(TypeError):
         merge_config({'mgtp': {'paths_': 2}})
+
+
+def test_update_config_key_by_key_and_backbones():
+    base = {'model': {'hidden_channels': 8, 'heads': 2},
+            'augment': {'scale': [0.5, 2.0]}}
+    out = update_config(base, {'model': {'heads': 4},
+                               'augment': {'scale': None}})
+    assert out == {'model': {'hidden_channels': 8, 'heads': 4},
+                   'augment': {'scale': None}}
+    assert base['model']['heads'] == 2  # a copy
+    # The same backbone keeps the model keys, another one drops them.
+    assert update_config(base, {'backbone': 'MetaTra'})['model'] == \
+        base['model']
+    lstm = update_config(base, {'backbone': 'LSTMCVAE'})
+    assert lstm['backbone'] == 'LSTMCVAE' and lstm['model'] == {}
+
+
+def test_read_config_resolves_extends(tmp_path):
+    # A variant names only what differs from the file it extends (a path
+    # relative to its own folder), through any number of files.
+    (tmp_path / 'sub').mkdir()
+    with open(tmp_path / 'recipe.json', 'w') as f:
+        json.dump({'model': {'hidden_channels': 8, 'latent_dim': 4},
+                   'train': {'epochs': 3, 'lr': 0.01}}, f)
+    with open(tmp_path / 'sub' / 'px.json', 'w') as f:
+        json.dump({'extends': '../recipe.json', 'model': {'scale': 25.0}}, f)
+    with open(tmp_path / 'px_long.json', 'w') as f:
+        json.dump({'extends': 'sub/px.json', 'train': {'epochs': 5}}, f)
+    assert read_config(str(tmp_path / 'px_long.json')) == {
+        'model': {'hidden_channels': 8, 'latent_dim': 4, 'scale': 25.0},
+        'train': {'epochs': 5, 'lr': 0.01}}
+    config = load_config(str(tmp_path / 'px_long.json'))
+    assert config['model']['scale'] == 25.0
+    assert config['model']['heads'] == DEFAULT_CONFIG['model']['heads']
+    # Errors name the chain; a cycle is an error, not a recursion.
+    with open(tmp_path / 'gone.json', 'w') as f:
+        json.dump({'extends': 'nope.json'}, f)
+    with pytest.raises(FileNotFoundError, match=r'gone.json: extends '
+                       r'\S*nope.json: no such file'):
+        read_config(str(tmp_path / 'gone.json'))
+    with open(tmp_path / 'a.json', 'w') as f:
+        json.dump({'extends': 'b.json'}, f)
+    with open(tmp_path / 'b.json', 'w') as f:
+        json.dump({'extends': 'a.json'}, f)
+    with pytest.raises(ValueError, match=r'extends \S*a.json, which extends '
+                       'it back'):
+        read_config(str(tmp_path / 'a.json'))
+    with open(tmp_path / 'num.json', 'w') as f:
+        json.dump({'extends': 3}, f)
+    with pytest.raises(ValueError, match='"extends" must be the path of a '
+                       'run config file, not 3'):
+        read_config(str(tmp_path / 'num.json'))
 
 
 def test_build_model(crowds):

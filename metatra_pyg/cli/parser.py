@@ -90,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
                    '--print-config)')
     p.add_argument('--config', help='JSON run config (see '
                    'metatra_pyg.experiment.DEFAULT_CONFIG; without it, '
-                   'the README\'s recipe, metatra_pyg/configs/default.json)')
+                   'the README\'s recipe, metatra_pyg/configs/default.json; '
+                   'an "extends" entry starts from another config file)')
     p.add_argument('--print-config', action='store_true',
                    help='print the effective run config as JSON (the '
                    'defaults, --config and the flags that override it, '

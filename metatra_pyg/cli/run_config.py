@@ -2,7 +2,6 @@ r"""The run config of ``train``: reading ``--config`` with one-line errors,
 and the effective config that ``--print-config`` prints."""
 import inspect
 import json
-import os.path as osp
 from typing import Any, Dict, Optional
 
 import torch
@@ -46,37 +45,22 @@ def effective_config(config: Dict) -> Dict:
 
 
 def load_config(path: Optional[str]) -> Dict:
-    r"""The run config of :obj:`--config` (:obj:`None`: the defaults),
+    r"""The run config of :obj:`--config` (:obj:`None`: the defaults;
+    ``"extends"`` resolved, see :func:`~metatra_pyg.experiment.read_config`),
     with one-line errors naming the file and the line (bad JSON), section
     or key (unknown, or a value of the wrong type)."""
     import dataclasses
 
     from metatra_pyg import models
-    from metatra_pyg.experiment import DEFAULT_CONFIG, merge_config
+    from metatra_pyg.experiment import (DEFAULT_CONFIG, merge_config,
+                                        read_config)
     from metatra_pyg.meta.mgtp import MGTPConfig
     from metatra_pyg.train import TrainConfig
     if path is None:
         return merge_config()
     where = f'--config {path}'
-    if osp.isdir(path):
-        raise IsADirectoryError(f'{where}: is a folder, not a JSON file')
-    if not osp.isfile(path):
-        raise FileNotFoundError(f'{where}: no such file')
-    try:
-        with open(path, encoding='utf-8-sig') as f:
-            text = f.read()
-    except UnicodeDecodeError:
-        raise ValueError(f'{where}: not UTF-8 text') from None
-    try:
-        override = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f'{path}:{e.lineno}:{e.colno}: not valid JSON '
-                         f'({e.msg})') from None
+    override = read_config(path, where)
     sections = sorted(DEFAULT_CONFIG)
-    if not isinstance(override, dict):
-        raise ValueError(f'{where}: a run config is a JSON object of the '
-                         f'sections {", ".join(sections)}, not a '
-                         f'{type(override).__name__}')
     backbone = override.get('backbone', DEFAULT_CONFIG['backbone'])
     model_cls = getattr(models, backbone, None) if isinstance(
         backbone, str) else None

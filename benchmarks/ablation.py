@@ -79,8 +79,8 @@ def arms(spec: dict, args, prefix: str) -> list:
             arm=name, name=f'{prefix}_{name}', method=method,
             run_config=config, folds=args.folds, seeds=spec['seeds'],
             threads=1, root=args.root, progress=False,
-            no_train=args.no_train or name not in (args.arms or
-                                                   spec['arms']),
+            no_train=args.no_train or (args.arms is not None and
+                                       name not in args.arms),
             dataset=dataset,
             protocol=spec.get('protocol', registry.LEAVE_ONE_OUT),
             options={**spec.get('options', {}),

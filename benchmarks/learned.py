@@ -376,7 +376,7 @@ def summarize(results, args) -> dict:
                    **({'epochs': config['train']['epochs']}
                       if args.method == 'erm' else
                       {'outer_steps': config['mgtp']['outer_steps'],
-                       'epochs': config['mgtp'].get('epochs', 0.0),
+                       'epochs': config['mgtp']['epochs'],
                        'paths': config['mgtp']['paths'],
                        'serial_steps': config['mgtp']['serial_steps']}),
                    'max_train_cpu_seconds': config[

@@ -58,6 +58,7 @@ from metatra_pyg.datasets import registry
 from metatra_pyg.evaluation import evaluate, horizon_steps
 from metatra_pyg.experiment import (load_config, merge_config,
                                     resolve_extends, train_fold, with_budget)
+from metatra_pyg.meta import MGTPConfig
 
 HERE = osp.dirname(osp.abspath(__file__))
 #: The evaluation protocol of every committed number (reproduce.py uses it).
@@ -337,6 +338,8 @@ def summarize(results, args) -> dict:
     and of the per-seed averages over folds (only seeds with every fold
     finished count there)."""
     config = args.run_config
+    # (the dataclass fills in what a run config file leaves out)
+    mgtp = MGTPConfig(**config['mgtp'])
     folds = {}
     labels = [registry.fold_label(f, args.protocol) for f in args.folds]
     for label in labels:
@@ -375,10 +378,9 @@ def summarize(results, args) -> dict:
         'budget': {'method': args.method,
                    **({'epochs': config['train']['epochs']}
                       if args.method == 'erm' else
-                      {'outer_steps': config['mgtp']['outer_steps'],
-                       'epochs': config['mgtp']['epochs'],
-                       'paths': config['mgtp']['paths'],
-                       'serial_steps': config['mgtp']['serial_steps']}),
+                      {key: getattr(mgtp, key) for key in (
+                          'outer_steps', 'epochs', 'paths',
+                          'serial_steps')}),
                    'max_train_cpu_seconds': config[
                        'train' if args.method == 'erm' else 'mgtp'].get(
                            'max_seconds', 0.0),

@@ -1,6 +1,7 @@
 r"""The benchmarks are a package whose modules import (``python -m
 benchmarks.<name>``), and the committed checkpoints keep to the contents and
 size budget of ``benchmarks/README.md``."""
+import argparse
 import glob
 import json
 import importlib
@@ -216,6 +217,24 @@ def test_a_summary_of_unchanged_runs_keeps_its_commit(tmp_path, monkeypatch):
     assert learned.write_summary(out, summary('new', 0.4))['commit'] == 'new'
     with open(out + '.md') as f:
         assert f.read() == 'new\n'
+
+
+def test_an_mgtp_summary_states_its_budget_from_any_run_config():
+    # A run config that leaves MGTP's epoch cap out (the package default
+    # does) still gets a summary, with the dataclass's default in its budget.
+    learned = importlib.import_module('benchmarks.learned')
+    config = learned.merge_config({'mgtp': {'outer_steps': 7}})
+    assert 'epochs' not in config['mgtp']
+    args = argparse.Namespace(
+        run_config=config, folds=['plaza'], protocol='loo', seeds=[0],
+        dataset='synthetic', name='ml', options={}, horizons=None,
+        method='mgtp', threads=1, transfer=None, command='test')
+    run = {'fold': 'plaza', 'seed': 0, 'minADE': 0.5, 'minFDE': 0.9,
+           'protocol': {}, 'train_seconds': 60.0}
+    summary = learned.summarize([run], args)
+    assert summary['budget']['outer_steps'] == 7
+    assert summary['budget']['epochs'] == 0.0
+    assert summary['average']['minADE'] == 0.5
 
 
 def test_the_demo_model_is_the_pick_of_its_source_selection():

@@ -36,7 +36,8 @@ def pick_runs(summary: Dict) -> Dict[str, Dict]:
 
 
 #: The committed benchmarks whose models are shipped, in manifest order.
-BENCHMARKS = ('eth_ucy_dualtt_erm', 'nba_relations_erm', 'sdd_trajnet_erm')
+BENCHMARKS = ('eth_ucy_dualtt_erm', 'nba_relations_recipe_erm',
+              'sdd_trajnet_recipe_erm')
 
 
 def manifest_entries(benchmark: str) -> List[Dict]:

@@ -25,8 +25,8 @@ def _no_user_manifests(monkeypatch):
 SHIPPED = {
     'eth_ucy_dualtt_erm': ('eth_ucy', 'm',
                            [f'eth_ucy/{f}' for f in ETHUCY.FOLDS]),
-    'nba_relations_erm': ('nba', 'm', ['nba/games']),
-    'sdd_trajnet_erm': ('sdd', 'px', ['sdd/trajnet']),
+    'nba_relations_recipe_erm': ('nba', 'm', ['nba/games']),
+    'sdd_trajnet_recipe_erm': ('sdd', 'px', ['sdd/trajnet']),
 }
 
 

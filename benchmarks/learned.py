@@ -321,7 +321,7 @@ def run_one(job) -> Optional[dict]:
                   'train_cpu_seconds')}
     with open(done, 'w') as f:
         json.dump(result, f, indent=1)
-    print(f'{label} seed {seed}: minADE20 '
+    print(f'{args.dataset}_{args.name}, {label} seed {seed}: minADE20 '
           f'{res["minADE"]:.3f} minFDE20 {res["minFDE"]:.3f} (best {step} '
           f'{history[f"best_{step}"]}, {train_seconds / 60:.1f} min)',
           flush=True)

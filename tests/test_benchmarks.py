@@ -57,7 +57,7 @@ def test_committed_checkpoints_keep_to_the_size_budget():
         assert sum(sizes) <= PER_BENCHMARK, folder
 
 
-@pytest.mark.slow  # reads all 258 checkpoints (about 20 s on 2 cores)
+@pytest.mark.slow  # reads every committed checkpoint (about 20 s on 2 cores)
 def test_readme_size_table_is_current():
     # The table of benchmarks/README.md is what benchmarks.checkpoint_sizes
     # prints for the committed checkpoints.

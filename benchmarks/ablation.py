@@ -49,8 +49,8 @@ from types import SimpleNamespace
 
 from benchmarks.learned import (HERE, arm_config, check_horizons,
                                 check_transfer, command_line, commit,
-                                default_root, load_spec, run_one, summarize,
-                                write_summary)
+                                default_root, load_spec, result_name,
+                                run_one, summarize, write_summary)
 
 from metatra_pyg.datasets import registry
 
@@ -127,7 +127,7 @@ def run_arms(spec: dict, args, prefix: str) -> list:
         summary = summarize(mine, arm)
         summary['arm'] = arm.arm
         summaries.append(write_summary(
-            osp.join(HERE, 'results', f'{arm.dataset}_{arm.name}'), summary))
+            osp.join(HERE, 'results', result_name(arm)), summary))
     return summaries
 
 

@@ -128,10 +128,16 @@ def run_name(args, fold: Optional[str], seed: int) -> str:
     return f'{registry.fold_label(fold, args.protocol)}_s{seed}'
 
 
+def result_name(args) -> str:
+    r"""The name of a benchmark's results and checkpoint folder:
+    ``<dataset>_<name>``."""
+    return f'{args.dataset}_{args.name}'
+
+
 def committed(args, fold: Optional[str], seed: int):
     r"""Where a finished run's result JSON and checkpoint are committed."""
     name = run_name(args, fold, seed)
-    prefix = f'{args.dataset}_{args.name}'
+    prefix = result_name(args)
     return (osp.join(HERE, 'results', f'{prefix}_runs', name + '.json'),
             osp.join(HERE, 'checkpoints', prefix, name + '.pt'))
 
@@ -321,7 +327,7 @@ def run_one(job) -> Optional[dict]:
                   'train_cpu_seconds')}
     with open(done, 'w') as f:
         json.dump(result, f, indent=1)
-    print(f'{args.dataset}_{args.name}, {label} seed {seed}: minADE20 '
+    print(f'{result_name(args)}, {label} seed {seed}: minADE20 '
           f'{res["minADE"]:.3f} minFDE20 {res["minFDE"]:.3f} (best {step} '
           f'{history[f"best_{step}"]}, {train_seconds / 60:.1f} min)',
           flush=True)
@@ -333,13 +339,18 @@ def mean_std(values: List[float]) -> tuple:
             statistics.stdev(values) if len(values) > 1 else 0.0)
 
 
+def mgtp_budget(mgtp: MGTPConfig) -> dict:
+    r"""The budget entries of an MGTP run (the dataclass fills in what a run
+    config file leaves out)."""
+    return {key: getattr(mgtp, key)
+            for key in ('outer_steps', 'epochs', 'paths', 'serial_steps')}
+
+
 def summarize(results, args) -> dict:
     r"""Mean and std over seeds per fold (also per horizon and node type),
     and of the per-seed averages over folds (only seeds with every fold
     finished count there)."""
     config = args.run_config
-    # (the dataclass fills in what a run config file leaves out)
-    mgtp = MGTPConfig(**config['mgtp'])
     folds = {}
     labels = [registry.fold_label(f, args.protocol) for f in args.folds]
     for label in labels:
@@ -378,9 +389,7 @@ def summarize(results, args) -> dict:
         'budget': {'method': args.method,
                    **({'epochs': config['train']['epochs']}
                       if args.method == 'erm' else
-                      {key: getattr(mgtp, key) for key in (
-                          'outer_steps', 'epochs', 'paths',
-                          'serial_steps')}),
+                      mgtp_budget(MGTPConfig(**config['mgtp']))),
                    'max_train_cpu_seconds': config[
                        'train' if args.method == 'erm' else 'mgtp'].get(
                            'max_seconds', 0.0),
@@ -509,7 +518,7 @@ def main(dataset: str = 'eth_ucy') -> None:
         p.error(f'--folds: the {args.protocol} protocol has one fixed split')
     args.folds = args.folds or registry.protocol_folds(
         args.dataset, args.protocol, args.root, args.options)
-    prefix = f'{args.dataset}_{args.name}'
+    prefix = result_name(args)
     args.runs = args.runs or osp.join('runs', prefix)
     args.run_config = load_config(args.config)
     args.init = None  # fresh runs (ablation.py's arms may continue others)

@@ -1,5 +1,5 @@
-r"""Chooses the demo model's input frame, KL weight and extrapolation on the
-demo's source domains.
+r"""Chooses the demo model's input frame, KL weight, extrapolation and decoder
+on the demo's source domains.
 
 Trains ``make demo``'s model once per candidate (target ``erratic``, seed 0,
 the demo's 6 epochs, the demo's own best-epoch selection) and records its best
@@ -9,8 +9,13 @@ used for the choice). Rule: the candidate with the lowest best source-val
 minADE20 is picked; :obj:`metatra_pyg.demo.DEMO_MODEL` holds that pick, and a
 test checks that it matches ``benchmarks/results/demo_recipe.json``.
 
-Each candidate trains in ``runs/demo_recipe/<arm>`` and resumes from there when
-killed; a finished candidate is not trained again.
+Candidates: the CVAE decoder with every input frame, KL weight and
+extrapolation of the grid, and the mode decoder (``heading_modes``: heading
+frame with the ``last_moving`` heading, edge features; it has no KL weight and
+always extrapolates constant velocity). Each candidate trains in
+``runs/demo_recipe/<arm>`` and resumes from there when killed; a finished
+candidate is not trained again, and a candidate whose row is already in the
+results JSON with the same options is read from there.
 
     python -m benchmarks.demo_recipe [--threads 1]
 """
@@ -33,12 +38,25 @@ KL_WEIGHTS = (1.0, 0.1, 0.01)
 EXTRAPOLATIONS = ('position', 'velocity')
 
 
+MODES = {'heading_modes': dict(FRAMES['heading'], decoder='modes',
+                               heading='last_moving')}
+
+
 def candidates() -> dict:
     r"""Arm name -> the :class:`MetaTra` options it sets."""
-    return {f'{frame}_kl{zeta:g}_{extrapolation}':
+    grid = {f'{frame}_kl{zeta:g}_{extrapolation}':
             {**FRAMES[frame], 'zeta': zeta, 'extrapolation': extrapolation}
             for frame, zeta, extrapolation in itertools.product(
                 FRAMES, KL_WEIGHTS, EXTRAPOLATIONS)}
+    return {**grid, **MODES}
+
+
+def committed_rows() -> dict:
+    r"""Arm name -> its row in the committed results JSON (if any)."""
+    if not osp.isfile(OUT + '.json'):
+        return {}
+    with open(OUT + '.json') as f:
+        return {row['arm']: row for row in json.load(f)['arms']}
 
 
 def run_arm(arm: str, options: dict) -> dict:
@@ -80,7 +98,10 @@ def main() -> None:
     p.add_argument('--threads', type=int, default=1)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
-    rows = [run_arm(arm, options) for arm, options in candidates().items()]
+    done = committed_rows()
+    rows = [done[arm] if arm in done and done[arm]['options'] == options
+            else run_arm(arm, options)
+            for arm, options in candidates().items()]
     picked = min(rows, key=lambda r: r['best_val_minADE'])
     summary = {'rule': 'lowest best source-val minADE20 (the target is not '
                        'read for the choice)',

@@ -1,18 +1,24 @@
 r"""Speed of MetaTra's hot path on CPU.
 
 Measures, with a MetaTra of the benchmarks' size
-(:obj:`metatra_pyg.experiment.DEFAULT_CONFIG['model']`) and **randomly
-initialised weights** (timing does not depend on training):
+(:obj:`metatra_pyg.experiment.DEFAULT_CONFIG['model']`, with each decoder of
+``--decoders``: ``cvae`` as it is, ``modes`` with the mode decoder and the
+``last_moving`` heading) and **randomly initialised weights** (timing does
+not depend on training):
 
 * **full ETH-UCY test evaluation**: :func:`metatra_pyg.evaluation.evaluate`
   with K=20 on the target-test splits of the five leave-one-scene-out folds,
-  at 1 and 2 threads (data loading excluded: the processed datasets are read
-  first);
+  at 1 and 2 threads, the decoders alternating within each repeat (data
+  loading excluded: the processed datasets are read first);
+* **profile split** of one such evaluation per decoder (1 thread): seconds in
+  the edge features (:func:`~metatra_pyg.models.metatra.relative_features`),
+  the Dual-TT encoder, the decoder (with the CVAE prior), and the rest
+  (frames, batching, the metric), from timing hooks;
 * **per-window latency**: :meth:`MetaTra.sample` with K=20 on single windows
   (batches of one);
 * **training throughput**: agents per second (wall and process CPU) of
   :meth:`MetaTra.loss` plus backward on batches of 32 ETH-UCY test windows
-  (the training batch size), collated once beforehand;
+  (the training batch size), collated once beforehand, for each decoder;
 * **a training epoch**: one pass over the zara1 test windows as a run
   trains on them (shuffled batches of 32, the default augmentation,
   loading and collating included, Adam), in process CPU seconds, with the
@@ -41,6 +47,7 @@ import os.path as osp
 import platform
 import statistics
 import time
+from collections import defaultdict
 from typing import Callable, Dict, List
 
 import numpy as np
@@ -54,23 +61,28 @@ from metatra_pyg.data.windowing import sliding_windows
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.experiment import DEFAULT_CONFIG
-from metatra_pyg.models.metatra import MetaTra
+from metatra_pyg.models import metatra
+from metatra_pyg.models.metatra import DECODERS, MetaTra
 from metatra_pyg.train import TrainConfig, epoch_loader
 
 HERE = osp.dirname(osp.abspath(__file__))
 SCENE_SIZES = (10, 30, 100, 300, 1000)
 #: What ``--parts`` can measure, in the order measured.
-PARTS = ('full_evaluation', 'window_latency', 'train_throughput',
-         'train_epoch', 'scene_scaling')
+PARTS = ('full_evaluation', 'profile_split', 'window_latency',
+         'train_throughput', 'train_epoch', 'scene_scaling')
 K = 20
 
 
-def make_model(dataset: ETHUCY) -> MetaTra:
-    r"""A randomly initialised MetaTra of the benchmarks' size."""
+def make_model(dataset: ETHUCY, decoder: str = 'cvae') -> MetaTra:
+    r"""A randomly initialised MetaTra of the benchmarks' size with
+    :obj:`decoder` (the mode decoder with the :obj:`"last_moving"`
+    heading)."""
     torch.manual_seed(0)
+    config = dict(DEFAULT_CONFIG['model'], decoder=decoder)
+    if decoder == 'modes':
+        config['heading'] = 'last_moving'
     return MetaTra(*dataset.schema.metadata(), obs_len=dataset.obs_len,
-                   pred_len=dataset.pred_len,
-                   **DEFAULT_CONFIG['model']).eval()
+                   pred_len=dataset.pred_len, **config).eval()
 
 
 def repeat(fn: Callable[[], None], repeats: int) -> Dict:
@@ -86,19 +98,80 @@ def repeat(fn: Callable[[], None], repeats: int) -> Dict:
             'repeats': repeats}
 
 
-def full_evaluation(model: MetaTra, tests: List[ETHUCY],
+def full_evaluation(models: Dict[str, MetaTra], tests: List[ETHUCY],
                     repeats: int) -> Dict:
-    def run() -> None:
-        for dataset in tests:
-            evaluate(model, dataset, k=K, progress=False)
+    r"""Min and median seconds of the whole test evaluation per decoder
+    and thread count; the decoders alternate within each repeat."""
+    def run(model: MetaTra) -> Callable[[], None]:
+        def evaluate_all() -> None:
+            for dataset in tests:
+                evaluate(model, dataset, k=K, progress=False)
+        return evaluate_all
 
     out = {}
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        run()  # warm-up
-        out[f'threads_{threads}'] = repeat(run, repeats)
+        times: Dict[str, List[Dict]] = defaultdict(list)
+        for name, model in models.items():
+            run(model)()  # warm-up
+        for _ in range(repeats):
+            for name, model in models.items():
+                times[name].append(repeat(run(model), 1))
+        for name, rows in times.items():
+            wall = [r['wall_min_s'] for r in rows]
+            cpu = [r['cpu_min_s'] for r in rows]
+            out[f'{name}_threads_{threads}'] = {
+                'wall_min_s': min(wall),
+                'wall_median_s': statistics.median(wall),
+                'cpu_min_s': min(cpu), 'cpu_median_s': statistics.median(cpu),
+                'repeats': repeats}
     torch.set_num_threads(1)
     return out
+
+
+def profile_split(model: MetaTra, tests: List[ETHUCY]) -> Dict:
+    r"""Wall seconds of one whole test evaluation (1 thread) spent in the
+    edge features, the encoder, the decoder and the rest."""
+    spent: Dict[str, float] = defaultdict(float)
+    starts: Dict[str, float] = {}
+
+    def timing_hooks(name: str, module: torch.nn.Module) -> List:
+        def start(*_) -> None:
+            starts[name] = time.perf_counter()
+
+        def stop(*_) -> None:
+            spent[name] += time.perf_counter() - starts.pop(name)
+        return [module.register_forward_pre_hook(start),
+                module.register_forward_hook(stop)]
+
+    def timed_features(*args, **kwargs):
+        begin = time.perf_counter()
+        out = features(*args, **kwargs)
+        spent['edge_features'] += time.perf_counter() - begin
+        return out
+
+    features = metatra.relative_features
+    parts = [('encoder', model.encoder), ('decoder', model.decoder)]
+    if hasattr(model, 'cvae'):
+        parts.append(('cvae_prior', model.cvae))
+    hooks = [h for name, module in parts for h in timing_hooks(name, module)]
+    metatra.relative_features = timed_features
+    torch.set_num_threads(1)
+    try:
+        begin = time.perf_counter()
+        for dataset in tests:
+            evaluate(model, dataset, k=K, progress=False)
+        total = time.perf_counter() - begin
+    finally:
+        metatra.relative_features = features
+        for hook in hooks:
+            hook.remove()
+    split = {name: spent[name] for name in
+             ('edge_features', 'encoder', 'decoder', 'cvae_prior')
+             if name in spent}
+    split['rest'] = total - sum(split.values())
+    split['total'] = total
+    return split
 
 
 def window_latency(model: MetaTra, tests: List[ETHUCY],
@@ -253,12 +326,25 @@ def markdown(result: Dict) -> str:
         lines += [
             '', f"## Full ETH-UCY test evaluation (K={K}, "
             f"{result['windows']} windows, {result['agents']} agents)", '',
-            '| threads | wall min (s) | wall median (s) | CPU min (s) |',
+            '| decoder, threads | wall min (s) | wall median (s) | '
+            'CPU min (s) |',
             '| --- | --- | --- | --- |']
         for key, row in result['full_evaluation'].items():
-            lines.append(f"| {key.split('_')[1]} | {row['wall_min_s']:.2f} "
+            name, threads = key.split('_threads_')
+            lines.append(f"| {name}, {threads} | {row['wall_min_s']:.2f} "
                          f"| {row['wall_median_s']:.2f} | "
                          f"{row['cpu_min_s']:.2f} |")
+    if 'profile_split' in result:
+        names = ('edge_features', 'encoder', 'decoder', 'cvae_prior',
+                 'rest', 'total')
+        lines += ['', '## Profile split of one evaluation (1 thread, wall '
+                  's, timing hooks)', '',
+                  '| decoder | ' + ' | '.join(names) + ' |',
+                  '| --- |' + ' --- |' * len(names)]
+        for name, split in result['profile_split'].items():
+            lines.append(f'| {name} | ' + ' | '.join(
+                f'{split[n]:.2f}' if n in split else '-' for n in names)
+                + ' |')
     if 'window_latency' in result:
         lat = result['window_latency']
         lines += ['', '## Per-window latency (batch of 1, K=20, 1 thread)',
@@ -266,13 +352,14 @@ def markdown(result: Dict) -> str:
                   f"{lat['agents_median']} agents: min {lat['ms_min']:.1f} "
                   f"ms, median {lat['ms_median']:.1f} ms."]
     if 'train_throughput' in result:
-        tr = result['train_throughput']
         lines += ['', '## Training throughput (forward + backward, batch 32, '
-                  '1 thread, batches collated beforehand)', '',
-                  f"{tr['agents']} agents in {tr['batches']} batches: "
-                  f"{tr['agents_per_s_best']:.0f} agents/s best, "
-                  f"{tr['agents_per_s_median']:.0f} median "
-                  f"({tr['agents_per_cpu_s_median']:.0f} per CPU second)."]
+                  '1 thread, batches collated beforehand)', '']
+        for name, tr in result['train_throughput'].items():
+            lines.append(
+                f"- {name}: {tr['agents']} agents in {tr['batches']} "
+                f"batches: {tr['agents_per_s_best']:.0f} agents/s best, "
+                f"{tr['agents_per_s_median']:.0f} median "
+                f"({tr['agents_per_cpu_s_median']:.0f} per CPU second).")
     if 'train_epoch' in result:
         ep = result['train_epoch']
         lines += ['', '## A training epoch (zara1 test windows, augmentation, '
@@ -307,28 +394,37 @@ def main() -> None:
     parser.add_argument('--out', default=osp.join(HERE, 'results', 'speed'))
     parser.add_argument('--parts', nargs='+', default=list(PARTS),
                         choices=PARTS, help='what to measure')
+    parser.add_argument('--decoders', nargs='+', default=list(DECODERS),
+                        choices=DECODERS, help='the decoders to time (the '
+                        'first one for the latency, epoch and scaling '
+                        'parts)')
     args = parser.parse_args()
 
     torch.set_num_threads(1)
     load_before = [round(v, 2) for v in os.getloadavg()]
     tests = [ETHUCY.leave_one_domain_out(fold, args.root)[2]
              for fold in tqdm(FOLDS, desc='datasets', leave=False)]
-    model = make_model(tests[0])
+    models = {name: make_model(tests[0], name) for name in args.decoders}
+    model = models[args.decoders[0]]
     result = {
         'machine': f'{platform.processor() or platform.machine()}, '
                    f'{os.cpu_count()} cores',
         'torch': torch.__version__, 'model': DEFAULT_CONFIG['model'],
+        'decoders': args.decoders,
         'k': K, 'windows': sum(len(d) for d in tests),
         'agents': sum(int(d._data['pedestrian'].num_nodes) for d in tests),
         'load_before': load_before,
     }
     parts = {
-        'full_evaluation': lambda: full_evaluation(model, tests,
+        'full_evaluation': lambda: full_evaluation(models, tests,
                                                    args.repeats),
+        'profile_split': lambda: {name: profile_split(m, tests)
+                                  for name, m in models.items()},
         'window_latency': lambda: window_latency(model, tests,
                                                  args.latency_windows),
-        'train_throughput': lambda: train_throughput(
-            model, tests, args.train_batches, args.repeats),
+        'train_throughput': lambda: {name: train_throughput(
+            m, tests, args.train_batches, args.repeats)
+            for name, m in models.items()},
         'train_epoch': lambda: train_epoch(tests[FOLDS.index('zara1')],
                                            args.repeats),
         'scene_scaling': lambda: scene_scaling(tests[0].schema,

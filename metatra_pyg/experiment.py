@@ -10,7 +10,9 @@ A run config is a JSON-able dict with the sections
 * ``train``: fields of :class:`~metatra_pyg.train.TrainConfig` (ERM);
 * ``mgtp``: fields of :class:`~metatra_pyg.meta.MGTPConfig` (meta-learning);
 * ``augment``: ``rotate`` (random rotation of training scenes, on by
-  default), ``flip`` and ``scale`` (see
+  default), ``flip`` and ``scale`` (``[low, high]``, or
+  :obj:`"source_speeds"` for a range set from the source domains' speeds
+  alone, :func:`source_speed_ratio`; see
   :func:`metatra_pyg.data.transforms.augmentation`).
 
 The method (``erm`` or ``mgtp``) picks which of ``train`` / ``mgtp`` is used.
@@ -27,10 +29,11 @@ from importlib import resources
 from typing import Dict, Optional, Tuple
 
 import torch
+from torch_geometric.loader import DataLoader
 
 from metatra_pyg.checkpoint import (TrainingProtocol, load_checkpoint,
                                     load_weights, model_entry)
-from metatra_pyg.data.transforms import augmentation
+from metatra_pyg.data.transforms import SOURCE_SPEEDS, augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.device import resolve_device
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
@@ -182,6 +185,27 @@ def build_model(config: Dict, dataset) -> torch.nn.Module:
                      f'"MetaTra" or "LSTMCVAE"')
 
 
+def source_speed_ratio(train_set) -> float:
+    r"""The ratio of the fastest to the slowest source domain's mean speed:
+    the mean length of the observed steps of every agent of every training
+    scene of a domain (all node types), read from the training scenes
+    only."""
+    speeds = []
+    for index in train_set.domain_indices().values():
+        loader = DataLoader(train_set.index_select(index), batch_size=512)
+        total, count = 0.0, 0
+        for batch in loader:
+            for nt in batch.node_types:
+                pos = batch[nt].x[..., :2]
+                step = (pos[:, 1:] - pos[:, :-1]).norm(dim=-1)
+                total, count = total + step.sum().item(), count + step.numel()
+        speeds.append(total / max(count, 1))
+    if not speeds or min(speeds) <= 0:
+        raise ValueError('the source domains have no moving agents to set '
+                         'the augmentation range from')
+    return max(speeds) / min(speeds)
+
+
 def hold_out_source(train_set, val_set, domain: str) -> Tuple:
     r"""The training scenes of every source domain but :obj:`domain`, and
     the validation scenes of :obj:`domain` alone (leave-one-source-domain-out
@@ -268,7 +292,9 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
     if validation_domain is not None:
         train_set, val_set = hold_out_source(train_set, val_set,
                                              validation_domain)
-    train_set.transform = augmentation(config['augment'])
+    ratio = (source_speed_ratio(train_set)
+             if config['augment'].get('scale') == SOURCE_SPEEDS else 1.0)
+    train_set.transform = augmentation(config['augment'], ratio)
     seed_everything(seed)
     model = build_model(config, train_set)
     if init is not None:
@@ -278,6 +304,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
              'method': method, 'config': json.dumps(config),
              'source_domains': train_set.domains,
              'protocol': TrainingProtocol.of(train_set).to_dict(),
+             **({'speed_ratio': ratio}
+                if config['augment'].get('scale') == SOURCE_SPEEDS else {}),
              **({'validation_domain': validation_domain}
                 if validation_domain is not None else {}),
              **({'init': init} if init is not None else {})}

@@ -6,7 +6,8 @@ import torch
 from metatra_pyg.checkpoint import load_checkpoint, load_model
 from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
                                     hold_out_source, load_config,
-                                    merge_config, read_config, train_fold,
+                                    merge_config, read_config,
+                                    source_speed_ratio, train_fold,
                                     update_config, with_budget)
 from metatra_pyg.meta import PathGroup
 from metatra_pyg.models import LSTMCVAE, MetaTra
@@ -204,3 +205,32 @@ def test_train_fold_with_a_validation_domain(crowds, crowds_root,
     assert extra['validation_domain'] == held
     assert held not in extra['source_domains']
     assert load_model(out + '/best.pt').input_frame == 'heading'
+
+
+def test_source_speed_ratio_is_fastest_over_slowest_source_domain(crowds):
+    train = crowds[0]
+    speeds = []
+    for index in train.domain_indices().values():
+        steps = torch.cat([
+            (s['pedestrian'].x[:, 1:, :2] - s['pedestrian'].x[:, :-1, :2])
+            .norm(dim=-1).flatten() for s in train.index_select(index)])
+        speeds.append(steps.mean().item())
+    ratio = source_speed_ratio(train)
+    assert ratio == pytest.approx(max(speeds) / min(speeds), rel=1e-5)
+    assert ratio > 1.0
+
+
+def test_train_fold_with_the_source_speed_range(crowds, crowds_root,
+                                                crowds_kwargs, tmp_path):
+    config = merge_config({
+        'model': {'hidden_channels': 8, 'latent_dim': 4, 'heads': 2,
+                  'input_frame': 'heading', 'edge_features': True,
+                  'decoder': 'modes', 'heading': 'last_moving'},
+        'train': {'epochs': 1, 'batch_size': 16},
+        'augment': {'rotate': True, 'scale': 'source_speeds'}})
+    train_fold('synthetic', crowds_root, 'plaza', str(tmp_path), config,
+               options=crowds_kwargs, progress=False)
+    extra = load_checkpoint(str(tmp_path / 'best.pt'))['extra']
+    assert extra['speed_ratio'] == pytest.approx(
+        source_speed_ratio(crowds[0]))
+    assert load_model(str(tmp_path / 'best.pt')).decoder_type == 'modes'

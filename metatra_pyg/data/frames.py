@@ -6,9 +6,13 @@ in a frame of its own:
 
 * :obj:`"scene"`: the stored frame (no change);
 * :obj:`"agent"`: translated to the agent's last observed position;
-* :obj:`"heading"`: translated likewise and rotated so that the agent's last
-  observed displacement points along :obj:`+x` (agents slower than
-  :obj:`min_speed` per step keep the scene's orientation);
+* :obj:`"heading"`: translated likewise and rotated so that the agent's
+  heading points along :obj:`+x`. The heading (:obj:`heading`) is the last
+  observed displacement (:obj:`"last"`: an agent whose last step is shorter
+  than :obj:`min_speed` keeps the scene's orientation), or the last
+  displacement longer than :obj:`min_speed` (:obj:`"last_moving"`: only an
+  agent that never moves while observed keeps the scene's orientation, so a
+  rotated scene gives rotated frames for every agent that moved);
 * :obj:`"heading_speed"`: the heading frame divided by the agent's mean
   observed step length (at least :obj:`min_step`), so that fast and slow
   walkers look alike (a frame against speed shifts between domains).
@@ -27,20 +31,26 @@ from torch import Tensor
 
 INPUT_FRAMES = ('scene', 'agent', 'heading', 'heading_speed')
 
+#: Which displacement gives the heading of the heading frames.
+HEADINGS = ('last', 'last_moving')
+
 
 def agent_frames(past: Tensor, frame: str, min_speed: float = 1e-4,
-                 min_step: float = 0.2) -> Tuple[Tensor, Tensor]:
+                 min_step: float = 0.2,
+                 heading: str = 'last') -> Tuple[Tensor, Tensor]:
     r"""The frame of every agent from its observed positions.
 
     Args:
         past (Tensor): Observed positions, shape :obj:`[N, T, 2]`,
             :obj:`T >= 2`.
         frame (str): One of :obj:`INPUT_FRAMES`.
-        min_speed (float): Displacements per step shorter than this keep the
-            identity rotation. (default: :obj:`1e-4`)
+        min_speed (float): Displacements per step shorter than this give no
+            heading. (default: :obj:`1e-4`)
         min_step (float): Smallest step length the speed frame divides by
             (in the input's unit; 0.2 m per 0.4 s step is 0.5 m/s).
             (default: :obj:`0.2`)
+        heading (str): One of :obj:`HEADINGS` (see the module docstring).
+            (default: :obj:`"last"`)
 
     Returns:
         Tuple[Tensor, Tensor]: Origins :obj:`[N, 2]` and bases
@@ -49,6 +59,9 @@ def agent_frames(past: Tensor, frame: str, min_speed: float = 1e-4,
     if frame not in INPUT_FRAMES:
         raise ValueError(f'frame must be one of {INPUT_FRAMES} (got '
                          f'{frame!r})')
+    if heading not in HEADINGS:
+        raise ValueError(f'heading must be one of {HEADINGS} (got '
+                         f'{heading!r})')
     n = past.size(0)
     eye = torch.eye(2, dtype=past.dtype, device=past.device).expand(n, 2, 2)
     if frame == 'scene':
@@ -57,6 +70,12 @@ def agent_frames(past: Tensor, frame: str, min_speed: float = 1e-4,
     if frame == 'agent':
         return origin, eye
     step = past[:, -1] - past[:, -2]
+    if heading == 'last_moving':
+        steps = past[:, 1:] - past[:, :-1]  # [N, T - 1, 2]
+        moved = steps.norm(dim=-1) > min_speed
+        order = torch.arange(1, steps.size(1) + 1, device=past.device)
+        last = (moved * order).argmax(dim=1)  # 0 when the agent never moved
+        step = steps[torch.arange(n, device=past.device), last]
     length = step.norm(dim=-1, keepdim=True)
     moving = length > min_speed
     unit = torch.where(moving, step / length.clamp_min(min_speed),

@@ -192,12 +192,25 @@ class RandomScale(LinearSceneMap):
         return f'{self.__class__.__name__}({self.low}, {self.high})'
 
 
-def augmentation(config: Dict) -> Optional[BaseTransform]:
+#: The ``scale`` value of an ``augment`` section that sets the range from
+#: the source domains' speeds (see :func:`augmentation`).
+SOURCE_SPEEDS = 'source_speeds'
+
+
+def augmentation(config: Dict, speed_ratio: float = 1.0
+                 ) -> Optional[BaseTransform]:
     r"""The training transform of an ``augment`` config section.
 
     Args:
         config (Dict): Keys ``rotate`` (bool), ``flip`` (bool) and ``scale``
-            (``[low, high]`` or ``None``); missing keys are off.
+            (``[low, high]``, :obj:`"source_speeds"` or ``None``); missing
+            keys are off. :obj:`"source_speeds"` scales log-uniformly in
+            :obj:`[1 / r, r]` with :obj:`r = speed_ratio`, the ratio of the
+            fastest to the slowest source domain's mean speed (so that the
+            scenes span the speed shift seen among the sources, in both
+            directions).
+        speed_ratio (float, optional): :obj:`r` of :obj:`"source_speeds"`
+            (at least 1). (default: :obj:`1.0`)
 
     Returns:
         The transforms in the order scale, flip, rotation (a
@@ -209,8 +222,16 @@ def augmentation(config: Dict) -> Optional[BaseTransform]:
         raise KeyError(f'unknown augment keys {sorted(unknown)}; expected '
                        f'rotate, flip, scale')
     transforms: List[LinearSceneMap] = []
-    if config.get('scale'):
-        transforms.append(RandomScale(*config['scale']))
+    scale = config.get('scale')
+    if scale == SOURCE_SPEEDS:
+        if not speed_ratio >= 1.0:
+            raise ValueError(f'speed_ratio must be >= 1 (got {speed_ratio})')
+        transforms.append(RandomScale(1.0 / speed_ratio, speed_ratio))
+    elif isinstance(scale, str):
+        raise ValueError(f'augment scale must be [low, high] or '
+                         f'{SOURCE_SPEEDS!r} (got {scale!r})')
+    elif scale:
+        transforms.append(RandomScale(*scale))
     if config.get('flip'):
         transforms.append(RandomFlip())
     if config.get('rotate'):

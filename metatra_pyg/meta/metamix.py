@@ -121,9 +121,10 @@ def variety_loss(model, h: Any, past: Any, target: Tensor) -> Tensor:
     :obj:`variety_k = 0`).
 
     A model may define its own :obj:`variety_loss(h, past, target)`, which is
-    then used; otherwise the term is computed as
-    :meth:`~metatra_pyg.models.MetaTra.loss` does, from the model's
-    :obj:`cvae` (prior samples) and :obj:`decoded_future`.
+    then used (:meth:`~metatra_pyg.models.MetaTra.variety_loss` decodes the
+    :obj:`K` samples without autograd and only each agent's best with it, as
+    its :obj:`loss` does); otherwise all :obj:`K` futures are decoded from
+    the model's :obj:`cvae` (prior samples) with :obj:`decoded_future`.
 
     Args:
         model: A model with the latent hooks of

@@ -70,6 +70,11 @@ class LatentTrajectoryModel(torch.nn.Module):
         h, past = self.encode(batch)
         stats = self.cvae(h, num_samples=k, generator=generator)
         future = self.decoded_future(h, stats.z, past) * self.scale
+        return self.per_type(batch, future)
+
+    def per_type(self, batch: HeteroData, future: Tensor) -> Dict[str, Tensor]:
+        r"""Futures :obj:`[K, N, T_pred, 2]` of all agents split by node
+        type, :obj:`{nt: [K, N_nt, T_pred, 2]}`."""
         sizes = [batch[nt].x.size(0) for nt in self.node_types]
         return dict(zip(self.node_types, future.split(sizes, dim=1)))
 

@@ -1,4 +1,4 @@
-r"""MetaTra's predictor: Dual-TT encoder, CVAE and residual decoders.
+r"""MetaTra's predictor: Dual-TT encoder, CVAE or mode decoder.
 
 Section 3.2 of the paper, assembled from the layers of :mod:`metatra_pyg.nn`:
 
@@ -15,8 +15,15 @@ Section 3.2 of the paper, assembled from the layers of :mod:`metatra_pyg.nn`:
 * **residual decoders**: two GRU-MLP stages that predict the future and
   reconstruct the past (:mod:`metatra_pyg.nn.residual_decoder`).
 
-Training loss: :math:`L = \|\hat{Y}-Y\| + \zeta KL(q\|p) + \eta
-\|\hat{X}-X\|` with :math:`Z \sim q`. With :obj:`variety_k > 0` a
+With :obj:`decoder="modes"` the CVAE and the residual decoders are replaced
+by a :class:`~metatra_pyg.nn.ModeDecoder`: :obj:`K` learned mode queries give
+:obj:`K` scored hypotheses per agent in one pass, trained with a
+winner-takes-all loss (:func:`~metatra_pyg.nn.mode_loss`); its :obj:`K`
+futures are deterministic hypotheses, not independent samples, and the
+model has no latent space (no future encoder, no posterior).
+
+Training loss of the CVAE: :math:`L = \|\hat{Y}-Y\| + \zeta KL(q\|p) +
+\eta \|\hat{X}-X\|` with :math:`Z \sim q`. With :obj:`variety_k > 0` a
 best-of-:obj:`variety_k` error of futures decoded from *prior* samples is
 added (the "variety loss" of Social-GAN); it trains the prior to spread its
 samples over the plausible futures and is off by default. At test time the
@@ -30,8 +37,10 @@ pixels) and outputs multiplied back.
 Input frame (:obj:`input_frame`, see :mod:`metatra_pyg.data.frames`): the
 encoders see each agent's positions relative to the scene origin
 (:obj:`"scene"`, the paper's and the first recipe's), relative to its own
-last observed position (:obj:`"agent"`), also rotated so that its last
-displacement points along :obj:`+x` (:obj:`"heading"`), and also divided by
+last observed position (:obj:`"agent"`), also rotated so that its heading
+points along :obj:`+x` (:obj:`"heading"`; the heading is the last
+displacement, or with :obj:`heading="last_moving"` the last displacement
+that is not a standstill), and also divided by
 its mean observed step length (:obj:`"heading_speed"`). In the heading
 frames the decoder works in the agent's frame too and its outputs are mapped
 back exactly, so a rotated or translated scene gives rotated or translated
@@ -42,19 +51,21 @@ relation attention also reads the relative position and displacement of
 every neighbour at every frame, in the frame of the receiving agent (its
 rotation; translations cancel).
 """
-from typing import Dict, Sequence, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 import torch
 from torch import Tensor
 from torch_geometric.data import HeteroData
 
-from metatra_pyg.data.frames import (INPUT_FRAMES, agent_frames, rotate,
-                                     from_frame, to_frame)
+from metatra_pyg.data.frames import (HEADINGS, INPUT_FRAMES, agent_frames,
+                                     from_frame, rotate, to_frame)
 from metatra_pyg.data.scene import (NUM_FEATURES, step_features,
                                     time_edge_index_dict)
 from metatra_pyg.models.latent import LatentTrajectoryModel
 from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
 from metatra_pyg.nn.dual_tt import DualTT
+from metatra_pyg.nn.mode_decoder import (ModeDecoder, ModeOutput, mode_loss,
+                                         ranked_modes)
 from metatra_pyg.nn.residual_decoder import DecodedTrajectory, ResidualDecoder
 from metatra_pyg.nn.temporal_mining import TemporalMining
 
@@ -63,6 +74,14 @@ from metatra_pyg.nn.temporal_mining import TemporalMining
 #: model's coordinates (the unit divided by :obj:`scale`; for meters at
 #: 0.4 s per step, 0.5 m/s).
 MIN_STEP = 0.2
+
+#: The decoder heads of :class:`MetaTra`.
+DECODERS = ('cvae', 'modes')
+
+#: Constructor options added after the first checkpoints, with the values
+#: those checkpoints were made with; a config stores them only where they
+#: differ, so older checkpoints keep their config.
+LATER_OPTIONS = {'decoder': 'cvae', 'heading': 'last', 'num_modes': 20}
 
 
 class MetaTra(LatentTrajectoryModel):
@@ -91,6 +110,13 @@ class MetaTra(LatentTrajectoryModel):
         extrapolation (str): The decoder's future for a zero output,
             :obj:`"position"` or :obj:`"velocity"` (constant velocity in the
             decoder's frame; see :class:`~metatra_pyg.nn.ResidualDecoder`).
+            The mode decoder always extrapolates constant velocity.
+        decoder (str): :obj:`"cvae"` (the paper's CVAE and residual
+            decoders) or :obj:`"modes"` (:class:`~metatra_pyg.nn.ModeDecoder`).
+        heading (str): The heading of the heading frames, :obj:`"last"` or
+            :obj:`"last_moving"` (see :mod:`metatra_pyg.data.frames`).
+        num_modes (int): Hypotheses of the mode decoder (the largest
+            :obj:`K` it predicts).
     """
     training_only = ('future_encoder', 'cvae.posterior')
 
@@ -102,11 +128,16 @@ class MetaTra(LatentTrajectoryModel):
                  variety_k: int = 0, scale: float = 1.0,
                  input_frame: str = 'scene',
                  edge_features: bool = False,
-                 extrapolation: str = 'position') -> None:
+                 extrapolation: str = 'position', decoder: str = 'cvae',
+                 heading: str = 'last', num_modes: int = 20) -> None:
         super().__init__()
-        if input_frame not in INPUT_FRAMES:
-            raise ValueError(f'input_frame must be one of {INPUT_FRAMES} '
-                             f'(got {input_frame!r})')
+        for name, value, allowed in (('input_frame', input_frame,
+                                      INPUT_FRAMES),
+                                     ('decoder', decoder, DECODERS),
+                                     ('heading', heading, HEADINGS)):
+            if value not in allowed:
+                raise ValueError(f'{name} must be one of {allowed} (got '
+                                 f'{value!r})')
         node_types = [str(nt) for nt in node_types]
         edge_types = [tuple(str(e) for e in et) for et in edge_types]
         self.config = dict(
@@ -117,6 +148,9 @@ class MetaTra(LatentTrajectoryModel):
             eta=eta, variety_k=variety_k, scale=scale,
             input_frame=input_frame, edge_features=edge_features,
             extrapolation=extrapolation)
+        later = dict(decoder=decoder, heading=heading, num_modes=num_modes)
+        self.config.update({key: value for key, value in later.items()
+                            if value != LATER_OPTIONS[key]})
         self.node_types = node_types
         self.obs_len, self.pred_len = obs_len, pred_len
         self.zeta, self.eta = zeta, eta
@@ -124,11 +158,19 @@ class MetaTra(LatentTrajectoryModel):
         self.scale = scale
         self.input_frame = input_frame
         self.edge_features = edge_features
+        self.decoder_type = decoder
+        self.heading = heading
+        self.num_modes = num_modes
         self.encoder = DualTT((node_types, edge_types), NUM_FEATURES,
                               hidden_channels, heads=heads,
                               num_layers=num_layers, dropout=dropout,
                               max_len=max(obs_len, pred_len),
                               edge_dim=NUM_FEATURES if edge_features else None)
+        if decoder == 'modes':
+            self.decoder = ModeDecoder(2 * hidden_channels, hidden_channels,
+                                       obs_len, pred_len, num_modes,
+                                       heads=heads)
+            return
         self.future_encoder = TemporalMining(NUM_FEATURES, hidden_channels,
                                              heads=heads,
                                              num_layers=num_layers,
@@ -141,8 +183,7 @@ class MetaTra(LatentTrajectoryModel):
                                        pred_len, extrapolation=extrapolation)
 
     def reset_parameters(self) -> None:
-        for module in (self.encoder, self.future_encoder, self.cvae,
-                       self.decoder):
+        for module in self.children():
             module.reset_parameters()
 
     def check_edge_types(self, batch: HeteroData) -> None:
@@ -163,8 +204,8 @@ class MetaTra(LatentTrajectoryModel):
         r"""Origins :obj:`[N, 2]` and rotations :obj:`[N, 2, 2]` of the
         agents' input frames, from their observed positions
         :obj:`[N, T_obs, 2]` (scaled, scene frame)."""
-        return agent_frames(past, self.input_frame,
-                            min_step=MIN_STEP)
+        return agent_frames(past, self.input_frame, min_step=MIN_STEP,
+                            heading=self.heading)
 
     def encode(self, batch: HeteroData) -> Tuple[Tensor, Tensor]:
         r"""Fused past features :obj:`[N, 2H]` and observed positions
@@ -217,14 +258,37 @@ class MetaTra(LatentTrajectoryModel):
                                                     LatentStats]:
         r"""Past features, observed positions and the posterior latent
         statistics (one sample)."""
+        self._need_latents('a latent posterior')
         h, past = self.encode(batch)
         return h, past, self.cvae(h, self.future_features(batch))
+
+    def _need_latents(self, what: str) -> None:
+        if self.decoder_type != 'cvae':
+            raise ValueError(f'{what} needs decoder="cvae"; this model\'s '
+                             f'{self.decoder_type!r} decoder has no latent '
+                             f'space')
+
+    def in_heading_frame(self) -> bool:
+        r"""Whether the decoder works in each agent's heading frame."""
+        return self.input_frame in ('heading', 'heading_speed')
+
+    def modes(self, h: Tensor, past: Tensor) -> ModeOutput:
+        r"""The mode decoder's hypotheses :obj:`[K, N, T_pred, 2]` (scaled,
+        scene frame) and scores :obj:`[N, K]` of past features :obj:`h` and
+        observed positions :obj:`past` (scaled, scene frame)."""
+        if not self.in_heading_frame():
+            return self.decoder(h, past)
+        origin, rotation = self.frames(past)
+        out = self.decoder(h, to_frame(past, origin, rotation))
+        return ModeOutput(from_frame(out.future, origin, rotation),
+                          out.logits)
 
     def decode(self, h: Tensor, z: Tensor, past: Tensor) -> DecodedTrajectory:
         r"""Decodes latents :obj:`z [K, N, d]` (scaled outputs, scene frame;
         in the heading frame the decoder runs in each agent's frame and its
         outputs are rotated back)."""
-        if self.input_frame not in ('heading', 'heading_speed'):
+        self._need_latents('decoding latents')
+        if not self.in_heading_frame():
             return self.decoder(h, z, past)
         origin, rotation = self.frames(past)
         out = self.decoder(h, z, to_frame(past, origin, rotation))
@@ -240,6 +304,9 @@ class MetaTra(LatentTrajectoryModel):
     # -- the predictor protocol ---------------------------------------------
     def loss(self, batch: HeteroData) -> Tensor:
         r"""Training loss of a batch (see the module docstring)."""
+        if self.decoder_type == 'modes':
+            h, past = self.encode(batch)
+            return mode_loss(self.modes(h, past), self.targets(batch))
         h, past, stats = self.posterior(batch)
         target = self.targets(batch)
         if self.variety_k == 0:
@@ -254,6 +321,20 @@ class MetaTra(LatentTrajectoryModel):
             target, stats.kl())
         err = (decoded.future[1] - target).norm(dim=-1).mean(-1)  # [N]
         return loss + err.mean()
+
+    def variety_loss(self, h: Tensor, past: Tensor,
+                     target: Tensor) -> Tensor:
+        r"""The best-of-:obj:`variety_k` term of :meth:`loss` on its own
+        (MetaMix's meta-test hook, :func:`~metatra_pyg.meta.metamix.
+        variety_loss`): :obj:`variety_k` prior samples decoded without
+        autograd to pick each agent's best, and only the picks decoded with
+        gradients; a scalar (zero when :obj:`variety_k` is 0)."""
+        if self.variety_k == 0:
+            return target.new_zeros(())
+        prior = self.cvae(h, num_samples=self.variety_k)
+        best = self.best_prior_sample(h, prior.z, past, target)
+        future = self.decode(h, best, past).future[0]
+        return (future - target).norm(dim=-1).mean(-1).mean()
 
     def best_prior_sample(self, h: Tensor, z: Tensor, past: Tensor,
                           target: Tensor) -> Tensor:
@@ -274,10 +355,25 @@ class MetaTra(LatentTrajectoryModel):
     def decoded_future(self, h: Tensor, z: Tensor, past: Tensor) -> Tensor:
         return self.decode(h, z, past).future
 
+    def sample(self, batch: HeteroData, k: int = 20,
+               generator: Optional[torch.Generator] = None
+               ) -> Dict[str, Tensor]:
+        r"""K futures per agent, :obj:`{nt: [K, N, T_pred, 2]}` relative to
+        the scene origin: K prior samples of the CVAE, or the K best-scored
+        hypotheses of the mode decoder (best first; :obj:`generator` is
+        not used, and :obj:`k` is at most :obj:`num_modes`)."""
+        if self.decoder_type == 'cvae':
+            return super().sample(batch, k, generator)
+        h, past = self.encode(batch)
+        future = ranked_modes(self.modes(h, past), k) * self.scale
+        return self.per_type(batch, future)
+
     def __repr__(self) -> str:
         c = self.config
+        latent = (f'latent={c["latent_dim"]}' if self.decoder_type == 'cvae'
+                  else f'modes={self.num_modes}')
         return (f'{self.__class__.__name__}(hidden={c["hidden_channels"]}, '
-                f'latent={c["latent_dim"]}, relations={len(c["edge_types"])})')
+                f'{latent}, relations={len(c["edge_types"])})')
 
 
 def relative_features(x_dict: Dict[str, Tensor], rotation_dict: Dict[str,

@@ -8,10 +8,13 @@ from metatra_pyg.nn.cvae import (CVAE, LatentStats, cvae_loss, gaussian_kl,
                                  reparameterize, trajectory_error)
 from metatra_pyg.nn.residual_decoder import (DecodedTrajectory,
                                              ResidualDecoder, ResidualStage)
+from metatra_pyg.nn.mode_decoder import (ModeDecoder, ModeOutput, best_mode,
+                                         mode_loss, ranked_modes)
 
 __all__ = [
     'sinusoidal_encoding', 'TemporalEncoderLayer', 'TemporalMining',
     'RelationAttention', 'DualTT', 'CVAE', 'LatentStats', 'cvae_loss',
     'gaussian_kl', 'reparameterize', 'trajectory_error', 'DecodedTrajectory',
-    'ResidualDecoder', 'ResidualStage'
+    'ResidualDecoder', 'ResidualStage', 'ModeDecoder', 'ModeOutput',
+    'best_mode', 'mode_loss', 'ranked_modes'
 ]

@@ -85,3 +85,34 @@ def test_speed_frame_divides_by_the_mean_step_and_is_undone():
     slow[0, :, 0] = 0.01 * torch.arange(4.0)
     _, b = agent_frames(slow, 'heading_speed', min_step=0.2)
     assert torch.allclose(b[0], torch.eye(2) / 0.2)
+
+
+def test_last_moving_heading_skips_a_final_standstill():
+    # Agent 0 walks along y, then stands for its last two steps; agent 1
+    # never moves; agent 2 walks along x to the end.
+    past = torch.zeros(3, 5, 2)
+    past[0, :, 1] = torch.tensor([0.0, 1.0, 2.0, 2.0, 2.0])
+    past[2, :, 0] = torch.arange(5.0)
+    _, last = agent_frames(past, 'heading')
+    _, moving = agent_frames(past, 'heading', heading='last_moving')
+    assert torch.equal(last[0], torch.eye(2))  # the old rule
+    step = torch.tensor([0.0, 1.0]) @ moving[0]
+    assert torch.allclose(step, torch.tensor([1.0, 0.0]), atol=1e-6)
+    assert torch.equal(moving[1], torch.eye(2))
+    assert torch.allclose(moving[2], last[2])
+
+
+def test_last_moving_heading_is_rotation_invariant_for_standing_agents():
+    past = tracks()
+    past[:, -3:] = past[:, -3:-2]  # everyone stands for the last steps
+    a = math.radians(-53)
+    turn = torch.tensor([[math.cos(a), math.sin(a)],
+                         [-math.sin(a), math.cos(a)]])
+    turned = past @ turn + torch.tensor([1.0, 2.0])
+    local = to_frame(past, *agent_frames(past, 'heading',
+                                         heading='last_moving'))
+    again = to_frame(turned, *agent_frames(turned, 'heading',
+                                           heading='last_moving'))
+    assert torch.allclose(again, local, atol=1e-4)
+    with pytest.raises(ValueError, match='heading must be one of'):
+        agent_frames(past, 'heading', heading='first')

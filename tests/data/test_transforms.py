@@ -95,6 +95,12 @@ def test_augmentation_from_config():
     kinds = [type(t) for t in composed.transforms]
     assert kinds == [RandomScale, RandomFlip, RandomRotation]
     assert repr(composed).startswith('SceneMaps([RandomScale(0.7, 2.0), ')
+    speeds = augmentation({'scale': 'source_speeds'}, speed_ratio=2.0)
+    assert (speeds.low, speeds.high) == (0.5, 2.0)
+    with pytest.raises(ValueError, match='speed_ratio'):
+        augmentation({'scale': 'source_speeds'}, speed_ratio=0.5)
+    with pytest.raises(ValueError, match='augment scale'):
+        augmentation({'scale': 'fast'})
 
 
 def test_scene_maps_equal_the_composed_transforms():

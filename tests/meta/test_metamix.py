@@ -181,3 +181,32 @@ def test_keep_variety_changes_nothing_without_a_variety_term(crowds):
             losses.append(metamix_loss(model, batch, MU[:1].expand(3),
                                        LOGVAR[:1].expand(3), 'paper', keep))
         assert torch.equal(*losses)
+
+
+def test_metatra_variety_term_equals_decoding_every_sample_with_autograd(
+        crowds):
+    # MetaTra.variety_loss decodes only each agent's best prior sample with
+    # gradients; value and gradients equal the term written out over all K.
+    batch = Batch.from_data_list([crowds[0][i] for i in range(6)])
+    model = tiny_metatra(crowds, variety_k=5)
+
+    def every_sample(h, past, target):
+        prior = model.cvae(h, num_samples=model.variety_k)
+        future = model.decoded_future(h, prior.z, past)
+        return (future - target).norm(dim=-1).mean(-1).min(0).values.mean()
+
+    results = []
+    for fn in (lambda *a: variety_loss(model, *a), every_sample):
+        model.zero_grad()
+        torch.manual_seed(4)
+        h, past, _ = model.posterior(batch)
+        loss = fn(h, past, model.targets(batch))
+        loss.backward()
+        results.append((loss.detach(), {n: p.grad.clone() for n, p in
+                                        model.named_parameters()
+                                        if p.grad is not None}))
+    (fast, fast_grads), (ref, ref_grads) = results
+    assert torch.allclose(fast, ref, atol=1e-6) and fast > 0
+    assert fast_grads.keys() == ref_grads.keys()
+    for name, grad in ref_grads.items():
+        assert torch.allclose(fast_grads[name], grad, atol=1e-6), name

@@ -185,3 +185,76 @@ def test_sampling_never_runs_the_training_only_submodules():
                sample(net, batch).items())
     assert torch.equal(net.encode(batch)[0], h)
     assert not torch.isfinite(net.loss(batch))
+
+
+def standing(batch):
+    # Every agent stands still for its last two observed steps.
+    batch = batch.clone()
+    for nt in SCHEMA.node_types:
+        x = batch[nt].x.clone()
+        x[:, -2:, :2] = x[:, -3:-2, :2]
+        x[:, -2:, 2:4] = 0.0
+        batch[nt].x = x
+    return batch
+
+
+@pytest.mark.parametrize('decoder', ['cvae', 'modes'])
+def test_last_moving_heading_makes_standing_agents_equivariant(decoder):
+    batch = standing(scenes())
+    a = math.radians(40)
+    turn = torch.tensor([[math.cos(a), math.sin(a)],
+                         [-math.sin(a), math.cos(a)]])
+    shift = torch.tensor([-1.5, 3.0])
+    net = model(input_frame='heading', edge_features=True,
+                extrapolation='velocity', decoder=decoder,
+                heading='last_moving', num_modes=5)
+    base = sample(net, batch)
+    other = sample(net, moved(batch, turn, shift))
+    for nt in SCHEMA.node_types:
+        assert torch.allclose(other[nt], base[nt] @ turn + shift, atol=1e-4)
+    # The old rule keeps the scene's orientation for them.
+    old = model(input_frame='heading', edge_features=True,
+                extrapolation='velocity', decoder=decoder, num_modes=5)
+    base, other = sample(old, batch), sample(old, moved(batch, turn, shift))
+    assert not all(torch.allclose(other[nt], base[nt] @ turn + shift,
+                                  atol=1e-2) for nt in SCHEMA.node_types)
+
+
+def test_mode_decoder_samples_the_best_scored_modes_deterministically():
+    net = model(input_frame='heading', edge_features=True, decoder='modes',
+                heading='last_moving', num_modes=6)
+    batch = scenes()
+    a, b = net.sample(batch, k=6), net.sample(batch, k=6)
+    top = net.sample(batch, k=2)
+    for nt in SCHEMA.node_types:
+        assert a[nt].shape == (6, batch[nt].num_nodes, PRED, 2)
+        assert torch.equal(a[nt], b[nt])
+        assert torch.equal(top[nt], a[nt][:2])
+    with pytest.raises(ValueError, match='between 1 and'):
+        net.sample(batch, k=7)
+
+
+def test_mode_decoder_trains_and_has_no_latent_space():
+    net = model(input_frame='heading', edge_features=True, decoder='modes',
+                heading='last_moving', num_modes=6).train()
+    loss = net.loss(scenes())
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert all(p.grad is not None for p in net.decoder.parameters())
+    assert not hasattr(net, 'cvae') and not hasattr(net, 'future_encoder')
+    assert net.config['decoder'] == 'modes'
+    assert net.config['heading'] == 'last_moving'
+    clone = MetaTra(**net.config)
+    assert clone.decoder_type == 'modes' and clone.num_modes == 6
+    assert repr(net) == 'MetaTra(hidden=16, modes=6, relations=4)'
+    with pytest.raises(ValueError, match='needs decoder="cvae"'):
+        net.posterior(scenes())
+    with pytest.raises(ValueError, match='decoder must be one of'):
+        model(decoder='flow')
+
+
+def test_the_cvae_config_stores_no_later_option():
+    # Checkpoints written before the decoder switch keep equal configs.
+    net = model(input_frame='heading')
+    assert not {'decoder', 'heading', 'num_modes'} & set(net.config)
+    assert net.decoder_type == 'cvae' and net.heading == 'last'

@@ -1,0 +1,113 @@
+r"""The decoder study of the prediction-quality issue (ETH-UCY, seed 0).
+
+Arms: the CVAE decoder of the current recipe (its committed seed-0 runs),
+and the mode decoder (:class:`~metatra_pyg.nn.ModeDecoder`, with the
+``last_moving`` heading) trained with the scale augmentation of the recipe
+(``[0.7, 2.0]``, a range chosen when eth's speeds were known) or with a range
+set from the source scenes' speeds alone (``"source_speeds"``: ``[1/r, r]``,
+``r`` the ratio of the fastest to the slowest source scene's mean speed, see
+:func:`metatra_pyg.experiment.source_speed_ratio`).
+Each mode arm runs the five leave-one-scene-out folds with seed 0 through
+:mod:`benchmarks.learned` (resumable; finished runs are skipped).
+
+Selection rule (source data only): the arm with the lowest mean over the five
+folds of its best source-validation minADE20 (the score each run selects its
+epoch with) is the recipe of the headline, as it is; the held-out scores are
+reported but never read by the rule.
+Writes ``benchmarks/results/decoder_study.{json,md}``.
+
+    METATRA_DATA=../shared/data python -m benchmarks.decoder_study --jobs 2
+"""
+import argparse
+import json
+import os.path as osp
+import statistics
+import subprocess
+import sys
+
+HERE = osp.dirname(osp.abspath(__file__))
+
+#: label -> (run config, benchmark name); a config of None means the
+#: benchmark is committed and is only read.
+ARMS = {
+    'cvae, scale [0.7, 2.0]': (None, 'dualtt_cvae'),
+    'modes, scale [0.7, 2.0]': ('decoder_modes.json', 'decoder_modes'),
+    'modes, scale from source speeds': (
+        'decoder_modes_source_speeds.json', 'decoder_modes_source_speeds'),
+    'modes, scale [0.7, 2.0], 30 epochs': (
+        'decoder_modes_30epochs.json', 'decoder_modes_30epochs'),
+}
+FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
+SEED = 0
+
+
+def run_arm(config: str, name: str, jobs: int) -> None:
+    subprocess.run([sys.executable, '-m', 'benchmarks.learned',
+                    '--config', osp.join(HERE, 'configs', config),
+                    '--name', name, '--seeds', str(SEED), '--jobs',
+                    str(jobs), '--weights-dtype', 'float16'], check=True)
+
+
+def arm_row(name: str) -> dict:
+    r"""The seed-0 figures of benchmark ``eth_ucy_<name>``, per fold."""
+    with open(osp.join(HERE, 'results', f'eth_ucy_{name}.json')) as f:
+        summary = json.load(f)
+    runs = {fold: next(r for r in summary['folds'][fold]['runs']
+                       if r['seed'] == SEED) for fold in FOLDS}
+    row = {'benchmark': f'eth_ucy_{name}', 'folds': {
+        fold: {key: r[key] for key in ('best_val_minADE', 'minADE',
+                                       'minFDE', 'best_epoch',
+                                       'train_cpu_seconds')}
+        for fold, r in runs.items()}}
+    for key in ('best_val_minADE', 'minADE', 'minFDE', 'train_cpu_seconds'):
+        row[key] = statistics.mean(r[key] for r in row['folds'].values())
+    return row
+
+
+def markdown(study: dict) -> str:
+    lines = ['| arm | source val minADE20 (mean of folds) | held-out '
+             'minADE20 / minFDE20 (m) | training CPU-s per run |',
+             '| --- | --- | --- | --- |']
+    for label, row in study['arms'].items():
+        mark = ' (chosen)' if label == study['chosen'] else ''
+        lines.append(f'| {label}{mark} | {row["best_val_minADE"]:.4f} | '
+                     f'{row["minADE"]:.3f} / {row["minFDE"]:.3f} | '
+                     f'{row["train_cpu_seconds"]:.0f} |')
+    lines += ['', f'Rule: {study["rule"]}', '']
+    lines += ['| fold | ' + ' | '.join(study['arms']) + ' |',
+              '| --- |' + ' --- |' * len(study['arms'])]
+    for fold in FOLDS:
+        cells = [f'{row["folds"][fold]["minADE"]:.3f} / '
+                 f'{row["folds"][fold]["minFDE"]:.3f}'
+                 for row in study['arms'].values()]
+        lines.append(f'| {fold} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines) + '\n'
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p.add_argument('--jobs', type=int, default=2)
+    args = p.parse_args()
+    for config, name in ARMS.values():
+        if config is not None:
+            run_arm(config, name, args.jobs)
+    arms = {label: arm_row(name) for label, (_, name) in ARMS.items()}
+    chosen = min(arms, key=lambda label: arms[label]['best_val_minADE'])
+    study = {
+        'rule': 'lowest mean over the five folds of the best source-'
+                'validation minADE20 (seed 0); held-out scores are not read',
+        'protocol': 'ETH-UCY leave one scene out, K=20, per-agent minimum, '
+                    'meters, 8 observed + 12 predicted steps; 10 epochs on '
+                    'one CPU thread per run',
+        'seed': SEED, 'arms': arms, 'chosen': chosen,
+        'command': 'python -m benchmarks.decoder_study'}
+    out = osp.join(HERE, 'results', 'decoder_study')
+    with open(out + '.json', 'w') as f:
+        json.dump(study, f, indent=1)
+    with open(out + '.md', 'w') as f:
+        f.write(markdown(study))
+    print(markdown(study))
+
+
+if __name__ == '__main__':
+    main()

@@ -29,7 +29,7 @@ def processed_files(folder):
 
 
 def test_protocols_of_the_datasets():
-    assert registry.protocols('eth_ucy') == ['loo']
+    assert registry.protocols('eth_ucy') == ['loo', 'all']
     assert registry.protocols('sdd') == ['loo', 'trajnet']
     assert registry.protocols('sdd_all') == ['loo', 'videos']
     assert registry.protocols('nba') == ['loo', 'games']
@@ -39,7 +39,7 @@ def test_protocols_of_the_datasets():
     assert registry.protocol_folds('nba', 'loo') == list(
         registry.dataset_class('nba').FOLDS)
     with pytest.raises(ValueError, match="'trajnet' is not a protocol of "
-                       'eth_ucy; choose from loo'):
+                       'eth_ucy; choose from loo, all'):
         registry.check_protocol('eth_ucy', 'trajnet')
     with pytest.raises(ValueError, match='fixed splits, no fold'):
         registry.check_protocol('sdd', 'trajnet', 'coupa')

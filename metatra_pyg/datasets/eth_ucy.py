@@ -16,6 +16,12 @@ Domains follow the folds: a file's domain is the fold it is the test set of
 filmed at the same places as zara and univ, and the standard protocol trains
 on them in every fold.
 
+**All scenes** (protocol :data:`ALL_SCENES`, :obj:`target=None`): no scene is
+held out; the train split is the :obj:`_train` files of all eight scenes and
+both the val and the test split are their :obj:`_val` files. It trains the
+model to use on one's own pedestrian data; its test figures are in-domain and
+measured on the windows that selected the model, so they are no benchmark.
+
 **The eth scale of MID's files.** MID's ``process_data.py`` (Gu et al., CVPR
 2022; repository Gutianpei/MID) multiplies the positions of the eth fold's
 test scene by 0.6 before it writes its processed files, and code bases that
@@ -60,6 +66,10 @@ SCENE_DOMAIN: Dict[str, str] = {
 #: The leave-one-scene-out folds, named by their held-out domain.
 FOLDS: Tuple[str, ...] = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 
+#: The protocol without a held-out scene (:obj:`target=None`, see the
+#: module docstring).
+ALL_SCENES = 'all'
+
 #: sha256 of every raw file, relative to :obj:`raw/`.
 SHA256: Dict[str, str] = load_checksums('eth_ucy')
 
@@ -92,16 +102,21 @@ def fold_files(fold: str, split: str) -> List[str]:
     r"""The raw files of a fold's split, relative to :obj:`raw/`.
 
     Args:
-        fold (str): One of :obj:`FOLDS`.
+        fold (str, optional): One of :obj:`FOLDS`, or :obj:`None` for the
+            :data:`ALL_SCENES` protocol.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
 
     Returns:
         List[str]: For :obj:`"test"` the whole files of the held-out scenes,
         otherwise the :obj:`_train` or :obj:`_val` files of all other scenes,
-        sorted by scene.
+        sorted by scene; without a fold the :obj:`_train` files of every
+        scene for :obj:`"train"` and their :obj:`_val` files otherwise.
     """
-    _check_choice('fold', fold, FOLDS)
     _check_choice('split', split, SPLITS)
+    if fold is None:
+        part = 'train' if split == 'train' else 'val'
+        return [f'{part}/{s}_{part}.txt' for s in SCENE_DOMAIN]
+    _check_choice('fold', fold, FOLDS)
     domains = protocol_domains(list(dict.fromkeys(SCENE_DOMAIN.values())),
                                fold, split)
     scenes = [s for s, d in SCENE_DOMAIN.items() if d in domains]
@@ -149,8 +164,10 @@ class ETHUCY(TrajectoryDataset):
             missing files are downloaded.
         split (str): :obj:`"train"`, :obj:`"val"` (the other scenes' early
             and late frames) or :obj:`"test"` (the held-out scenes' files).
-        target (str): The held-out domain, one of :obj:`FOLDS` (required:
-            ETH-UCY has no split without a held-out scene).
+        target (str, optional): The held-out domain, one of :obj:`FOLDS`;
+            :obj:`None` is the :data:`ALL_SCENES` protocol (every scene's
+            :obj:`_train` files to train, their :obj:`_val` files to
+            validate and test; see the module docstring).
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
         relations (Sequence[RelationRule], optional): Relation rules, their
@@ -169,6 +186,7 @@ class ETHUCY(TrajectoryDataset):
     """
     FOLDS = FOLDS
     node_types = ('pedestrian', )
+    standard_protocol = ALL_SCENES
 
     def __init__(self, root: str, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 8,
@@ -181,10 +199,8 @@ class ETHUCY(TrajectoryDataset):
                  processed_dir: Optional[str] = None,
                  pre_filter: Optional[Callable] = None,
                  eth_test_scale: float = 1.0) -> None:
-        if target is None:
-            raise ValueError(f'ETHUCY needs target, the held-out scene (one '
-                             f'of {FOLDS})')
-        _check_choice('target', target, FOLDS)
+        if target is not None:
+            _check_choice('target', target, FOLDS)
         if (isinstance(eth_test_scale, bool)
                 or not isinstance(eth_test_scale, (int, float))
                 or not (eth_test_scale > 0

@@ -6,7 +6,8 @@ Every dataset has the leave-one-domain-out protocol :data:`LEAVE_ONE_OUT`
 constructor). Some also have a *standard* protocol with fixed splits, the
 dataset class's :obj:`standard_protocol` (its constructor without
 :obj:`target`): :obj:`"trajnet"` for :obj:`sdd`, :obj:`"videos"` for
-:obj:`sdd_all`, :obj:`"games"` for :obj:`nba`. Under a standard protocol
+:obj:`sdd_all`, :obj:`"games"` for :obj:`nba`, :obj:`"all"` (every scene,
+in-domain, no benchmark) for :obj:`eth_ucy`. Under a standard protocol
 the fold is :obj:`None`, also in the checkpoints it trains (their
 :obj:`extra["fold"]`)."""
 import importlib
@@ -46,6 +47,9 @@ PROTOCOL_DESCRIPTIONS: Dict[str, str] = {
     'videos': 'split by video (11 train, 4 val, 8 test videos)',
     'games': 'split by game (70% / 10% / 20% of each home team\'s games '
     'to train / val / test)',
+    'all': 'every scene: the _train files of all eight scenes to train, '
+    'their _val files to validate and test (in-domain, the selection '
+    'windows; for a model of one\'s own pedestrian data, not a benchmark)',
 }
 
 

@@ -10,7 +10,8 @@ from torch_geometric.loader import DataLoader
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation,
                               TrackFormatError, absolute)
-from metatra_pyg.datasets import eth_ucy
+from metatra_pyg.datasets import eth_ucy, registry
+from metatra_pyg.datasets.splits import SPLITS
 from metatra_pyg.datasets.eth_ucy import (ETHUCY, FOLDS, RAW_URL,
                                           SCENE_DOMAIN, SHA256, fold_files,
                                           scene_of)
@@ -91,6 +92,16 @@ def test_domain_of_every_scene():
     assert scene_of('all_data/uni_examples.txt') == 'uni_examples'
     with pytest.raises(ValueError, match='not an ETH-UCY file'):
         scene_of('all_data/sdd.txt')
+
+
+def test_all_scenes_protocol_holds_nothing_out():
+    # Every scene's _train files train; their _val files validate and test.
+    train, val, test = (fold_files(None, split) for split in SPLITS)
+    assert [scene_of(n) for n in train] == list(SCENE_DOMAIN)
+    assert all(n.startswith('train/') for n in train)
+    assert val == test == [n.replace('train', 'val') for n in train]
+    assert ETHUCY.standard_protocol == 'all'
+    assert registry.protocols('eth_ucy') == ['loo', 'all']
 
 
 @pytest.mark.parametrize('fold, split', [('hoteL', 'test'), ('hotel', 'tst')])

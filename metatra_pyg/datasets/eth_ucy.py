@@ -24,13 +24,15 @@ measured on the windows that selected the model, so they are no benchmark.
 
 **The eth scale of MID's files.** MID's ``process_data.py`` (Gu et al., CVPR
 2022; repository Gutianpei/MID) multiplies the positions of the eth fold's
-test scene by 0.6 before it writes its processed files, and code bases that
-evaluate on those files report eth in that unit. :obj:`eth_test_scale`
-reproduces the convention (``ETHUCY(root, 'test', target='eth',
-eth_test_scale=0.6)``): the eth test scene's positions are multiplied by it
-when the file is read, so the model sees the scaled scene, the relations are
-computed on it and the errors come out in the scaled unit (the scenes'
-:obj:`unit` is :obj:`"0.6 m"`). Every other split
+test scene by 0.6 before it writes its processed files, and MID's evaluation
+divides its eth errors by 0.6 afterwards, so MID reports meters, measured on
+a scene that was shrunk on input (its walkers look 0.6 times as fast).
+:obj:`eth_test_scale` reproduces the input half of the convention
+(``ETHUCY(root, 'test', target='eth', eth_test_scale=0.6)``): the eth test
+scene's positions are multiplied by it when the file is read, so the model
+sees the scaled scene, the relations are computed on it and the errors come
+out in the scaled unit (the scenes' :obj:`unit` is :obj:`"0.6 m"`); divide
+them by 0.6 to get MID's figures. Every other split
 and fold ignores it (``leave_one_domain_out(fold, root, eth_test_scale=0.6)``
 is MID's convention on every fold). The library's own figures use 1
 (meters).

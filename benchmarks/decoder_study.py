@@ -6,7 +6,10 @@ and the mode decoder (:class:`~metatra_pyg.nn.ModeDecoder`, with the
 (``[0.7, 2.0]``, a range chosen when eth's speeds were known) or with a range
 set from the source scenes' speeds alone (``"source_speeds"``: ``[1/r, r]``,
 ``r`` the ratio of the fastest to the slowest source scene's mean speed, see
-:func:`metatra_pyg.experiment.source_speed_ratio`).
+:func:`metatra_pyg.experiment.source_speed_ratio`); each for 10 epochs
+(the CVAE's budget in epochs) and for 30 epochs (learning rate halved every
+15), about the CVAE's 10 epochs in training CPU time, since an epoch of the
+mode decoder costs about a third of one of the CVAE.
 Each mode arm runs the five leave-one-scene-out folds with seed 0 through
 :mod:`benchmarks.learned` (resumable; finished runs are skipped).
 
@@ -36,6 +39,9 @@ ARMS = {
         'decoder_modes_source_speeds.json', 'decoder_modes_source_speeds'),
     'modes, scale [0.7, 2.0], 30 epochs': (
         'decoder_modes_30epochs.json', 'decoder_modes_30epochs'),
+    'modes, scale from source speeds, 30 epochs': (
+        'decoder_modes_source_speeds_30epochs.json',
+        'decoder_modes_source_speeds_30epochs'),
 }
 FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0

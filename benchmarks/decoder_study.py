@@ -9,8 +9,10 @@ set from the source scenes' speeds alone (``"source_speeds"``: ``[1/r, r]``,
 :func:`metatra_pyg.experiment.source_speed_ratio`); each for 10 epochs
 (the CVAE's budget in epochs) and for 30 epochs (learning rate halved every
 15), about the CVAE's 10 epochs in training CPU time, since an epoch of the
-mode decoder costs about a third of one of the CVAE.
-Each mode arm runs the five leave-one-scene-out folds with seed 0 through
+mode decoder costs about a third of one of the CVAE. The flow arm
+(:class:`~metatra_pyg.nn.FlowDecoder`, 10 Euler steps, ``last_moving``
+heading) trains 10 epochs with the recipe's range.
+Each new arm runs the five leave-one-scene-out folds with seed 0 through
 :mod:`benchmarks.learned` (resumable; finished runs are skipped).
 
 Selection rule (source data only): the arm with the lowest mean over the five
@@ -42,6 +44,7 @@ ARMS = {
     'modes, scale from source speeds, 30 epochs': (
         'decoder_modes_source_speeds_30epochs.json',
         'decoder_modes_source_speeds_30epochs'),
+    'flow, scale [0.7, 2.0]': ('decoder_flow.json', 'decoder_flow'),
 }
 FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0

@@ -20,7 +20,10 @@ by a :class:`~metatra_pyg.nn.ModeDecoder`: :obj:`K` learned mode queries give
 :obj:`K` scored hypotheses per agent in one pass, trained with a
 winner-takes-all loss (:func:`~metatra_pyg.nn.mode_loss`); its :obj:`K`
 futures are deterministic hypotheses, not independent samples, and the
-model has no latent space (no future encoder, no posterior).
+model has no latent space (no future encoder, no posterior). With
+:obj:`decoder="flow"` a :class:`~metatra_pyg.nn.FlowDecoder` samples the
+:obj:`K` futures by conditional flow matching (K independent noises carried
+to futures by a few Euler steps; no latent space either).
 
 Training loss of the CVAE: :math:`L = \|\hat{Y}-Y\| + \zeta KL(q\|p) +
 \eta \|\hat{X}-X\|` with :math:`Z \sim q`. With :obj:`variety_k > 0` a
@@ -64,6 +67,7 @@ from metatra_pyg.data.scene import (NUM_FEATURES, step_features,
 from metatra_pyg.models.latent import LatentTrajectoryModel
 from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
 from metatra_pyg.nn.dual_tt import DualTT
+from metatra_pyg.nn.flow_decoder import FlowDecoder, flow_loss
 from metatra_pyg.nn.mode_decoder import (ModeDecoder, ModeOutput, mode_loss,
                                          ranked_modes)
 from metatra_pyg.nn.residual_decoder import DecodedTrajectory, ResidualDecoder
@@ -76,7 +80,7 @@ from metatra_pyg.nn.temporal_mining import TemporalMining
 MIN_STEP = 0.2
 
 #: The decoder heads of :class:`MetaTra`.
-DECODERS = ('cvae', 'modes')
+DECODERS = ('cvae', 'modes', 'flow')
 
 #: Constructor options added after the first checkpoints, with the values
 #: those checkpoints were made with; a config stores them only where they
@@ -110,9 +114,10 @@ class MetaTra(LatentTrajectoryModel):
         extrapolation (str): The decoder's future for a zero output,
             :obj:`"position"` or :obj:`"velocity"` (constant velocity in the
             decoder's frame; see :class:`~metatra_pyg.nn.ResidualDecoder`).
-            The mode decoder always extrapolates constant velocity.
+            The mode and flow decoders always extrapolate constant velocity.
         decoder (str): :obj:`"cvae"` (the paper's CVAE and residual
-            decoders) or :obj:`"modes"` (:class:`~metatra_pyg.nn.ModeDecoder`).
+            decoders), :obj:`"modes"` (:class:`~metatra_pyg.nn.ModeDecoder`)
+            or :obj:`"flow"` (:class:`~metatra_pyg.nn.FlowDecoder`).
         heading (str): The heading of the heading frames, :obj:`"last"` or
             :obj:`"last_moving"` (see :mod:`metatra_pyg.data.frames`).
         num_modes (int): Hypotheses of the mode decoder (the largest
@@ -170,6 +175,10 @@ class MetaTra(LatentTrajectoryModel):
             self.decoder = ModeDecoder(2 * hidden_channels, hidden_channels,
                                        obs_len, pred_len, num_modes,
                                        heads=heads)
+            return
+        if decoder == 'flow':
+            self.decoder = FlowDecoder(2 * hidden_channels, hidden_channels,
+                                       obs_len, pred_len)
             return
         self.future_encoder = TemporalMining(NUM_FEATURES, hidden_channels,
                                              heads=heads,
@@ -272,16 +281,40 @@ class MetaTra(LatentTrajectoryModel):
         r"""Whether the decoder works in each agent's heading frame."""
         return self.input_frame in ('heading', 'heading_speed')
 
+    def decoder_frames(self, past: Tensor) -> Optional[Tuple[Tensor, Tensor]]:
+        r"""The frames the decoder works in (:obj:`None`: the scene
+        frame)."""
+        return self.frames(past) if self.in_heading_frame() else None
+
     def modes(self, h: Tensor, past: Tensor) -> ModeOutput:
         r"""The mode decoder's hypotheses :obj:`[K, N, T_pred, 2]` (scaled,
         scene frame) and scores :obj:`[N, K]` of past features :obj:`h` and
         observed positions :obj:`past` (scaled, scene frame)."""
-        if not self.in_heading_frame():
+        frames = self.decoder_frames(past)
+        if frames is None:
             return self.decoder(h, past)
-        origin, rotation = self.frames(past)
-        out = self.decoder(h, to_frame(past, origin, rotation))
-        return ModeOutput(from_frame(out.future, origin, rotation),
-                          out.logits)
+        out = self.decoder(h, to_frame(past, *frames))
+        return ModeOutput(from_frame(out.future, *frames), out.logits)
+
+    def flow_samples(self, h: Tensor, past: Tensor, k: int,
+                     generator: Optional[torch.Generator] = None) -> Tensor:
+        r"""The flow decoder's :obj:`k` futures :obj:`[k, N, T_pred, 2]`
+        (scaled, scene frame)."""
+        frames = self.decoder_frames(past)
+        if frames is None:
+            return self.decoder.sample(h, past, k, generator)
+        future = self.decoder.sample(h, to_frame(past, *frames), k,
+                                     generator)
+        return from_frame(future, *frames)
+
+    def flow_objective(self, h: Tensor, past: Tensor,
+                       target: Tensor) -> Tensor:
+        r"""The flow matching loss of :obj:`target [N, T_pred, 2]` (scaled,
+        scene frame), in the decoder's frames."""
+        frames = self.decoder_frames(past)
+        if frames is not None:
+            past, target = to_frame(past, *frames), to_frame(target, *frames)
+        return flow_loss(self.decoder, h, past, target)
 
     def decode(self, h: Tensor, z: Tensor, past: Tensor) -> DecodedTrajectory:
         r"""Decodes latents :obj:`z [K, N, d]` (scaled outputs, scene frame;
@@ -307,6 +340,9 @@ class MetaTra(LatentTrajectoryModel):
         if self.decoder_type == 'modes':
             h, past = self.encode(batch)
             return mode_loss(self.modes(h, past), self.targets(batch))
+        if self.decoder_type == 'flow':
+            h, past = self.encode(batch)
+            return self.flow_objective(h, past, self.targets(batch))
         h, past, stats = self.posterior(batch)
         target = self.targets(batch)
         if self.variety_k == 0:
@@ -359,19 +395,24 @@ class MetaTra(LatentTrajectoryModel):
                generator: Optional[torch.Generator] = None
                ) -> Dict[str, Tensor]:
         r"""K futures per agent, :obj:`{nt: [K, N, T_pred, 2]}` relative to
-        the scene origin: K prior samples of the CVAE, or the K best-scored
-        hypotheses of the mode decoder (best first; :obj:`generator` is
-        not used, and :obj:`k` is at most :obj:`num_modes`)."""
+        the scene origin: K prior samples of the CVAE, K flow samples, or
+        the K best-scored hypotheses of the mode decoder (best first;
+        :obj:`generator` is not used, and :obj:`k` is at most
+        :obj:`num_modes`)."""
         if self.decoder_type == 'cvae':
             return super().sample(batch, k, generator)
         h, past = self.encode(batch)
-        future = ranked_modes(self.modes(h, past), k) * self.scale
+        if self.decoder_type == 'flow':
+            future = self.flow_samples(h, past, k, generator) * self.scale
+        else:
+            future = ranked_modes(self.modes(h, past), k) * self.scale
         return self.per_type(batch, future)
 
     def __repr__(self) -> str:
         c = self.config
-        latent = (f'latent={c["latent_dim"]}' if self.decoder_type == 'cvae'
-                  else f'modes={self.num_modes}')
+        latent = {'cvae': f'latent={c["latent_dim"]}',
+                  'modes': f'modes={self.num_modes}',
+                  'flow': 'flow'}[self.decoder_type]
         return (f'{self.__class__.__name__}(hidden={c["hidden_channels"]}, '
                 f'{latent}, relations={len(c["edge_types"])})')
 

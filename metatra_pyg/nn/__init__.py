@@ -10,11 +10,12 @@ from metatra_pyg.nn.residual_decoder import (DecodedTrajectory,
                                              ResidualDecoder, ResidualStage)
 from metatra_pyg.nn.mode_decoder import (ModeDecoder, ModeOutput, best_mode,
                                          mode_loss, ranked_modes)
+from metatra_pyg.nn.flow_decoder import FlowDecoder, flow_loss
 
 __all__ = [
     'sinusoidal_encoding', 'TemporalEncoderLayer', 'TemporalMining',
     'RelationAttention', 'DualTT', 'CVAE', 'LatentStats', 'cvae_loss',
     'gaussian_kl', 'reparameterize', 'trajectory_error', 'DecodedTrajectory',
     'ResidualDecoder', 'ResidualStage', 'ModeDecoder', 'ModeOutput',
-    'best_mode', 'mode_loss', 'ranked_modes'
+    'best_mode', 'mode_loss', 'ranked_modes', 'FlowDecoder', 'flow_loss'
 ]

@@ -198,7 +198,7 @@ def standing(batch):
     return batch
 
 
-@pytest.mark.parametrize('decoder', ['cvae', 'modes'])
+@pytest.mark.parametrize('decoder', ['cvae', 'modes', 'flow'])
 def test_last_moving_heading_makes_standing_agents_equivariant(decoder):
     batch = standing(scenes())
     a = math.radians(40)
@@ -250,7 +250,7 @@ def test_mode_decoder_trains_and_has_no_latent_space():
     with pytest.raises(ValueError, match='needs decoder="cvae"'):
         net.posterior(scenes())
     with pytest.raises(ValueError, match='decoder must be one of'):
-        model(decoder='flow')
+        model(decoder='diffusion')
 
 
 def test_the_cvae_config_stores_no_later_option():
@@ -258,3 +258,25 @@ def test_the_cvae_config_stores_no_later_option():
     net = model(input_frame='heading')
     assert not {'decoder', 'heading', 'num_modes'} & set(net.config)
     assert net.decoder_type == 'cvae' and net.heading == 'last'
+
+
+def test_flow_decoder_samples_iid_reproducible_futures_and_trains():
+    net = model(input_frame='heading', edge_features=True, decoder='flow',
+                heading='last_moving')
+    batch = scenes()
+    a, b = sample(net, batch), sample(net, batch)
+    other = net.sample(batch, k=5,
+                       generator=torch.Generator().manual_seed(2))
+    for nt in SCHEMA.node_types:
+        assert a[nt].shape == (5, batch[nt].num_nodes, PRED, 2)
+        assert torch.equal(a[nt], b[nt])
+        assert not torch.allclose(a[nt], other[nt])
+        assert (a[nt][0] - a[nt][1]).abs().sum() > 0  # samples differ
+    net.train()
+    loss = net.loss(batch)
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert all(p.grad is not None for p in net.decoder.parameters())
+    assert not hasattr(net, 'cvae')
+    assert repr(net) == 'MetaTra(hidden=16, flow, relations=4)'
+    assert MetaTra(**net.config).decoder_type == 'flow'

@@ -6,12 +6,13 @@ and the mode decoder (:class:`~metatra_pyg.nn.ModeDecoder`, with the
 (``[0.7, 2.0]``, a range chosen when eth's speeds were known) or with a range
 set from the source scenes' speeds alone (``"source_speeds"``: ``[1/r, r]``,
 ``r`` the ratio of the fastest to the slowest source scene's mean speed, see
-:func:`metatra_pyg.experiment.source_speed_ratio`); each for 10 epochs
-(the CVAE's budget in epochs) and for 30 epochs (learning rate halved every
-15), about the CVAE's 10 epochs in training CPU time, since an epoch of the
-mode decoder costs about a third of one of the CVAE. The flow arm
-(:class:`~metatra_pyg.nn.FlowDecoder`, 10 Euler steps, ``last_moving``
-heading) trains 10 epochs with the recipe's range.
+:func:`metatra_pyg.experiment.source_speed_ratio`), for 10 epochs (the
+CVAE's budget in epochs), and with the recipe's range for 30 epochs (learning
+rate halved every 15), about the CVAE's 10 epochs in training CPU time, since
+an epoch of the mode decoder costs about a third of one of the CVAE.
+``--extra`` also runs the arms of :data:`EXTRA_ARMS`, added after the choice
+(the flow decoder, :class:`~metatra_pyg.nn.FlowDecoder`, 10 Euler steps,
+``last_moving`` heading, 10 epochs): they are reported, not chosen from.
 Each new arm runs the five leave-one-scene-out folds with seed 0 through
 :mod:`benchmarks.learned` (resumable; finished runs are skipped).
 
@@ -41,10 +42,12 @@ ARMS = {
         'decoder_modes_source_speeds.json', 'decoder_modes_source_speeds'),
     'modes, scale [0.7, 2.0], 30 epochs': (
         'decoder_modes_30epochs.json', 'decoder_modes_30epochs'),
-    'modes, scale from source speeds, 30 epochs': (
-        'decoder_modes_source_speeds_30epochs.json',
-        'decoder_modes_source_speeds_30epochs'),
-    'flow, scale [0.7, 2.0]': ('decoder_flow.json', 'decoder_flow'),
+}
+#: Arms added after the choice was made: reported next to the others (once
+#: run with ``--extra``), never part of the rule.
+EXTRA_ARMS = {
+    'flow, scale [0.7, 2.0] (after the choice)': ('decoder_flow.json',
+                                                  'decoder_flow'),
 }
 FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0
@@ -96,12 +99,18 @@ def markdown(study: dict) -> str:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--jobs', type=int, default=2)
+    p.add_argument('--extra', action='store_true',
+                   help='also run the arms added after the choice')
     args = p.parse_args()
-    for config, name in ARMS.values():
+    extra = EXTRA_ARMS if args.extra else {
+        label: arm for label, arm in EXTRA_ARMS.items()
+        if osp.isfile(osp.join(HERE, 'results', f'eth_ucy_{arm[1]}.json'))}
+    for config, name in [*ARMS.values(), *extra.values()]:
         if config is not None:
             run_arm(config, name, args.jobs)
     arms = {label: arm_row(name) for label, (_, name) in ARMS.items()}
     chosen = min(arms, key=lambda label: arms[label]['best_val_minADE'])
+    arms.update({label: arm_row(name) for label, (_, name) in extra.items()})
     study = {
         'rule': 'lowest mean over the five folds of the best source-'
                 'validation minADE20 (seed 0); held-out scores are not read',
@@ -109,7 +118,8 @@ def main() -> None:
                     'meters, 8 observed + 12 predicted steps; 10 epochs on '
                     'one CPU thread per run',
         'seed': SEED, 'arms': arms, 'chosen': chosen,
-        'command': 'python -m benchmarks.decoder_study'}
+        'command': 'python -m benchmarks.decoder_study'
+                   + (' --extra' if extra else '')}
     out = osp.join(HERE, 'results', 'decoder_study')
     with open(out + '.json', 'w') as f:
         json.dump(study, f, indent=1)

@@ -268,16 +268,28 @@ def format_size(size: Optional[int]) -> str:
     return f'{size / 1024 ** 2:.1f} MiB'
 
 
+def intended_use(model: PretrainedModel) -> str:
+    r"""What a model is for, from its protocol: a leave-one-domain-out
+    model for its held-out domain, ETH-UCY's :obj:`"all"` model for one's
+    own pedestrian data, a standard split's model for its dataset."""
+    if model.protocol == 'loo':
+        return f'unseen {model.fold} (never trained on it)'
+    if (model.dataset, model.protocol) == ('eth_ucy', 'all'):
+        return 'your own pedestrian data (all ETH-UCY scenes)'
+    return f'{model.dataset} ({model.protocol} split, in-domain)'
+
+
 def models_table(models: Sequence[PretrainedModel]) -> str:
     r"""The text table of ``metatra-pyg models``: name, dataset, fold,
-    protocol, size, sha256 and where the checkpoint is."""
-    rows = [('name', 'dataset', 'fold', 'protocol', 'size', 'sha256',
+    protocol, what it is for (:func:`intended_use`), size, sha256 and
+    where the checkpoint is."""
+    rows = [('name', 'dataset', 'fold', 'protocol', 'use', 'size', 'sha256',
              'file or url')]
     for m in models:
         size = m.size
         if size is None and m.file is not None and osp.isfile(m.file):
             size = osp.getsize(m.file)
-        rows.append((m.name, m.dataset, m.fold, m.protocol,
+        rows.append((m.name, m.dataset, m.fold, m.protocol, intended_use(m),
                      format_size(size), m.sha256, m.location))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     return '\n'.join('  '.join(c.ljust(w) for c, w in zip(r, widths))

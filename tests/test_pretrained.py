@@ -10,8 +10,8 @@ from metatra_pyg.checkpoint import (checkpoint_protocol, load_checkpoint,
                                     load_model)
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.pretrained import (UnknownModelError, available_models,
-                                    checkpoint_path, fetch, models_table,
-                                    read_manifest, sha256_of)
+                                    checkpoint_path, fetch, intended_use,
+                                    models_table, read_manifest, sha256_of)
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 
@@ -209,3 +209,19 @@ def test_predict_with_a_model_name(tmp_path):
     path.write_text('frame,agent,x,y\n' + '\n'.join(rows) + '\n')
     result = predict_tracks('eth_ucy/zara1', str(path), k=3, device='cpu')
     assert result.prediction.samples['pedestrian'].shape == (3, 3, 12, 2)
+
+
+def test_the_models_table_says_what_each_model_is_for():
+    def entry(dataset, fold, protocol):
+        return pretrained.PretrainedModel(f'{dataset}/{fold}', dataset, fold,
+                                          protocol, '0' * 64, 'm.json',
+                                          file='m.pt')
+    assert intended_use(entry('eth_ucy', 'zara1', 'loo')) == \
+        'unseen zara1 (never trained on it)'
+    assert intended_use(entry('eth_ucy', 'all', 'all')) == \
+        'your own pedestrian data (all ETH-UCY scenes)'
+    assert intended_use(entry('nba', 'games', 'games')) == \
+        'nba (games split, in-domain)'
+    table = models_table([entry('eth_ucy', 'all', 'all')]).splitlines()
+    assert table[0].split()[:5] == ['name', 'dataset', 'fold', 'protocol',
+                                    'use']

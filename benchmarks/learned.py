@@ -69,7 +69,7 @@ def default_root(dataset: str = 'eth_ucy') -> str:
     r"""The dataset's folder under :obj:`$METATRA_DATA` (else under the
     checkout's :obj:`datasets/`)."""
     return osp.join(os.environ.get('METATRA_DATA', 'datasets'),
-                    registry.DATASETS[dataset][2])
+                    registry.dataset_class(dataset).data_folder)
 
 
 def commit() -> str:

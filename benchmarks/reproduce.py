@@ -15,7 +15,10 @@ benchmark their ``checkpoints_of`` names) with their options.
     METATRA_DATA=../shared/data python -m benchmarks.reproduce
 
 The datasets are read under ``$METATRA_DATA`` (else the checkout's
-``datasets/``).
+``datasets/``). Checkpoints that are not in the working tree are listed in
+``benchmarks/artifacts.json``: a benchmark with missing files is reported
+in one line naming the command that gets them, and counts as not
+reproduced; ``--fetch`` gets them first (:mod:`benchmarks.artifacts`).
 """
 import argparse
 import glob
@@ -25,6 +28,7 @@ import sys
 
 import torch
 
+from benchmarks import artifacts
 from benchmarks.learned import default_root
 
 from metatra_pyg.checkpoint import load_model
@@ -58,6 +62,12 @@ def checkpoints_of(path: str, summary: dict) -> str:
 
 def reproduce(path: str, summary: dict, tolerance: float) -> bool:
     name = checkpoints_of(path, summary)
+    absent = artifacts.missing(name, osp.join(HERE, 'checkpoints'))
+    if absent:
+        total = len(artifacts.by_benchmark(artifacts.read_manifest())[name])
+        print(f'{osp.basename(path)}: not scored; '
+              f'{artifacts.missing_line(name, absent, total)}')
+        return False
     dataset = summary.get('dataset', 'eth_ucy')
     protocol = summary.get('split_protocol', registry.LEAVE_ONE_OUT)
     transfer = summary.get('transfer')
@@ -89,10 +99,13 @@ def reproduce(path: str, summary: dict, tolerance: float) -> bool:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('results', nargs='*', help='result JSON files (default: '
-                   'every benchmarks/results/<name>.json with a '
-                   'benchmarks/checkpoints/<name> folder)')
+                   'every benchmarks/results/<name>.json whose '
+                   'checkpoints are in benchmarks/artifacts.json)')
     p.add_argument('--tolerance', type=float, default=1e-4)
     p.add_argument('--threads', type=int, default=1)
+    p.add_argument('--fetch', action='store_true', help='first get the '
+                   'missing checkpoints (python -m benchmarks.artifacts '
+                   'fetch)')
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     summaries = {}
@@ -100,14 +113,24 @@ def main() -> None:
             glob.glob(osp.join(HERE, 'results', '*.json'))):
         with open(p) as f:
             summaries[p] = json.load(f)
+    known = artifacts.by_benchmark(artifacts.read_manifest())
     if not args.results:
-        summaries = {p: s for p, s in summaries.items() if osp.isdir(
-            osp.join(HERE, 'checkpoints', checkpoints_of(p, s)))}
+        summaries = {p: s for p, s in summaries.items()
+                     if checkpoints_of(p, s) in known or osp.isdir(
+                         osp.join(HERE, 'checkpoints', checkpoints_of(p, s)))}
     if not summaries:
         sys.exit('no committed results with checkpoints found')
+    if args.fetch:  # what cannot be fetched is reported, not scored
+        for name in sorted({checkpoints_of(p, s)
+                            for p, s in summaries.items()} & set(known)):
+            try:
+                artifacts.fetch([name])
+            except artifacts.ArtifactError as e:
+                print(f'{name}: not fetched: {e}')
     ok = all([reproduce(p, s, args.tolerance)
               for p, s in summaries.items()])
-    print('all figures reproduced' if ok else 'some figures differ')
+    print('all figures reproduced' if ok else
+          'some figures differ or were not scored (above)')
     sys.exit(0 if ok else 1)
 
 

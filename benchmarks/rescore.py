@@ -28,6 +28,7 @@ from typing import Dict, List
 import torch
 from tqdm import tqdm
 
+from benchmarks import artifacts
 from benchmarks.learned import (baseline_scores, commit, default_root,
                                 markdown, mean_std)
 
@@ -115,9 +116,11 @@ def main() -> None:
     p.add_argument('--threads', type=int, default=1)
     args = p.parse_args()
     for name in args.results:
-        if not osp.isdir(osp.join(HERE, 'checkpoints', name)):
-            sys.exit(f'{name}: no committed checkpoints in '
-                     f'benchmarks/checkpoints/{name}')
+        absent = artifacts.missing(name)
+        if absent or not osp.isdir(osp.join(HERE, 'checkpoints', name)):
+            sys.exit(artifacts.missing_line(name, absent, len(
+                artifacts.by_benchmark(artifacts.read_manifest()).get(
+                    name, []))))
     torch.set_num_threads(args.threads)
     command = 'python -m benchmarks.rescore ' + ' '.join(
         args.results) + f" --options '{json.dumps(args.options)}' " \

@@ -33,6 +33,7 @@ import sys
 
 import torch
 
+from benchmarks import artifacts
 from benchmarks.learned import command_line
 from metatra_pyg.checkpoint import load_model
 from metatra_pyg.data.domains import resolve_domain_groups
@@ -162,7 +163,9 @@ def main() -> None:
                 ckpt = osp.join(HERE, 'checkpoints', f'eth_ucy_{arm}',
                                 f'{fold}_s{seed}.pt')
                 if not osp.isfile(ckpt):
-                    sys.exit(f'{ckpt}: no committed checkpoint')
+                    sys.exit(artifacts.missing_line(
+                        f'eth_ucy_{arm}', artifacts.missing(f'eth_ucy_{arm}'),
+                        len(args.folds) * len(args.seeds)))
                 feats, domains = features_of(ckpt, data)
                 res = probe(feats, domains, args.per_domain)
                 res['seed'] = seed

@@ -45,8 +45,8 @@ from torch_geometric.loader import DataLoader
 from metatra_pyg.atomic import atomic_write
 # TrainingProtocol and checkpoint_protocol live beside the checkpoints; they
 # are re-exported here, where they were defined first.
-from metatra_pyg.checkpoint import (TrainingProtocol,
-                                    checkpoint_protocol, load_model)
+from metatra_pyg import checkpoint
+from metatra_pyg.checkpoint import TrainingProtocol, checkpoint_protocol
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
 from metatra_pyg.datasets.track_files import TrackFileFormat
@@ -58,6 +58,20 @@ from metatra_pyg.pretrained import checkpoint_path
 #: The columns of the output CSV.
 PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
                       'y')
+
+
+def load_model(name_or_path: str) -> torch.nn.Module:
+    r"""The model of a checkpoint file or of a pretrained model name (e.g.
+    :obj:`"eth_ucy/eth"`, see :mod:`metatra_pyg.pretrained`), with its
+    weights, in eval mode.
+
+    Raises:
+        ValueError: In one line, for an unknown name
+            (:class:`~metatra_pyg.pretrained.UnknownModelError`) or a file
+            that is not a model checkpoint
+            (:func:`metatra_pyg.checkpoint.load_model`).
+    """
+    return checkpoint.load_model(checkpoint_path(name_or_path))
 
 
 def check_schema(model: torch.nn.Module, schema: SceneSchema) -> None:

@@ -129,6 +129,20 @@ def default_cache_dir() -> str:
                                    'metatra-pyg'))
 
 
+#: The environment variable naming the folder of the staged datasets.
+DATA_VARIABLE = 'METATRA_DATA'
+
+
+def default_data_root(folder: str) -> str:
+    r"""Where a dataset is found without a :obj:`root`:
+    :obj:`$METATRA_DATA/<folder>` when :obj:`$METATRA_DATA` is set, else
+    :obj:`datasets/<folder>` under :func:`default_cache_dir`; never the
+    current directory."""
+    base = os.environ.get(DATA_VARIABLE) or osp.join(default_cache_dir(),
+                                                     'datasets')
+    return osp.join(base, folder)
+
+
 class TrajectoryDataset(InMemoryDataset):
     r"""Windows of a trajectory dataset as scene graphs (see
     :mod:`metatra_pyg.data.scene` for the layout).
@@ -155,8 +169,9 @@ class TrajectoryDataset(InMemoryDataset):
     notice on stderr) when it is unreadable, refused or stale.
 
     Args:
-        root (str): Dataset folder holding :obj:`raw/` (and, if writable,
-            :obj:`processed/`).
+        root (str, optional): Dataset folder holding :obj:`raw/` (and, if
+            writable, :obj:`processed/`); by default
+            :meth:`default_root`, as for the command line.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
         obs_len (int): Observed steps.
         pred_len (int): Predicted steps.
@@ -177,9 +192,13 @@ class TrajectoryDataset(InMemoryDataset):
     #: :obj:`None` for datasets whose published layout puts them in
     #: :obj:`root` itself.
     raw_folder: Optional[str] = 'raw'
+    #: The dataset's folder under :obj:`$METATRA_DATA` (see
+    #: :meth:`default_root`).
+    data_folder: str = ''
 
-    def __init__(self, root: str, split: str, obs_len: int, pred_len: int,
-                 min_agents: int = 2, processed_dir: Optional[str] = None,
+    def __init__(self, root: Optional[str], split: str, obs_len: int,
+                 pred_len: int, min_agents: int = 2,
+                 processed_dir: Optional[str] = None,
                  transform: Optional[Callable] = None,
                  pre_transform: Optional[Callable] = None,
                  pre_filter: Optional[Callable] = None,
@@ -193,7 +212,7 @@ class TrajectoryDataset(InMemoryDataset):
         self.pred_len = pred_len
         self.min_agents = min_agents
         self.even_spacing = even_spacing
-        root = osp.expanduser(root)
+        root = osp.expanduser(self.default_root() if root is None else root)
         if processed_dir is None and not is_writable(root):
             key = hashlib.sha256(osp.abspath(root).encode()).hexdigest()[:12]
             processed_dir = osp.join(default_cache_dir(),
@@ -209,6 +228,19 @@ class TrajectoryDataset(InMemoryDataset):
         else:
             self._use(self._cache_entry, SceneGraph)
             self._cache_entry = None
+
+    @classmethod
+    def default_root(cls) -> str:
+        r"""The root used when none is given:
+        :func:`default_data_root` of :obj:`data_folder`.
+
+        Raises:
+            ValueError: If the class names no :obj:`data_folder`.
+        """
+        if not cls.data_folder:
+            raise ValueError(f'{cls.__name__} has no data_folder; give its '
+                             f'root')
+        return default_data_root(cls.data_folder)
 
     # -- what subclasses define -------------------------------------------
     @property
@@ -263,7 +295,8 @@ class TrajectoryDataset(InMemoryDataset):
 
     # -- the leave-one-domain-out protocol ---------------------------------
     @classmethod
-    def leave_one_domain_out(cls, target: Optional[str], root: str,
+    def leave_one_domain_out(cls, target: Optional[str],
+                             root: Optional[str] = None,
                              **kwargs: Any) -> Tuple['TrajectoryDataset',
                                                      'TrajectoryDataset',
                                                      'TrajectoryDataset']:
@@ -273,14 +306,15 @@ class TrajectoryDataset(InMemoryDataset):
 
         Args:
             target (str, optional): The unseen domain.
-            root (str): The dataset root.
+            root (str, optional): The dataset root (default:
+                :meth:`default_root`).
             **kwargs: Further constructor options, given to every split.
         """
         return tuple(cls(root, split=split, target=target, **kwargs)
                      for split in SPLITS)
 
     @classmethod
-    def test_split(cls, target: Optional[str], root: str,
+    def test_split(cls, target: Optional[str], root: Optional[str] = None,
                    **kwargs: Any) -> 'TrajectoryDataset':
         r"""The test split of :meth:`leave_one_domain_out` alone, without
         building or caching the source splits."""

@@ -161,9 +161,135 @@ class ETHUCY(TrajectoryDataset):
     :obj:`"zara3"` / :obj:`"uni_examples"`; see
     :mod:`metatra_pyg.datasets.eth_ucy`) and :obj:`source` the file's name.
 
+    .. statistics:
+
+    **Statistics** (default options;
+    edges at the last observed frame; written by
+    ``python -m benchmarks.dataset_tables``):
+
+    .. list-table::
+        :header-rows: 1
+
+        * - protocol
+          - fold
+          - split
+          - #windows
+          - #pedestrian
+          - #neighbor edges
+          - #group edges
+        * - loo
+          - eth
+          - train
+          - 2,785
+          - 29,809
+          - 171,434
+          - 109,094
+        * - loo
+          - eth
+          - val
+          - 660
+          - 5,349
+          - 21,958
+          - 14,096
+        * - loo
+          - eth
+          - test
+          - 70
+          - 181
+          - 194
+          - 172
+        * - loo
+          - hotel
+          - train
+          - 2,594
+          - 29,152
+          - 170,612
+          - 108,592
+        * - loo
+          - hotel
+          - val
+          - 621
+          - 5,136
+          - 21,728
+          - 14,036
+        * - loo
+          - hotel
+          - test
+          - 301
+          - 1,053
+          - 1,248
+          - 734
+        * - loo
+          - univ
+          - train
+          - 2,076
+          - 9,231
+          - 24,794
+          - 12,916
+        * - loo
+          - univ
+          - val
+          - 530
+          - 2,708
+          - 7,198
+          - 4,426
+        * - loo
+          - univ
+          - test
+          - 947
+          - 24,334
+          - 167,548
+          - 108,564
+        * - loo
+          - zara1
+          - train
+          - 2,322
+          - 28,010
+          - 167,590
+          - 106,682
+        * - loo
+          - zara1
+          - val
+          - 605
+          - 5,118
+          - 21,404
+          - 13,606
+        * - loo
+          - zara1
+          - test
+          - 602
+          - 2,253
+          - 4,690
+          - 3,172
+        * - loo
+          - zara2
+          - train
+          - 2,112
+          - 25,507
+          - 155,786
+          - 101,718
+        * - loo
+          - zara2
+          - val
+          - 501
+          - 4,173
+          - 17,720
+          - 11,458
+        * - loo
+          - zara2
+          - test
+          - 921
+          - 5,833
+          - 20,736
+          - 10,518
+
+    .. end statistics
+
     Args:
-        root (str): Folder holding :obj:`raw/{all_data,train,val}/*.txt`;
-            missing files are downloaded.
+        root (str, optional): Folder holding
+            :obj:`raw/{all_data,train,val}/*.txt`; missing files are
+            downloaded. (default: :obj:`$METATRA_DATA/eth_ucy`, see
+            :meth:`default_root`)
         split (str): :obj:`"train"`, :obj:`"val"` (the other scenes' early
             and late frames) or :obj:`"test"` (the held-out scenes' files).
         target (str, optional): The held-out domain, one of :obj:`FOLDS`;
@@ -189,8 +315,9 @@ class ETHUCY(TrajectoryDataset):
     FOLDS = FOLDS
     node_types = ('pedestrian', )
     standard_protocol = ALL_SCENES
+    data_folder = 'eth_ucy'
 
-    def __init__(self, root: str, split: str = 'train', *,
+    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 8,
                  pred_len: int = 12,
                  relations: Optional[Sequence[RelationRule]] = None,

@@ -75,6 +75,7 @@ class Metrica(SportsDataset):
     #: game -> its two tracking files, relative to :obj:`root`
     GAMES: Dict[str, Tuple[str, str]] = GAMES
     FOLDS = tuple(GAMES)
+    data_folder = 'metrica'
     #: sha256 of the files of :data:`GAMES`, where known
     SHA256: Dict[str, str] = GAME_FILE_SHA256
 
@@ -144,6 +145,38 @@ class MetricaExcerpt(Metrica):
     (3 per segment); the NBA protocol (5 + 10 steps of 0.4 s, 6 s) gives
     none. Use it as a transfer target (:obj:`target="kloppy_epts_excerpt"`,
     split :obj:`"test"`: all of it).
+
+    .. statistics:
+
+    **Statistics** (default options, obs_len=3, pred_len=5, dt=0.2;
+    edges at the last observed frame; written by
+    ``python -m benchmarks.dataset_tables``):
+
+    .. list-table::
+        :header-rows: 1
+
+        * - protocol
+          - fold
+          - split
+          - #windows
+          - #player
+          - #ball
+          - #player-teammate-player edges
+          - #player-opponent-player edges
+          - #player-ball-ball edges
+          - #ball-ball-player edges
+        * - loo
+          - kloppy_epts_excerpt
+          - test
+          - 6
+          - 114
+          - 6
+          - 972
+          - 1,080
+          - 114
+          - 114
+
+    .. end statistics
     """
     GAMES = EXCERPTS
     FOLDS = tuple(EXCERPTS)

@@ -77,6 +77,7 @@ class NBA(SportsDataset):
     ``socialvae_clips_5home/`` (e.g. ``$METATRA_DATA/nba``).
     """
     FOLDS = HOME_TEAMS
+    data_folder = 'nba'
     #: The protocol without :obj:`target`: the split by game.
     standard_protocol = 'games'
 
@@ -152,9 +153,9 @@ class NBAArrays(TrajectoryDataset):
     the arrays order them.
 
     Args:
-        root (str): Folder holding the files: GroupNet ``{split}.npy``; LED
-            ``past.npy`` and ``future.npy`` (one split per folder, named by
-            :obj:`split`).
+        root (str, optional): Folder holding the files: GroupNet
+            ``{split}.npy``; LED ``past.npy`` and ``future.npy`` (one split
+            per folder, named by :obj:`split`).
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
         target (None): Always :obj:`None` (see above).
         obs_len, pred_len (int, optional): The format's steps; other values
@@ -164,15 +165,18 @@ class NBAArrays(TrajectoryDataset):
             :func:`~metatra_pyg.data.relation_rules`); those
             of :data:`~metatra_pyg.datasets.sports.SPORTS_SCHEMA` if
             :obj:`None`.
-        transform, pre_transform, force_reload, min_agents, processed_dir,
-        pre_filter: As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
+        transform, pre_transform, force_reload, min_agents: As in
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`.
+        processed_dir, pre_filter: As in
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         fmt (str): :obj:`"groupnet"` or :obj:`"led"`.
     """
     raw_folder = None  # the files lie in root itself
+    data_folder = 'nba'
     domain = 'nba'
     node_types = SPORTS_SCHEMA.node_types
 
-    def __init__(self, root: str, split: str = 'train', *,
+    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
                  target: Optional[str] = None,
                  obs_len: Optional[int] = None,
                  pred_len: Optional[int] = None,

@@ -12,25 +12,22 @@ the fold is :obj:`None`, also in the checkpoints it trains (their
 :obj:`extra["fold"]`)."""
 import importlib
 import inspect
-import os
-import os.path as osp
 from typing import Dict, List, Optional, Tuple, Type
 
 from metatra_pyg.data import Tracks
-from metatra_pyg.datasets.base import TrajectoryDataset, default_cache_dir
+from metatra_pyg.datasets.base import TrajectoryDataset
 
-#: name -> (module, class, folder under the data root)
-DATASETS: Dict[str, Tuple[str, str, str]] = {
-    'eth_ucy': ('metatra_pyg.datasets.eth_ucy', 'ETHUCY', 'eth_ucy'),
-    'synthetic': ('metatra_pyg.datasets.synthetic', 'SyntheticCrowds',
-                  'synthetic'),
-    'sdd': ('metatra_pyg.datasets.sdd', 'SDD', 'sdd'),
-    'sdd_all': ('metatra_pyg.datasets.sdd', 'SDDAllAgents', 'sdd'),
-    'nba': ('metatra_pyg.datasets.nba', 'NBA', 'nba'),
-    'metrica': ('metatra_pyg.datasets.metrica', 'Metrica', 'metrica'),
-    'metrica_excerpt': ('metatra_pyg.datasets.metrica', 'MetricaExcerpt',
-                        'metrica'),
-    'files': ('metatra_pyg.datasets.track_files', 'TrackFiles', 'files'),
+#: name -> (module, class); the folder under the data root is the class's
+#: :obj:`data_folder`.
+DATASETS: Dict[str, Tuple[str, str]] = {
+    'eth_ucy': ('metatra_pyg.datasets.eth_ucy', 'ETHUCY'),
+    'synthetic': ('metatra_pyg.datasets.synthetic', 'SyntheticCrowds'),
+    'sdd': ('metatra_pyg.datasets.sdd', 'SDD'),
+    'sdd_all': ('metatra_pyg.datasets.sdd', 'SDDAllAgents'),
+    'nba': ('metatra_pyg.datasets.nba', 'NBA'),
+    'metrica': ('metatra_pyg.datasets.metrica', 'Metrica'),
+    'metrica_excerpt': ('metatra_pyg.datasets.metrica', 'MetricaExcerpt'),
+    'files': ('metatra_pyg.datasets.track_files', 'TrackFiles'),
 }
 
 
@@ -58,19 +55,16 @@ def dataset_class(name: str) -> Type[TrajectoryDataset]:
     if name not in DATASETS:
         raise ValueError(f'unknown dataset {name!r}; choose from '
                          f'{sorted(DATASETS)}')
-    module, cls, _ = DATASETS[name]
+    module, cls = DATASETS[name]
     return getattr(importlib.import_module(module), cls)
 
 
 def default_root(name: str) -> str:
-    r""":obj:`$METATRA_DATA/<folder>` when set, else :obj:`<folder>` in the
-    user's cache (:obj:`datasets/<folder>` under
-    :func:`~metatra_pyg.datasets.base.default_cache_dir`); never the
-    current directory."""
-    folder = DATASETS[name][2]
-    base = os.environ.get('METATRA_DATA') or osp.join(default_cache_dir(),
-                                                      'datasets')
-    return osp.join(base, folder)
+    r"""The root of the dataset :obj:`name` when none is given (its class's
+    :meth:`~metatra_pyg.datasets.base.TrajectoryDataset.default_root`:
+    :obj:`$METATRA_DATA/<folder>` when set, else :obj:`<folder>` in the
+    user's cache; never the current directory)."""
+    return dataset_class(name).default_root()
 
 
 def folds(name: str, root: Optional[str] = None,

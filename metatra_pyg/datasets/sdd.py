@@ -82,6 +82,7 @@ class _SDDBase(TrajectoryDataset):
     :meth:`read_scenes`.
     """
     raw_folder = None  # the files lie in root itself
+    data_folder = 'sdd'
     units = ('px', 'm')
     parts: Dict[str, Tuple[str, ...]]
     part_of_split: Dict[str, Tuple[str, bool]]
@@ -92,7 +93,7 @@ class _SDDBase(TrajectoryDataset):
     #: Name of the protocol without :obj:`target`, in processed file names.
     standard_protocol: str
 
-    def __init__(self, root: str, split: str = 'train', *,
+    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 8,
                  pred_len: int = 12,
                  relations: Optional[Sequence[RelationRule]] = None,
@@ -234,10 +235,51 @@ class SDD(_SDDBase):
       every window of the target location, :obj:`"train"` / :obj:`"val"` the
       other locations' scenes cut in time as above.
 
+    .. statistics:
+
+    **Statistics** (default options;
+    edges at the last observed frame; written by
+    ``python -m benchmarks.dataset_tables``):
+
+    .. list-table::
+        :header-rows: 1
+
+        * - protocol
+          - fold
+          - split
+          - #windows
+          - #pedestrian
+          - #neighbor edges
+          - #group edges
+        * - trajnet
+          - -
+          - train
+          - 4,280
+          - 6,882
+          - 1,964
+          - 1,556
+        * - trajnet
+          - -
+          - val
+          - 970
+          - 1,375
+          - 200
+          - 168
+        * - trajnet
+          - -
+          - test
+          - 1,999
+          - 2,829
+          - 766
+          - 622
+
+    .. end statistics
+
     Args:
-        root (str): Folder with :obj:`trajnet_m/{train,test}/<scene>.txt`,
-            :obj:`H_SDD.txt` and :obj:`sdd_trajnet_pixels.csv.gz` (filled by
-            :meth:`download`); e.g. :obj:`$METATRA_DATA/sdd`.
+        root (str, optional): Folder with
+            :obj:`trajnet_m/{train,test}/<scene>.txt`, :obj:`H_SDD.txt` and
+            :obj:`sdd_trajnet_pixels.csv.gz` (filled by :meth:`download`);
+            e.g. :obj:`$METATRA_DATA/sdd`.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
         target (str, optional): Unseen location of the leave-one-out
             protocol.
@@ -314,9 +356,9 @@ class SDDAllAgents(_SDDBase):
     (first 80% / last 20% of its frames), the train and val splits.
 
     Args:
-        root (str): Folder with :obj:`raw_annotations_partial/<location>/
-            video<k>/annotations.txt.gz` and
-            :obj:`raw_annotations_partial/estimated_scales.yaml` (filled by
+        root (str, optional): Folder with
+            :obj:`raw_annotations_partial/<location>/video<k>/annotations.txt.gz`
+            and :obj:`raw_annotations_partial/estimated_scales.yaml` (filled by
             :meth:`download`); e.g. :obj:`$METATRA_DATA/sdd`.
         unit (str): :obj:`"px"`, or :obj:`"m"` with each video's scale from
             :obj:`estimated_scales.yaml`.

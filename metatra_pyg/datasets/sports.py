@@ -45,7 +45,7 @@ class SportsDataset(TrajectoryDataset):
     targets of :meth:`leave_one_domain_out`).
 
     Args:
-        root (str): Folder holding the source files.
+        root (str, optional): Folder holding the source files.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
         target (str, optional): The held-out domain.
         obs_len (int): Observed steps.
@@ -66,7 +66,7 @@ class SportsDataset(TrajectoryDataset):
     FOLDS: Tuple[str, ...] = ()
     node_types = SPORTS_SCHEMA.node_types
 
-    def __init__(self, root: str, split: str = 'train', *,
+    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 5,
                  pred_len: int = 10,
                  relations: Optional[Sequence[RelationRule]] = None,

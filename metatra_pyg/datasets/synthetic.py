@@ -367,8 +367,48 @@ class SyntheticCrowds(TrajectoryDataset):
     :obj:`k` of :obj:`splits` uses generator seed :obj:`3 * seed + k`), so
     they never share a window.
 
+    .. statistics:
+
+    **Statistics** (default options;
+    edges at the last observed frame; written by
+    ``python -m benchmarks.dataset_tables``):
+
+    .. list-table::
+        :header-rows: 1
+
+        * - protocol
+          - fold
+          - split
+          - #windows
+          - #pedestrian
+          - #neighbor edges
+          - #group edges
+        * - loo
+          - plaza
+          - train
+          - 2,199
+          - 31,529
+          - 148,022
+          - 90,742
+        * - loo
+          - plaza
+          - val
+          - 481
+          - 7,728
+          - 42,282
+          - 22,442
+        * - loo
+          - plaza
+          - test
+          - 181
+          - 1,595
+          - 2,026
+          - 1,034
+
+    .. end statistics
+
     Args:
-        root (str): Folder for the processed scenes.
+        root (str, optional): Folder for the processed scenes.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
         target (str, optional): The held-out domain (a name of
             :obj:`domains`): :obj:`"test"` is then that domain alone,
@@ -392,8 +432,9 @@ class SyntheticCrowds(TrajectoryDataset):
     """
     #: The built-in target domains of :meth:`leave_one_domain_out`.
     FOLDS: Tuple[str, ...] = tuple(DOMAINS)
+    data_folder = 'synthetic'
 
-    def __init__(self, root: str, split: str = 'train', *,
+    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 8,
                  pred_len: int = 12,
                  relations: Optional[Sequence[RelationRule]] = None,

@@ -439,8 +439,8 @@ class TrackFiles(TrajectoryDataset):
     (:meth:`leave_one_domain_out`).
 
     Args:
-        root (str): Folder of the files (relative :obj:`files` are resolved
-            against it) and of :obj:`processed/`.
+        root (str, optional): Folder of the files (relative :obj:`files`
+            are resolved against it) and of :obj:`processed/`.
         files (Sequence[str], optional): The track files (:obj:`.gz` ones
             are decompressed); every track file of :obj:`root`
             (:func:`list_track_files`) by default.
@@ -487,8 +487,9 @@ class TrackFiles(TrajectoryDataset):
             See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
     """
     raw_folder = None  # the files lie in root itself
+    data_folder = 'files'
 
-    def __init__(self, root: str, split: str = 'test', *,
+    def __init__(self, root: Optional[str] = None, split: str = 'test', *,
                  target: Optional[str] = None, obs_len: int = 8,
                  pred_len: int = 12,
                  relations: Optional[Sequence[RelationRule]] = None,
@@ -512,6 +513,7 @@ class TrackFiles(TrajectoryDataset):
         if relations is None and unit != 'm':
             raise ValueError(f'give relations (with radii in {unit!r}); the '
                              'default relations are in meters')
+        root = self.default_root() if root is None else root
         self.files = (list_track_files(root, self.format) if files is None
                       else list(files))
         if not self.files:

@@ -34,6 +34,26 @@ class LatentTrajectoryModel(torch.nn.Module):
     #: Submodules (dotted names) that :meth:`sample` never runs.
     training_only: Tuple[str, ...] = ('cvae.posterior', )
 
+    @classmethod
+    def from_pretrained(cls, name_or_path: str) -> 'LatentTrajectoryModel':
+        r"""A pretrained model by name (e.g. :obj:`"eth_ucy/eth"`; see
+        :mod:`metatra_pyg.pretrained`) or a checkpoint file, with its
+        weights, in eval mode (:func:`metatra_pyg.predict.load_model`,
+        reached through the package root's lazy exports, so this layer does
+        not import the layers above it).
+
+        Raises:
+            ValueError: If the checkpoint holds another class than
+                :obj:`cls`, besides the errors of
+                :func:`~metatra_pyg.predict.load_model`.
+        """
+        import metatra_pyg
+        model = metatra_pyg.load_model(name_or_path)
+        if not isinstance(model, cls):
+            raise ValueError(f'{name_or_path}: holds a {type(model).__name__}'
+                             f', not a {cls.__name__}')
+        return model
+
     def check_node_types(self, batch: HeteroData) -> None:
         r"""Raises :class:`ValueError` if :obj:`batch` lacks a node type of
         the model."""

@@ -156,9 +156,9 @@ class DualTT(nn.Module):
                 the last observed frame, :obj:`[2, E_r]` or a sparse
                 transposed adjacency (see
                 :class:`~metatra_pyg.nn.RelationAttention`).
-            frame_edge_index_dict (Dict[Tuple[str, str, str], Tensor],
-                optional): Relations at every observed frame on agent-frame
-                nodes (node :obj:`(i, t)` is :obj:`i * T + t`), shape
+            frame_edge_index_dict (Dict[EdgeType, Tensor], optional):
+                Relations at every observed frame on agent-frame nodes
+                (node :obj:`(i, t)` is :obj:`i * T + t`), shape
                 :obj:`[2, E'_r]` (e.g. a scene's :obj:`time_edge_index`, see
                 :class:`~metatra_pyg.data.transforms.TimeExpand`). If
                 :obj:`None`, the last frame's relations hold at every frame.
@@ -167,8 +167,8 @@ class DualTT(nn.Module):
             edge_attr_dict (Dict[Tuple[str, str, str], Tensor], optional):
                 Features of the last-frame edges, shape
                 :obj:`[E_r, edge_dim]`; required with :obj:`edge_dim`.
-            frame_edge_attr_dict (Dict[Tuple[str, str, str], Tensor],
-                optional): Features of the per-frame edges, shape
+            frame_edge_attr_dict (Dict[EdgeType, Tensor], optional):
+                Features of the per-frame edges, shape
                 :obj:`[E'_r, edge_dim]`; required with :obj:`edge_dim` and
                 :obj:`frame_edge_index_dict` (without the latter the
                 last-frame features repeat at every frame).

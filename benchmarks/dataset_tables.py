@@ -24,7 +24,8 @@ TABLES: Dict[str, Tuple[str, List[Tuple[str, Optional[str], Tuple[str, ...],
                                         Dict]]]] = {
     'ETHUCY': ('eth_ucy', [('loo', fold, ('train', 'val', 'test'), {})
                            for fold in ('eth', 'hotel', 'univ', 'zara1',
-                                        'zara2')]),
+                                        'zara2')]
+               + [('all', None, ('train', 'val', 'test'), {})]),
     'SDD': ('sdd', [('trajnet', None, ('train', 'val', 'test'), {})]),
     'SyntheticCrowds': ('synthetic', [
         ('loo', 'plaza', ('train', 'val', 'test'), {})]),

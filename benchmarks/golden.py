@@ -56,6 +56,14 @@ FRESH: List[Dict] = [
                'num_layers': 1, 'zeta': 0.1, 'variety_k': 20,
                'input_frame': 'heading', 'edge_features': True,
                'extrapolation': 'velocity'}},
+    {'name': 'metatra_modes', 'windows': 'eth_ucy/zara1', 'seed': 0,
+     'model': {'hidden_channels': 32, 'heads': 2, 'num_layers': 1,
+               'input_frame': 'heading', 'edge_features': True,
+               'decoder': 'modes', 'heading': 'last_moving'}},
+    {'name': 'metatra_flow', 'windows': 'eth_ucy/zara1', 'seed': 0,
+     'model': {'hidden_channels': 32, 'heads': 2, 'num_layers': 1,
+               'input_frame': 'heading', 'edge_features': True,
+               'decoder': 'flow', 'heading': 'last_moving'}},
 ]
 
 

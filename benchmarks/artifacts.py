@@ -10,6 +10,7 @@ keeps only a few of them (``tests/test_artifacts.py`` holds the budget);
 the others are fetched when needed::
 
     python -m benchmarks.artifacts manifest        # (re)write the manifest
+    python -m benchmarks.artifacts manifest --add BENCHMARK ...   # + study
     python -m benchmarks.artifacts pack OUT        # OUT/<benchmark>.tar
     python -m benchmarks.artifacts fetch [BENCHMARK ...] [--source URL|DIR]
     python -m benchmarks.artifacts verify          # what is present
@@ -19,7 +20,9 @@ the others are fetched when needed::
 or ``file:///...``, or a folder, holding what ``pack`` wrote); without a
 source it extracts each file from the git commit that last held it
 (``git show <commit>:<path>``, offline; a shallow clone lacks the commits).
-Every file is checked against its sha256 before it is written.
+Every file is checked against its sha256 before it is written. A study's
+checkpoints that never enter git (``manifest --add``) have no commit
+(:obj:`null`): only their release archive holds them.
 """
 import argparse
 import hashlib
@@ -96,7 +99,7 @@ def last_commits(files: Iterable[str]) -> Dict[str, str]:
     return found
 
 
-def entry_of(file: str, commit: str) -> Dict:
+def entry_of(file: str, commit: Optional[str]) -> Dict:
     r"""The manifest entry of a checkpoint present in the tree."""
     match = _FILE.match(file)
     if match is None:
@@ -125,12 +128,29 @@ def write_manifest(entries: List[Dict], path: str = MANIFEST) -> None:
     atomic_write(path, lambda f: f.write(text.encode()))
 
 
-def build_manifest() -> List[Dict]:
+def study_checkpoints(benchmarks: Iterable[str]) -> List[str]:
+    r"""The checkpoint files present under ``benchmarks/checkpoints/<b>/``
+    of :obj:`benchmarks`, relative to ``benchmarks/checkpoints``."""
+    files = []
+    for benchmark in benchmarks:
+        folder = osp.join(CHECKPOINTS, benchmark)
+        if not osp.isdir(folder):
+            raise ArtifactError(f'{folder}: no such checkpoint folder')
+        files += [f'{benchmark}/{name}' for name in sorted(os.listdir(folder))
+                  if name.endswith('.pt')]
+    return files
+
+
+def build_manifest(studies: Iterable[str] = ()) -> List[Dict]:
     r"""Every tracked checkpoint (with the commit that holds its content),
-    plus the entries of the current manifest that have left the tree."""
+    the checkpoints present of the benchmarks :obj:`studies` that stay out
+    of git (commit :obj:`None`), plus the entries of the current manifest
+    that have left the tree."""
     tracked = tracked_checkpoints()
     commits = last_commits(tracked)
     entries = {f: entry_of(f, commits[f]) for f in tracked}
+    for f in study_checkpoints(studies):
+        entries.setdefault(f, entry_of(f, None))
     for old in read_manifest():
         entries.setdefault(old['file'], old)
     return list(entries.values())
@@ -180,6 +200,10 @@ def _checked(entry: Dict, data: bytes, where: str) -> bytes:
 def from_git(entry: Dict) -> bytes:
     r"""The content of :obj:`entry` from the commit that holds it,
     verified."""
+    if entry['commit'] is None:
+        raise ArtifactError(
+            f'{entry["file"]}: never committed; only the release archive '
+            f'{entry["archive"]} holds it (set ${SOURCE_VARIABLE})')
     try:
         data = _git('show', f'{entry["commit"]}:{GIT_PREFIX}{entry["file"]}')
     except ArtifactError as e:
@@ -306,7 +330,10 @@ def verify(root: str = CHECKPOINTS) -> Dict[str, List[str]]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     sub = p.add_subparsers(dest='command', required=True)
-    sub.add_parser('manifest', help='(re)write benchmarks/artifacts.json')
+    mf = sub.add_parser('manifest', help='(re)write benchmarks/artifacts.json')
+    mf.add_argument('--add', nargs='+', default=[], metavar='BENCHMARK',
+                    help='also list the present checkpoints of these '
+                    'benchmarks, which stay out of git')
     pk = sub.add_parser('pack', help='write <benchmark>.tar archives')
     pk.add_argument('out')
     pk.add_argument('benchmarks', nargs='*')
@@ -318,7 +345,7 @@ def main() -> None:
     args = p.parse_args()
     try:
         if args.command == 'manifest':
-            entries = build_manifest()
+            entries = build_manifest(args.add)
             write_manifest(entries)
             print(f'{len(entries)} checkpoints in {MANIFEST}')
         elif args.command == 'pack':

@@ -152,7 +152,8 @@ def test_manifest_describes_every_file_once():
     for e in entries:
         assert e['file'] == f"{e['benchmark']}/{e['fold']}_s{e['seed']}.pt"
         assert e['archive'] == f"{e['benchmark']}.tar"
-        assert len(e['sha256']) == 64 and len(e['commit']) == 40
+        assert len(e['sha256']) == 64
+        assert e['commit'] is None or len(e['commit']) == 40
 
 
 def test_pack_fetch_verify_round_trip(tmp_path, monkeypatch):
@@ -206,6 +207,24 @@ def test_offline_fetch_takes_a_removed_file_from_git(tmp_path):
                                   artifacts.missing(entry['benchmark']), 15)
     assert 'benchmarks.artifacts fetch ' + entry['benchmark'] in line
     assert '\n' not in line
+
+
+def test_a_study_kept_out_of_git_is_listed_without_a_commit(tmp_path,
+                                                           monkeypatch):
+    folder = tmp_path / 'eth_ucy_study'
+    folder.mkdir()
+    (folder / 'eth_s0.pt').write_bytes(b'weights')
+    monkeypatch.setattr(artifacts, 'CHECKPOINTS', str(tmp_path))
+    monkeypatch.setattr(artifacts, 'tracked_checkpoints', lambda: [])
+    monkeypatch.setattr(artifacts, 'read_manifest', lambda: [])
+    (entry, ) = artifacts.build_manifest(['eth_ucy_study'])
+    assert entry['file'] == 'eth_ucy_study/eth_s0.pt'
+    assert entry['commit'] is None
+    assert entry['sha256'] == artifacts.sha256_bytes(b'weights')
+    with pytest.raises(artifacts.ArtifactError, match='never committed'):
+        artifacts.from_git(entry)
+    with pytest.raises(artifacts.ArtifactError, match='no such checkpoint'):
+        artifacts.build_manifest(['eth_ucy_none'])
 
 
 def test_unknown_benchmark_is_a_one_line_error():

@@ -209,8 +209,8 @@ def test_offline_fetch_takes_a_removed_file_from_git(tmp_path):
     assert '\n' not in line
 
 
-def test_a_study_kept_out_of_git_is_listed_without_a_commit(tmp_path,
-                                                           monkeypatch):
+def test_a_study_kept_out_of_git_is_listed_without_a_commit(
+        tmp_path, monkeypatch):
     folder = tmp_path / 'eth_ucy_study'
     folder.mkdir()
     (folder / 'eth_s0.pt').write_bytes(b'weights')

@@ -11,11 +11,14 @@ live in :mod:`metatra_pyg.atomic` and are re-exported here.
 """
 import importlib
 import json
+import math
 import os
 import pickle
+import re
 import warnings
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, Mapping, Optional
+from typing import (Any, Callable, Dict, Mapping, Optional, Sequence,
+                    Tuple)
 
 from filelock import FileLock, Timeout
 import torch
@@ -37,25 +40,98 @@ def save_checkpoint(obj: Dict[str, Any], path: str) -> None:
 
 def _gist(error: BaseException) -> str:
     # One short line of an error of torch.load: the reason after torch's
-    # long "WeightsUnpickler error:" preamble, else the first line.
-    text = str(error)
+    # long "WeightsUnpickler error:" preamble, else the first line that is
+    # not torch's advice (to load with weights_only=False, or to allow
+    # globals).
+    text = re.sub(r'\x1b\[[0-9;]*m', '', str(error))
     if 'WeightsUnpickler error:' in text:
         text = text.split('WeightsUnpickler error:', 1)[1]
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    lines = [line.strip() for line in text.splitlines() if line.strip()
+             and 'weights_only' not in line
+             and not line.strip().startswith('Weights only load failed')]
     text = lines[0] if lines else type(error).__name__
     text = text.split('. Please ')[0]  # torch's advice to allow globals
     return text if len(text) <= 120 else text[:117] + '...'
 
 
+def _refused(error: BaseException) -> bool:
+    # Whether torch.load(weights_only=True) refused a global (a class or
+    # function the pickle references), rather than failed to read the file.
+    return isinstance(error, pickle.UnpicklingError) and \
+        'global' in str(error).lower()
+
+
+#: Edge types renamed since checkpoints were written, old -> new: the
+#: sports relation of players and ball was named "ball", like the node
+#: type. :func:`load_checkpoint` renames them in what it reads.
+RENAMED_EDGE_TYPES: Dict[Tuple[str, str, str], Tuple[str, str, str]] = {
+    ('player', 'ball', 'ball'): ('player', 'ball_link', 'ball'),
+    ('ball', 'ball', 'player'): ('ball', 'ball_link', 'player'),
+}
+
+
+def _renamed_rule(rule: Dict[str, Any]) -> Dict[str, Any]:
+    # A relation rule's dict with its name renamed when all the edge types
+    # of its pairs were renamed (rules of merged relations too).
+    rule = dict(rule)
+    if 'rules' in rule:
+        rule['rules'] = [_renamed_rule(r) for r in rule['rules']]
+    types = [(s, rule.get('name'), d) for s, d in rule.get('pairs') or ()]
+    if types and all(tuple(et) in RENAMED_EDGE_TYPES for et in types):
+        rule['name'] = RENAMED_EDGE_TYPES[tuple(types[0])][1]
+    return rule
+
+
+def _renamed_keys(state: Mapping[str, Any]) -> Dict[str, Any]:
+    # State dict keys whose parts name a renamed edge type ("a__r__b").
+    names = {'__'.join(old): '__'.join(new)
+             for old, new in RENAMED_EDGE_TYPES.items()}
+    return {'.'.join(names.get(part, part) for part in key.split('.')):
+            value for key, value in state.items()}
+
+
+def renamed_edge_types(ckpt: Dict[str, Any]) -> Dict[str, Any]:
+    r"""A loaded checkpoint with the edge types of
+    :data:`RENAMED_EDGE_TYPES` renamed: in the model config, the weights
+    (and their int8 scales) and the training protocol's schema; other
+    checkpoints are returned as they are."""
+    entry = ckpt.get('model')
+    config = entry.get('config') if isinstance(entry, dict) else None
+    edge_types = config.get('edge_types') if isinstance(config, dict) \
+        else None
+    if not isinstance(edge_types, (list, tuple)) or not any(
+            tuple(et) in RENAMED_EDGE_TYPES for et in edge_types
+            if isinstance(et, (list, tuple))):
+        return ckpt
+    ckpt = dict(ckpt)
+    ckpt['model'] = {**entry, 'config': {**config, 'edge_types': [
+        list(RENAMED_EDGE_TYPES.get(tuple(et), et)) for et in edge_types]}}
+    for key in ('state_dict', 'weight_scales'):
+        if isinstance(ckpt.get(key), dict):
+            ckpt[key] = _renamed_keys(ckpt[key])
+    extra = ckpt.get('extra')
+    schema = (extra.get('protocol') or {}).get('schema') \
+        if isinstance(extra, dict) else None
+    if isinstance(schema, dict) and 'relations' in schema:
+        ckpt['extra'] = {**extra, 'protocol': {
+            **extra['protocol'], 'schema': {
+                **schema, 'relations': [_renamed_rule(r) for r in
+                                        schema['relations']]}}}
+    return ckpt
+
+
 def load_checkpoint(path: str) -> Dict[str, Any]:
-    r"""Reads a checkpoint with :obj:`weights_only=True`.
+    r"""Reads a checkpoint with :obj:`weights_only=True`; edge types
+    renamed since it was written get their new names
+    (:func:`renamed_edge_types`).
 
     Raises:
         FileNotFoundError: If :obj:`path` does not exist.
         IsADirectoryError: If :obj:`path` is a folder.
         ValueError: In one line naming :obj:`path`, if the file is empty,
             unreadable (e.g. truncated, or not a torch file), holds objects
-            that :obj:`weights_only=True` refuses, or is not a dict.
+            that :obj:`weights_only=True` refuses (:obj:`"refused: it
+            holds objects other than tensors"`), or is not a dict.
     """
     if os.path.isdir(path):
         raise IsADirectoryError(f'{path}: is a folder, not a checkpoint '
@@ -69,21 +145,16 @@ def load_checkpoint(path: str) -> Dict[str, Any]:
         with warnings.catch_warnings():
             warnings.simplefilter('ignore')
             ckpt = torch.load(path, map_location='cpu', weights_only=True)
-    except pickle.UnpicklingError as e:  # one line, not torch's advice to
-        gist = _gist(e)                   # load with weights_only=False
-        if 'global' in gist.lower():
-            raise ValueError(f'{path}: refused by torch.load(weights_only='
-                             f'True): it holds objects other than tensors '
-                             f'and plain data ({gist})') from e
-        raise ValueError(f'{path}: not a readable checkpoint (truncated, '
-                         f'or not a torch file: {gist})') from e
-    except Exception as e:  # a clear message instead of a pickle trace
+    except Exception as e:  # one line, never torch's advice to load with
+        if _refused(e):     # weights_only=False
+            raise ValueError(f'{path}: refused: it holds objects other than '
+                             f'tensors and plain data ({_gist(e)})') from e
         raise ValueError(f'{path}: not a readable checkpoint (truncated, or '
                          f'not a torch file: {_gist(e)})') from e
     if not isinstance(ckpt, dict):
         raise ValueError(f'{path}: not a readable checkpoint (it holds a '
                          f'{type(ckpt).__name__}, not a dict)')
-    return ckpt
+    return renamed_edge_types(ckpt)
 
 
 def model_entry(model: torch.nn.Module) -> Dict[str, Any]:
@@ -102,10 +173,44 @@ def model_class(entry: Dict[str, Any]) -> type:
     raise ValueError(f'unknown model class {entry["class"]!r}')
 
 
+#: The most parameters (and buffer entries) a model may have: 10^8, 400 MB
+#: of float32, 500 times the package's models. A config past it (e.g. a
+#: hidden size of 10^6 in a checkpoint) is an error before anything is
+#: allocated.
+MAX_MODEL_PARAMETERS = 10**8
+
+
+def check_model_size(model_cls: type, config: Dict[str, Any]) -> int:
+    r"""The parameters and buffer entries of :obj:`model_cls(**config)`,
+    counted on the meta device (nothing is allocated).
+
+    Raises:
+        ValueError: Past :data:`MAX_MODEL_PARAMETERS`, or when the config
+            does not build the model (e.g. a hidden size of 0).
+        TypeError: When the config has arguments the class does not take.
+    """
+    try:
+        with torch.device('meta'), warnings.catch_warnings():
+            warnings.simplefilter('ignore')  # e.g. zero-element tensors
+            model = model_cls(**config)
+    except (ValueError, ArithmeticError, RuntimeError) as e:
+        raise ValueError(f'the config does not build {model_cls.__name__} '
+                         f'({_gist(e)})') from e
+    size = sum(t.numel() for t in (*model.parameters(), *model.buffers()))
+    if size > MAX_MODEL_PARAMETERS:
+        raise ValueError(f'the config makes a {model_cls.__name__} of '
+                         f'{size:.3g} parameters, more than the limit of '
+                         f'{MAX_MODEL_PARAMETERS:.0e}')
+    return size
+
+
 def model_from_entry(entry: Dict[str, Any]) -> torch.nn.Module:
     r"""Rebuilds a model from :func:`model_entry` (a fresh initialisation;
-    :func:`load_model` adds the stored weights)."""
-    return model_class(entry)(**entry['config'])
+    :func:`load_model` adds the stored weights), after
+    :func:`check_model_size`."""
+    cls = model_class(entry)
+    check_model_size(cls, entry['config'])
+    return cls(**entry['config'])
 
 
 def _prefixes(submodules) -> tuple:
@@ -289,11 +394,46 @@ def export_checkpoint(src: str, dst: str,
     save_checkpoint(ckpt, dst)
 
 
+def _limit(value: Any) -> float:
+    # A limit of a training config, 0 (or None) meaning none.
+    return math.inf if not value else float(value)
+
+
+def grown_limits(stored: Any, config: Dict[str, Any],
+                 extendable: Sequence[str], where: str) -> Optional[str]:
+    r"""What grew from the training config :obj:`stored` of a checkpoint
+    to :obj:`config` (e.g. :obj:`"epochs 10 -> 20"`), or :obj:`None` when
+    they are the same.
+
+    Raises:
+        ValueError: Naming :obj:`where`, when they differ otherwise than by
+            a larger value of the limits :obj:`extendable` (0 meaning
+            none).
+    """
+    if stored == config:
+        return None
+    stored = stored if isinstance(stored, dict) else {}
+    keys = sorted(set(stored) | set(config))
+    changed = [k for k in keys if stored.get(k) != config.get(k)]
+    bad = [k for k in changed if k not in extendable or
+           _limit(config.get(k)) < _limit(stored.get(k))]
+    if bad:
+        grow = (f'only a larger {" or ".join(extendable)} extends a run; '
+                if extendable else '')
+        diff = ', '.join(f'{k} {stored.get(k)!r} -> {config.get(k)!r}'
+                         for k in bad)
+        raise ValueError(f'{where} was written with another training config '
+                         f'({diff}); {grow}use a new output folder')
+    return ', '.join(f'{k} {stored.get(k)} -> {config.get(k)}'
+                     for k in changed)
+
+
 class ResumableRun:
     r"""The checkpoints of a training run that can be killed and resumed:
     :obj:`last.pt` after every step (weights, optimizer, RNG state,
     history), :obj:`best.pt` whenever the validation minADE improves, and
-    :obj:`history.json` at the end. Shared by ERM and MGTP training. From
+    :obj:`history.json` (the records so far) after every step and at the
+    end. Shared by ERM and MGTP training. From
     :meth:`resume` to :meth:`finish` the writing process holds the folder's
     :obj:`run.lock`: a second process resuming the same folder meanwhile
     gets :obj:`RuntimeError` instead of training it twice.
@@ -317,12 +457,18 @@ class ResumableRun:
             value (e.g. :meth:`~metatra_pyg.train.DataShards.share`): then
             only the main process reads :obj:`last.pt` on resume and sends
             it to the others. By default every process reads it.
+        extendable (Sequence[str]): Limits of :obj:`config` (e.g. the
+            number of epochs, the CPU budget; 0 meaning none) that may grow
+            on resume, so that a finished run can be extended; after
+            :meth:`resume`, :obj:`extended` says what grew (else
+            :obj:`None`). Any other difference raises :obj:`ValueError`.
     """
     def __init__(self, out_dir: str, model: torch.nn.Module, optimizer,
                  config_key: str, config: Dict[str, Any], step_key: str,
                  step_name: str, extra: Optional[Dict] = None,
                  scheduler=None, is_main: bool = True,
-                 share: Optional[Callable[[Any], Any]] = None) -> None:
+                 share: Optional[Callable[[Any], Any]] = None,
+                 extendable: Sequence[str] = ()) -> None:
         self.out_dir = out_dir
         self.model, self.optimizer, self.scheduler = model, optimizer, \
             scheduler
@@ -331,6 +477,8 @@ class ResumableRun:
         self.extra = dict(extra or {})
         self.is_main = is_main
         self.share = share
+        self.extendable = tuple(extendable)
+        self.extended: Optional[str] = None
         self.last_path = os.path.join(out_dir, 'last.pt')
         self.best_path = os.path.join(out_dir, 'best.pt')
         self.steps, self.best = f'{step_name}s', f'best_{step_name}'
@@ -367,9 +515,8 @@ class ResumableRun:
             ckpt = self.share(ckpt)
         if ckpt is None:
             return 0
-        if ckpt.get(self.config_key) != self.config:
-            raise ValueError(f'{self.last_path} was written with another '
-                             f'training config; use a new output folder')
+        self.extended = grown_limits(ckpt.get(self.config_key), self.config,
+                                     self.extendable, self.last_path)
         self.model.load_state_dict(ckpt['state_dict'])
         self.optimizer.load_state_dict(ckpt['optimizer'])
         if self.scheduler is not None:
@@ -401,6 +548,7 @@ class ResumableRun:
                     save_checkpoint(self._entry(step), self.best_path)
         self.history[self.steps].append(record)
         if self.is_main:
+            self._write_history()
             ckpt = self._entry(step)
             ckpt.update(optimizer=self.optimizer.state_dict(),
                         rng_state=torch.get_rng_state())
@@ -408,12 +556,15 @@ class ResumableRun:
                 ckpt['scheduler'] = self.scheduler.state_dict()
             save_checkpoint(ckpt, self.last_path)
 
+    def _write_history(self) -> None:
+        text = json.dumps(self.history, indent=1).encode()
+        atomic_write(os.path.join(self.out_dir, 'history.json'),
+                     lambda f: f.write(text))
+
     def finish(self) -> Dict[str, Any]:
         r"""Writes :obj:`history.json` and returns the history."""
         if self.is_main:
-            text = json.dumps(self.history, indent=1).encode()
-            atomic_write(os.path.join(self.out_dir, 'history.json'),
-                         lambda f: f.write(text))
+            self._write_history()
         if self._lock is not None:
             self._lock.release()
             self._lock = None

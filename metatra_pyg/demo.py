@@ -16,6 +16,7 @@ from typing import Dict, Optional
 
 import torch
 
+from metatra_pyg.atomic import atomic_write
 from metatra_pyg.checkpoint import TrainingProtocol, load_checkpoint
 from metatra_pyg.datasets.synthetic import (DOMAINS, FRAMES_PER_SPLIT,
                                             SyntheticCrowds, generate_domain)
@@ -30,6 +31,9 @@ from metatra_pyg.viz import plot_scene
 #: The demo's small model. Its input frame, KL weight and extrapolation are
 #: the ones ``benchmarks/demo_recipe.py`` picks by the lowest best
 #: source-validation minADE20 (the target domain plays no part in the choice).
+#: The files of the report folder (besides the training run, :obj:`run/`).
+REPORT_FILES = ('report.json', 'stats.png', 'prediction.png')
+
 DEMO_MODEL = dict(hidden_channels=32, latent_dim=8, num_layers=1,
                   variety_k=20, input_frame='heading', edge_features=True,
                   zeta=0.1, extrapolation='velocity')
@@ -108,8 +112,8 @@ def run_demo(out: str, target: str = 'erratic', epochs: int = 6,
                            'config': best['train_config']},
               'results': results,
               'seconds': time.perf_counter() - start}
-    with open(osp.join(out, 'report.json'), 'w') as f:
-        json.dump(report, f, indent=1)
+    text = json.dumps(report, indent=1).encode()
+    atomic_write(osp.join(out, 'report.json'), lambda f: f.write(text))
     log(f'wrote {out}/report.json, stats.png, prediction.png '
         f'({report["seconds"]:.0f} s)')
     return report

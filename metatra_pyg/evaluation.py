@@ -11,10 +11,10 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import torch
 from torch import Tensor
 from torch_geometric.loader import DataLoader
-from tqdm import tqdm
 
 from metatra_pyg.device import device_generator, optional_device
 from metatra_pyg.metrics import ErrorAccumulator, Protocol, concat_node_types
+from metatra_pyg.progress import progress as progress_bar
 
 
 def horizon_steps(seconds: Sequence[float], dt: float,
@@ -173,7 +173,8 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
             default); with :obj:`reduction="scene"` the minimum is joint
             over the agents of these types of a scene.
         seed (int): Seed of the sampling generator.
-        progress (bool): Show a tqdm bar on stderr.
+        progress (bool): Show the progress on stderr (a bar on a
+            terminal, else a status line every 30 s).
         desc (str): What is evaluated (e.g. the fold), for the bar and the
             errors.
         check_finite (bool): Raise :class:`FloatingPointError` naming the
@@ -195,6 +196,8 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
         horizons :obj:`horizons`, and with :obj:`per_type` :obj:`per_type`
         (:obj:`minADE`, :obj:`minFDE`, :obj:`num_agents` by node type).
     """
+    if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+        raise ValueError(f'k must be an integer >= 1 (got {k!r})')
     if len(dataset) == 0:
         raise ValueError(f'{dataset!r} has no scenes to evaluate')
     check_lengths(model, dataset)
@@ -213,7 +216,8 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
     start = time.perf_counter()
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
     scored = 0
-    for batch in tqdm(loader, desc=desc, disable=not progress, leave=False):
+    for batch in progress_bar(loader, len(loader), desc,
+                              enabled=progress):
         samples = model.sample(batch.to(device), k, generator=generator)
         if check_finite:
             check_finite_samples(samples, batch, desc, scored)

@@ -108,6 +108,8 @@ def with_budget(config: Dict, method: str, seconds: float) -> Dict:
 
 #: The entry of a run config that names the run config file it updates.
 EXTENDS = 'extends'
+#: The most run configs an ``"extends"`` chain may hold.
+MAX_EXTENDS = 32
 
 
 def resolve_extends(config: Dict, folder: str, where: str,
@@ -127,6 +129,9 @@ def resolve_extends(config: Dict, folder: str, where: str,
         raise ValueError(f'{where}: "{EXTENDS}" must be the path of a run '
                          f'config file, not {json.dumps(parent)}')
     path = osp.normpath(osp.join(folder, parent))
+    if len(chain) >= MAX_EXTENDS:
+        raise ValueError(f'{chain[0]}: more than {MAX_EXTENDS} run configs '
+                         f'extend one another in a row; merge some of them')
     if osp.realpath(path) in chain:
         raise ValueError(f'{where}: extends {path}, which extends it back')
     base = read_config(path, f'{where}: extends {path}', chain)
@@ -156,6 +161,8 @@ def read_config(path: str, where: Optional[str] = None,
     except json.JSONDecodeError as e:
         raise ValueError(f'{path}:{e.lineno}:{e.colno}: not valid JSON '
                          f'({e.msg})') from None
+    except RecursionError:
+        raise ValueError(f'{where}: JSON nested too deeply') from None
     if not isinstance(config, dict):
         raise ValueError(f'{where}: a run config is a JSON object of the '
                          f'sections {", ".join(sorted(DEFAULT_CONFIG))}, '

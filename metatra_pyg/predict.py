@@ -42,7 +42,7 @@ import torch
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.atomic import atomic_write
+from metatra_pyg.atomic import atomic_write, same_file, special_file_kind
 # TrainingProtocol and checkpoint_protocol live beside the checkpoints; they
 # are re-exported here, where they were defined first.
 from metatra_pyg import checkpoint
@@ -54,6 +54,10 @@ from metatra_pyg.device import device_generator, optional_device
 from metatra_pyg.evaluation import check_finite_samples
 from metatra_pyg.models.prediction import Prediction
 from metatra_pyg.pretrained import checkpoint_path
+
+#: The skipped agents :func:`predict_tracks` names on stderr; one more
+#: line counts the others.
+MAX_SKIPPED_LINES = 5
 
 #: The columns of the output CSV.
 PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
@@ -289,16 +293,6 @@ class TrackPrediction:
         return rows[np.lexsort(rows[:, 3::-1].T)]
 
 
-def _same_file(a: str, b: str) -> bool:
-    # Same resolved real path (symlinks, "..") or same inode (hard links).
-    if osp.realpath(a) == osp.realpath(b):
-        return True
-    try:
-        return osp.samefile(a, b)
-    except OSError:  # one of them does not exist
-        return False
-
-
 def check_output_path(output: str,
                       protected: Optional[Mapping[str, str]] = None,
                       overwrite: bool = False) -> None:
@@ -313,17 +307,25 @@ def check_output_path(output: str,
         overwrite (bool): Whether an existing :obj:`output` (that is not
             protected) may be replaced.
 
+    A device or a FIFO (e.g. :obj:`/dev/null`) is written in place, never
+    replaced (:func:`~metatra_pyg.atomic.atomic_write`), so it needs no
+    :obj:`overwrite`.
+
     Raises:
-        ValueError: In one line, when :obj:`output` is one of the protected
-            files, a folder, or exists and :obj:`overwrite` is off.
+        ValueError: In one line, when :obj:`output` is empty, one of the
+            protected files, a folder, or an existing file and
+            :obj:`overwrite` is off.
     """
     for name, path in (protected or {}).items():
-        if path is not None and _same_file(output, path):
+        if path is not None and same_file(output, path):
             raise ValueError(f'the output {output} is the same file as '
                              f'{name} {path}; refusing to overwrite it')
+    if not output:
+        raise ValueError('the output file name is empty')
     if osp.isdir(output):
         raise ValueError(f'the output {output} is a folder')
-    if osp.lexists(output) and not overwrite:
+    if osp.lexists(output) and not overwrite and \
+            special_file_kind(output) is None:
         raise ValueError(f'the output {output} exists; pass --overwrite '
                          f'to replace it')
 
@@ -342,14 +344,18 @@ def write_prediction_csv(result: TrackPrediction, path: str,
         overwrite (bool): Whether an existing file may be replaced
             (otherwise :class:`FileExistsError` is raised).
     """
-    if not overwrite and osp.lexists(path):
+    if not overwrite and osp.lexists(path) and \
+            special_file_kind(path) is None:
         raise FileExistsError(f'{path}: the output exists')
     table = result.table()
     atomic_write(osp.realpath(path), lambda f: _write_rows(f, table))
 
 
-#: The format of a row of :func:`write_prediction_csv`.
-_ROW_FORMAT = '%.12g,%d,%d,%d,%.12g,%.7g,%.7g\n'
+#: The format of a row of :func:`write_prediction_csv`: frames with 15
+#: significant digits (integer frames up to 10^15, e.g. Unix milliseconds,
+#: come back as read), positions with 10 (a tenth of a millimetre at
+#: 10^6 m).
+_ROW_FORMAT = '%.15g,%d,%d,%d,%.15g,%.10g,%.10g\n'
 
 
 def _write_rows(f, table: np.ndarray, rows_per_write: int = 65536) -> None:
@@ -403,7 +409,8 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
 
     Returns:
         TrackPrediction: The futures, scenes and skipped agents (the skipped
-        agents are also reported on stderr).
+        agents are also reported on stderr, the first
+        :data:`MAX_SKIPPED_LINES` by name).
 
     Raises:
         FloatingPointError: If a prediction is not finite, naming the file,
@@ -435,8 +442,14 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
         windows += found
         skipped += missing
     source = usable[-1].source
-    for message in describe_skipped(skipped, obs_len):
+    messages = describe_skipped(skipped, obs_len)
+    for message in messages[:MAX_SKIPPED_LINES]:
         print(f'{source}: {message}', file=sys.stderr)
+    if len(messages) > MAX_SKIPPED_LINES:
+        print(f'{source}: and {len(messages) - MAX_SKIPPED_LINES} more '
+              f'agents skipped, present at only some of the {obs_len} '
+              f'observed frames (TrackPrediction.skipped lists them)',
+              file=sys.stderr)
     builder = SceneBuilder(protocol.schema, obs_len, pred_len)
     domain = osp.basename(source)
     scenes = [observed_scene(w, builder, domain) for w in windows]
@@ -456,6 +469,42 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
                              for nt, v in samples.items()},
                             {nt: torch.cat(v) for nt, v in batches.items()})
     return TrackPrediction(prediction, scenes, step, skipped)
+
+
+def track_plot_paths(result: TrackPrediction, out_dir: str,
+                     stem: str) -> List[str]:
+    r"""The PNGs :func:`plot_track_prediction` writes: :obj:`<stem>_<j>.png`
+    in :obj:`out_dir` for window :obj:`j` (5 digits)."""
+    return [osp.join(out_dir, f'{stem}_{j:05d}.png')
+            for j in range(len(result.scenes))]
+
+
+def plot_track_prediction(result: TrackPrediction, out_dir: str,
+                          stem: str) -> List[str]:
+    r"""Saves one PNG per window of a :func:`predict_tracks` result: the
+    observed tracks and the :obj:`K` predicted futures, without ground
+    truth (there is none; :func:`~metatra_pyg.viz.plot_scene`).
+
+    Args:
+        result (TrackPrediction): The predictions.
+        out_dir (str): Output folder (created).
+        stem (str): Start of the file names (e.g. the track file's).
+
+    Returns:
+        List[str]: The PNG paths (:func:`track_plot_paths`).
+    """
+    from metatra_pyg.viz import plot_scene
+    os.makedirs(out_dir, exist_ok=True)
+    paths = track_plot_paths(result, out_dir, stem)
+    pred = result.prediction
+    for j, (scene, path) in enumerate(zip(result.scenes, paths)):
+        origin = scene.origin.view(1, 1, 1, 2).double()
+        samples = {nt: (s[:, pred.batch[nt] == j].double() - origin).float()
+                   for nt, s in pred.samples.items()}
+        plot_scene(scene, path, samples,
+                   title=f'{stem}: from frame {float(scene.start_frame):g}, '
+                   f'K={next(iter(samples.values())).size(0)}')
+    return paths
 
 
 def plot_predictions(model: torch.nn.Module, scenes: Sequence[HeteroData],

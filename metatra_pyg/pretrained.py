@@ -32,7 +32,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 from torch_geometric.data import download_url
 
-from metatra_pyg.atomic import temp_path
+from metatra_pyg.atomic import special_file_kind, temp_path
 from metatra_pyg.datasets.base import default_cache_dir
 from metatra_pyg.io.integrity import sha256_of
 
@@ -205,6 +205,12 @@ def fetch(model: PretrainedModel, log: bool = True) -> str:
     path = osp.join(folder, filename)
     if osp.isfile(path) and sha256_of(path) == model.sha256:
         return path
+    source = model.url[len('file://'):] if model.url.startswith(
+        'file://') else None
+    kind = special_file_kind(source) if source else None
+    if kind is not None:  # reading a FIFO would wait for a writer forever
+        raise ValueError(f'{what}: {model.url} is {kind}, not a regular '
+                         f'file')
     partial = temp_path(path)
     try:
         download_url(model.url, folder, log=log,

@@ -7,7 +7,7 @@ import csv
 import io
 import math
 import sys
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, TextIO, Tuple
 
 from metatra_pyg.datasets import registry
 from metatra_pyg.evaluation import checkpoint_warnings, evaluate
@@ -39,14 +39,16 @@ def evaluate_folds(dataset: str, root: str,
                    progress: bool = True, check_finite: bool = False,
                    protocol: str = registry.LEAVE_ONE_OUT,
                    device: Optional[str] = None,
-                   trained: Optional[Dict] = None) -> Dict:
+                   trained: Optional[Dict] = None,
+                   table: Optional[TextIO] = None) -> Dict:
     r"""Scores :obj:`model` on the test split of each fold of
     :obj:`protocol` (:obj:`fold_names` :obj:`[None]` for a standard
     protocol's fixed test split, reported under the protocol's name). Only
     the test splits are built (:func:`~metatra_pyg.datasets.registry.
     protocol_test_split`). The result names the protocol
     (:obj:`protocol["split"]`); the counts and figures of each fold are
-    printed on stderr.
+    printed on :obj:`table` (default: stderr) as a table, a line per fold
+    (and the average).
 
     With :obj:`check_finite`, a non-finite prediction raises
     :class:`FloatingPointError` naming the window and the agent, and a
@@ -59,6 +61,7 @@ def evaluate_folds(dataset: str, root: str,
     :obj:`device` is where the model samples (see
     :func:`~metatra_pyg.evaluation.evaluate`).
     """
+    table = table if table is not None else sys.stderr
     out = {'dataset': dataset, 'k': k, 'folds': {}}
     for fold in fold_names:
         name = registry.fold_label(fold, protocol)
@@ -86,7 +89,7 @@ def evaluate_folds(dataset: str, root: str,
         print(f'{name:<14} windows {res["num_windows"]:>6}  agents '
               f'{res["num_agents"]:>6}  minADE{k} {res["minADE"]:.3f}  '
               f'minFDE{k} {res["minFDE"]:.3f}  ({res["seconds"]:.1f} s)',
-              file=sys.stderr)
+              file=table, flush=True)
     if len(fold_names) > 1:
         vals = list(out['folds'].values())
         out['average'] = {m: sum(v[m] for v in vals) / len(vals)
@@ -95,7 +98,7 @@ def evaluate_folds(dataset: str, root: str,
               f'{sum(v["num_windows"] for v in vals):>6}  agents '
               f'{sum(v["num_agents"] for v in vals):>6}  '
               f'minADE{k} {out["average"]["minADE"]:.3f}  '
-              f'minFDE{k} {out["average"]["minFDE"]:.3f}', file=sys.stderr)
+              f'minFDE{k} {out["average"]["minFDE"]:.3f}', file=table)
     return out
 
 

@@ -13,7 +13,9 @@ cumulative figure (``train_cpu_seconds``) after every epoch.
 
 Resuming: ``train`` checkpoints ``last.pt`` after every epoch (weights,
 optimizer, scheduler, RNG states, history) and, when ``out_dir`` already holds
-one, continues from it. Shuffling uses a generator re-seeded per epoch from
+one, continues from it; a finished run is extended when only its epoch
+count (not under the cosine schedule, which depends on it) or its budget
+grew. Shuffling uses a generator re-seeded per epoch from
 ``seed + epoch``, and the global RNG state is restored, so a run killed after
 any epoch and resumed ends with the same weights as an uninterrupted run.
 
@@ -47,7 +49,6 @@ process validates and writes the checkpoints, and a resumed run reads
 :obj:`last.pt` there and sends it to the others. :obj:`S = 1` (the default)
 is the plain loop of one batch per step.
 """
-import json
 import math
 import os
 import random
@@ -63,7 +64,6 @@ from torch.utils.data import DataLoader as SceneListLoader
 from torch.utils.data import WeightedRandomSampler
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
-from tqdm import tqdm
 
 from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
@@ -71,6 +71,7 @@ from metatra_pyg.device import optional_device
 from metatra_pyg.evaluation import evaluate
 from metatra_pyg.process_group import (ProcessMember, all_reduce_sum,
                                        broadcast_object)
+from metatra_pyg.training_log import TrainingLog
 
 
 @dataclass
@@ -110,7 +111,9 @@ class TrainConfig:
         val_every (int): Epochs between validations.
         seed (int): Seed of initialisation, shuffling and sampling.
         threads (int): torch CPU threads.
-        progress (bool): Show tqdm bars.
+        progress (bool): Report on stderr (:class:`~metatra_pyg.
+            training_log.TrainingLog`): a bar per epoch, a line per
+            epoch and why the run stopped.
     """
     epochs: int = 50
     batch_size: int = 64
@@ -458,16 +461,26 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     scheduler = lr_scheduler(optimizer, config)
+    # The cosine schedule depends on the epoch count: only the budget of
+    # such a run may grow.
+    extendable = ('max_seconds', ) if config.lr_schedule == 'cosine' else (
+        'epochs', 'max_seconds')
     run = ResumableRun(out_dir, model, optimizer, 'train_config',
                        stored_config(config, LATE_FIELDS), 'epoch', 'epoch',
-                       extra, scheduler, is_main=main, share=shards.share)
+                       extra, scheduler, is_main=main, share=shards.share,
+                       extendable=extendable)
+    log = TrainingLog('epoch', config.epochs, config.progress and main)
     start_epoch = run.resume()
     if start_epoch == 0:
         seed_everything(config.seed)
     shards.broadcast(model)
     spent, step_cost = spent_seconds(run.history['epochs'])
     sharded = config.data_shards > 1
+    complete = log.complete(start_epoch, not within_budget(
+        spent, step_cost, config.max_seconds), config.max_seconds)
+    log.start(start_epoch, run.last_path, run.extended, complete)
 
+    cut = None
     for epoch in range(start_epoch, config.epochs):
         if not within_budget(spent, step_cost, config.max_seconds):
             break
@@ -475,11 +488,12 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
         model.train()
         loader = epoch_loader(train_set, config, epoch, collate=not sharded)
         total, count = 0.0, 0
-        bar = tqdm(loader, desc=f'epoch {epoch + 1}/{config.epochs}',
-                   disable=not (config.progress and main), leave=False)
+        bar = log.steps(loader, len(loader),
+                        f'epoch {epoch + 1}/{config.epochs}')
         clock = cpu_seconds()  # batch collation counts too
         for step, batch in enumerate(bar):
             if not within_budget(spent, step_cost, config.max_seconds):
+                cut = (step, len(loader))
                 break
             optimizer.zero_grad()
             if sharded:
@@ -500,7 +514,6 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
             spent += step_cost
             total += value * graphs
             count += graphs
-            bar.set_postfix(loss=f'{total / count:.4f}')
         if scheduler is not None:
             scheduler.step()
         record = {'epoch': epoch + 1, 'train_loss': total / max(count, 1),
@@ -515,6 +528,8 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
             val = shards.share(val)
         record['seconds'] = time.perf_counter() - start
         run.record(epoch, record, val)
-        if config.progress and main:
-            tqdm.write(json.dumps(record))
+        log.record(record, run.history['best_epoch'] == epoch + 1
+                   and val is not None)
+    if complete is None:
+        log.stopped(len(run.history['epochs']), config.max_seconds, cut)
     return run.finish()

@@ -180,10 +180,13 @@ def test_evaluate_csv_beside_json(tmp_path, capsys):
     main(argv[:-2] + ['--fold', 'plaza', '--overwrite'])
     assert 'station' not in json.loads(out_json.read_text())['folds']
     assert out_csv.read_bytes() == before[1]  # no --csv this time
-    # Neither --json nor --csv: the JSON goes to stdout.
+    # Neither --json nor --csv: a table on stdout, a line per fold.
     capsys.readouterr()
-    main(argv[:-4] + ['--fold', 'station'])
-    assert json.loads(capsys.readouterr().out)['folds']['station']
+    main(argv[:-4])
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in out] == ['plaza', 'station',
+                                                 'average']
+    assert 'minADE1 ' in out[2] and '{' not in ''.join(out)
 
 
 # -- pretrained models, devices, the run config, data-parallel training ------

@@ -6,14 +6,19 @@ few through a real ``python -m metatra_pyg.cli``."""
 import hashlib
 import json
 import os
+import signal
+import stat
 import subprocess
 import sys
+import threading
+import time
 import urllib.error
 
 import pytest
 import torch
 
 from metatra_pyg import cli
+from metatra_pyg.cli import commands
 from metatra_pyg.checkpoint import model_entry, save_checkpoint
 from metatra_pyg.data import TrackFormatError
 from metatra_pyg.datasets.synthetic import SCHEMA
@@ -31,6 +36,13 @@ class Payload:
 
     def __reduce__(self):
         return (open, (self.marker, 'w'))
+
+
+class ShellPayload(Payload):
+    r"""Unpickling it runs a shell command (a global of :mod:`os`, which
+    torch words otherwise than :obj:`open`)."""
+    def __reduce__(self):
+        return (os.system, (f'touch {self.marker}', ))
 
 
 def tiny_checkpoint(path, nan=False):
@@ -92,6 +104,15 @@ def base(tmp_path_factory):
             'name': 'mine/tiny', 'dataset': 'synthetic', 'fold': 'plaza',
             'protocol': 'loo', 'url': f'file://{d}/best.pt',
             'sha256': '0' * 64}]}),
+        'underscore.csv': head + '25,1,1_6,0\n',
+        'huge_id.csv': head + '25,1e20,0.5,0\n',
+        'far.csv': head + '25,1,1e30,0\n',
+        'lr_nan.json': '{"train": {"lr": NaN}}\n',
+        'lr_negative.json': '{"mgtp": {"inner_lr": -0.1}}\n',
+        'dropout_2.json': '{"model": {"dropout": 2}}\n',
+        'hidden_0.json': '{"model": {"hidden_channels": 0}}\n',
+        'hidden_huge.json': '{"model": {"hidden_channels": 1000000}}\n',
+        'epochs_0.json': '{"train": {"epochs": 0}}\n',
         'one_apart.csv': 'frame,agent,x,y\n' + ''.join(
             f'{i},1,{0.4 * i},0\n' for i in range(10)),
         'walkers.csv': 'frame,agent,x,y,class\n' + ''.join(
@@ -104,9 +125,17 @@ def base(tmp_path_factory):
     (d / 'truncated.pt').write_bytes(raw[:len(raw) // 2])
     (d / 'random.pt').write_bytes(bytes(range(256)) * 8)
     (d / 'empty.pt').write_bytes(b'')
+    huge = torch.load(str(d / 'best.pt'), weights_only=True)
+    huge['model']['config']['hidden_channels'] = 10**6
+    torch.save(huge, str(d / 'huge.pt'))
     torch.save(torch.zeros(3), str(d / 'tensor.pt'))
     torch.save({'weights': torch.zeros(3)}, str(d / 'no_model.pt'))
     torch.save({'model': Payload(base / 'marker')}, str(d / 'code.pt'))
+    torch.save({'model': ShellPayload(base / 'marker')}, str(d / 'shell.pt'))
+    (d / 'pngs').mkdir()  # a plot and a demo report of before
+    (d / 'pngs' / 'plaza_00000.png').write_bytes(b'not yours to replace')
+    (d / 'pngs' / 'report.json').write_text('{}\n')
+    (d / 'pngs' / 'tracks_00000.png').write_bytes(b'yours too')
     (d / 'folder').mkdir()
     mine = d / 'mine'  # your own track files, two domains
     mine.mkdir()
@@ -114,6 +143,10 @@ def base(tmp_path_factory):
         rows = [f'{10 * f}\t{a}\t{speed * f:.3f}\t{a:.1f}'
                 for a in range(3) for f in range(40)]
         (mine / f'{name}.txt').write_text('\n'.join(rows) + '\n')
+    twins = d / 'twins'  # two files, one stem
+    twins.mkdir()
+    for name in ('plaza.txt', 'plaza.csv'):
+        (twins / name).write_text((mine / 'plaza.txt').read_text())
     (d / 'stats_out').mkdir()  # a stats output of before
     (d / 'stats_out' / 'files_stats.json').write_text('{}\n')
     (d / 'no_tracks').mkdir()
@@ -150,7 +183,8 @@ def assert_one_line_error(base, argv, code, match, capsys):
     assert e.value.code == code, err
     assert err.startswith('error: ') and err.endswith('\n'), err
     assert err.count('\n') == 1 and 'Traceback' not in err, err
-    assert match.format(d=base / 'in') in err, err
+    assert match.format(d=base / 'in', o=base / 'out') in err, err
+    assert 'weights_only' not in err, err  # never torch's advice
     assert snapshot(base) == before  # no input changed, nothing written
     return err
 
@@ -328,6 +362,47 @@ CASES = [
                           '{d}/mine', '--out', '{d}/stats_out'], USAGE,
      '--out (json): the output {d}/stats_out/files_stats.json exists; pass '
      '--overwrite'),
+    ('plot-png-exists', PLOT[:-2] + ['--out', '{d}/pngs', '--index', '0'],
+     USAGE, '--out (plaza_00000.png): the output {d}/pngs/plaza_00000.png '
+     'exists; pass --overwrite'),
+    ('demo-report-exists', ['demo', '--out', '{d}/pngs'], USAGE,
+     '--out (report.json): the output {d}/pngs/report.json exists; pass '
+     '--overwrite'),
+    ('train-init-is-best', TRAIN + ['--init', '{o}/run/best.pt'], USAGE,
+     '--init {o}/run/best.pt is the best.pt that training in --out '
+     '{o}/run replaces'),
+    ('train-init-is-last', TRAIN + ['--init', '{o}/run/./last.pt'], USAGE,
+     'is the last.pt that training in --out'),
+    ('predict-plot-exists', PREDICT + ['--plot', '{d}/pngs'] + [
+        '--output', '{o}/p.csv'], USAGE,
+     '--plot (tracks_00000.png): the output {d}/pngs/tracks_00000.png '
+     'exists; pass --overwrite'),
+    ('predict-plot-is-file', PREDICT + ['--plot', '{d}/tracks.csv'], USAGE,
+     '--plot {d}/tracks.csv is a file, not a folder'),
+    ('sigma-with-checkpoint', ['evaluate', '--checkpoint', '{d}/best.pt',
+                               '--sigma', '10'], USAGE,
+     '--sigma is the noise of --baseline cvm-s; leave it out with '
+     '--checkpoint'),
+    ('sigma-with-cv', CV + ['--sigma', '10'], USAGE,
+     'leave it out with --baseline cv'),
+    ('k-with-cv', FILES + ['--k', '5'], USAGE,
+     '--k: the cv baseline is deterministic (one sample)'),
+    ('k-huge', PREDICT + ['--k', '1000000000'], USAGE,
+     'argument --k: must be an integer from 1 to 10000'),
+    ('mgtp-flag-with-erm', TRAIN + ['--C', '2'], USAGE,
+     '--C is for --method mgtp; leave it out with --method erm'),
+    ('first-order-with-erm', TRAIN + ['--first-order'], USAGE,
+     '--first-order is for --method mgtp'),
+    ('epochs-with-mgtp', TRAIN + ['--method', 'mgtp', '--epochs', '2'],
+     USAGE, '--epochs is for --method erm'),
+    ('eth-test-scale-other-fold', CV + ['--fold', 'zara1',
+                                        '--eth-test-scale', '0.6'], USAGE,
+     '--eth-test-scale scales the eth test scene only; leave it out with '
+     '--fold zara1'),
+    ('json-empty-name', FILES + ['--json', ''], USAGE,
+     '--json: the output file name is empty'),
+    ('output-empty-name', predict(output=''), USAGE,
+     '--output: the output file name is empty'),
     # -- bad data (exit code 1) --------------------------------------------
     ('input-missing', predict(input='{d}/nope.csv'), DATA,
      '{d}/nope.csv: file is missing'),
@@ -349,6 +424,14 @@ CASES = [
      'duplicate.csv:24: duplicate row'),
     ('input-not-utf8', predict(input='{d}/latin1.csv'), DATA,
      'latin1.csv:2: not UTF-8'),
+    ('input-underscore', predict(input='{d}/underscore.csv'), DATA,
+     "underscore.csv:7: x '1_6' is not a number"),
+    ('input-id-past-2-53', predict(input='{d}/huge_id.csv'), DATA,
+     'huge_id.csv:7: agent id 1e+20 is larger than 2^53'),
+    ('input-coordinate-1e30', predict(input='{d}/far.csv'), DATA,
+     'far.csv:7: x 1e+30 is farther than 1e+12 from 0'),
+    ('input-character-device', predict(input='/dev/zero'), DATA,
+     '/dev/zero: is a character device, not a regular file'),
     ('input-frames-1-apart', predict(input='{d}/one_apart.csv'), DATA,
      'one_apart.csv: frames are 1 apart: give the seconds per frame '
      '(--source-dt'),
@@ -382,7 +465,9 @@ CASES = [
     ('checkpoint-no-model', predict(checkpoint='{d}/no_model.pt'), DATA,
      'no_model.pt: not a model checkpoint of metatra-pyg'),
     ('checkpoint-runs-code', predict(checkpoint='{d}/code.pt'), DATA,
-     'code.pt: refused by torch.load(weights_only=True)'),
+     'code.pt: refused: it holds objects other than tensors'),
+    ('checkpoint-runs-shell', predict(checkpoint='{d}/shell.pt'), DATA,
+     'shell.pt: refused: it holds objects other than tensors'),
     ('evaluate-checkpoint-bad', ['evaluate', '--checkpoint',
                                  '{d}/random.pt'], DATA,
      'random.pt: not a readable checkpoint'),
@@ -412,6 +497,27 @@ CASES = [
      DATA, 'unknown key "epochz" in section "train"'),
     ('config-extends-itself', TRAIN + ['--config', '{d}/extends_self.json'],
      DATA, 'extends_self.json, which extends it back'),
+    ('config-lr-nan', TRAIN + ['--print-config', '--config',
+                               '{d}/lr_nan.json'], DATA,
+     'lr_nan.json: "train.lr" must be a finite number > 0, not NaN'),
+    ('config-lr-negative', TRAIN + ['--config', '{d}/lr_negative.json'],
+     DATA, '"mgtp.inner_lr" must be a finite number > 0, not -0.1'),
+    ('config-dropout-2', TRAIN + ['--print-config', '--config',
+                                  '{d}/dropout_2.json'], DATA,
+     '"model.dropout" must be below 1, not 2'),
+    ('config-hidden-0', TRAIN + ['--config', '{d}/hidden_0.json'], DATA,
+     'hidden_0.json: the config does not build MetaTra'),
+    ('config-hidden-huge', TRAIN + ['--print-config', '--config',
+                                    '{d}/hidden_huge.json'], DATA,
+     'the config makes a MetaTra of 6.7e+13 parameters, more than the '
+     'limit of 1e+08'),
+    ('config-epochs-0', TRAIN + ['--config', '{d}/epochs_0.json'], DATA,
+     '"train.epochs" must be a finite number > 0, not 0'),
+    ('checkpoint-huge-model', predict(checkpoint='{d}/huge.pt'), DATA,
+     'huge.pt: the config makes a MetaTra of '),
+    ('files-same-stem', CV + ['--dataset', 'files', '--root', '{d}/twins'],
+     DATA, 'plaza.csv and plaza.txt have the same stem, the domain name '
+     "'plaza'; rename one"),
     ('files-root-missing', CV + ['--dataset', 'files', '--root',
                                  '{d}/nope'], DATA,
      '{d}/nope: no such folder'),
@@ -463,10 +569,15 @@ def test_offline_download_is_one_line(base, capsys, monkeypatch):
                                     'resolution')
 
     monkeypatch.setattr(eth_ucy, 'download_url', offline)
-    assert_one_line_error(
+    err = assert_one_line_error(
         base, CV + ['--fold', 'eth', '--root', '{o}/eth_ucy'], DATA,
         'eth_ucy/raw: download failed ([Errno -3] Temporary failure in name '
         'resolution); without network, put the raw files there (', capsys)
+    # It names a document that ships with the package: the module's
+    # docstring, which says which files go where.
+    assert err.rstrip().endswith('; see python -m pydoc '
+                                 'metatra_pyg.datasets.eth_ucy)')
+    assert 'raw/all_data' in eth_ucy.__doc__
 
 
 def test_unexpected_errors_are_one_line_too(base, capsys, monkeypatch):
@@ -474,7 +585,7 @@ def test_unexpected_errors_are_one_line_too(base, capsys, monkeypatch):
         raise TypeError("unsupported operand type(s) for +: 'int' and "
                         "'str'")
 
-    monkeypatch.setattr(cli.parser, 'cmd_predict', broken)
+    monkeypatch.setattr(commands, 'cmd_predict', broken)
     err = assert_one_line_error(base, PREDICT, DATA, 'TypeError: '
                                 'unsupported operand', capsys)
     assert '--debug shows the traceback' in err
@@ -492,7 +603,7 @@ def test_keyboard_interrupt_is_one_line(base, capsys, monkeypatch):
     def interrupted(args):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli.parser, 'cmd_predict', interrupted)
+    monkeypatch.setattr(commands, 'cmd_predict', interrupted)
     with pytest.raises(SystemExit) as e:
         cli.main(expand(base, PREDICT))
     assert e.value.code == 130
@@ -592,3 +703,237 @@ def test_bad_model_manifests_are_one_line(base, capsys, monkeypatch,
     err = assert_one_line_error(base, argv, DATA, match, capsys)
     if manifest == 'manifest_sha.json':
         assert err.rstrip().endswith('; refusing it (not kept)')
+
+
+# -- outputs that must not destroy anything (issue 31) ----------------------
+def test_fifo_output_is_written_in_place(base, tmp_path):
+    # A device or FIFO output (e.g. /dev/null) stays what it is: written in
+    # place, not replaced by a regular file, and it needs no --overwrite.
+    fifo = tmp_path / 'pred.fifo'
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    cli.main(expand(base, predict(output=str(fifo))))
+    reader.join(timeout=60)
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    assert got and got[0].startswith(b'window_start,agent,sample')
+
+
+def test_killed_writes_leave_no_temp_files(base, tmp_path):
+    # The temporary file of a killed predict (its pid has ended) is removed
+    # by the next write of the same output.
+    ended = subprocess.run([sys.executable, '-c', 'import os; '
+                            'print(os.getpid())'], capture_output=True,
+                           text=True, check=True)
+    out = tmp_path / 'pred.csv'
+    orphan = tmp_path / f'pred.csv.tmp{int(ended.stdout)}'
+    orphan.write_text('window_start,agent\n1,')
+    cli.main(expand(base, predict(output=str(out))))
+    assert out.read_text().startswith('window_start,agent,sample')
+    assert sorted(os.listdir(tmp_path)) == ['pred.csv']
+
+
+# -- a fast --help (issue 31) -----------------------------------------------
+def test_the_catalog_of_the_help_matches_the_datasets():
+    # The facts --help shows without importing the datasets are theirs
+    # (else: python -m metatra_pyg.cli.catalog prints the new tables).
+    from metatra_pyg.cli import catalog
+    assert catalog.current() == {
+        name: getattr(catalog, name) for name in (
+            'LEAVE_ONE_OUT', 'DATASETS', 'PROTOCOL_DESCRIPTIONS',
+            'SYNTHETIC_DOMAINS', 'EVALUATE_CSV_COLUMNS')}
+
+
+HELP_SCRIPT = '''
+import resource, sys
+from metatra_pyg.cli import main
+for argv in sys.argv[1:]:
+    try:
+        main(argv.split())
+    except SystemExit as e:
+        assert e.code == 0, (argv, e.code)
+assert 'torch' not in sys.modules, 'torch was imported'
+print(resource.getrusage(resource.RUSAGE_SELF).ru_utime
+      + resource.getrusage(resource.RUSAGE_SELF).ru_stime, file=sys.stderr)
+'''
+
+
+def test_help_and_version_do_not_import_torch():
+    commands = ['--help', '--version'] + [
+        f'{c} --help' for c in ('stats', 'evaluate', 'train', 'demo',
+                                'predict', 'plot', 'models')]
+    proc = subprocess.run([sys.executable, '-c', HELP_SCRIPT, *commands],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert 'usage: metatra-pyg train' in proc.stdout
+    assert float(proc.stderr.split()[-1]) < 1.0  # CPU seconds, all nine
+
+
+def test_ctrl_c_during_start_up_is_one_line(base):
+    # SIGINT while the command still imports torch and the datasets.
+    proc = subprocess.Popen([sys.executable, '-m', 'metatra_pyg.cli',
+                             *expand(base, FILES)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err == 'error: interrupted\n' and out == ''
+
+
+def test_predict_plots_ones_own_tracks_without_ground_truth(
+        base, tmp_path, monkeypatch):
+    # The PNG of a prediction shows what was observed and predicted; there
+    # is no ground truth to show.
+    import matplotlib.figure
+    legends = []
+    save = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, **kwargs):
+        legends.append([t.get_text() for ax in fig.axes
+                        for t in ax.get_legend().get_texts()])
+        save(fig, path, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, 'savefig', savefig)
+    cli.main(expand(base, predict(output=str(tmp_path / 'p.csv'))) + [
+        '--plot', str(tmp_path / 'png'), '--k', '3'])
+    assert os.listdir(tmp_path / 'png') == ['tracks_00000.png']
+    assert legends == [['predicted (K=3)', 'observed']]
+
+
+# -- inputs that are not what they seem, and precision (issue 31) -----------
+def test_a_fifo_input_is_named_as_such(base, tmp_path, capsys):
+    fifo = tmp_path / 'tracks.fifo'
+    os.mkfifo(fifo)
+    assert_one_line_error(base, predict(input=str(fifo)), DATA,
+                          f'{fifo}: is a FIFO, not a regular file', capsys)
+
+
+def test_a_gzip_bomb_is_refused_before_filling_memory(
+        base, tmp_path, capsys, monkeypatch):
+    import gzip
+    import metatra_pyg.io.text as text
+    monkeypatch.setattr(text, 'MAX_TEXT_BYTES', 4096)
+    bomb = tmp_path / 'bomb.csv.gz'
+    with gzip.open(bomb, 'wt') as f:
+        f.write('frame,agent,x,y\n' + '0,1,0.0,0.0\n' * 1000)
+    assert_one_line_error(base, predict(input=str(bomb)), DATA,
+                          'bomb.csv.gz:342: more than 0.00390625 MiB of text '
+                          '(decompressed)', capsys)
+
+
+def test_projected_coordinates_and_unix_frames_come_back_exactly(
+        base, tmp_path):
+    # UTM-like offsets of 10^6 m: the same tracks shifted by the offset get
+    # the same predictions shifted by it (to 0.1 mm); frames of 10^12 (Unix
+    # milliseconds) are written back as read.
+    offset, first = 654321.25, 1_700_000_000_000
+    rows = [(first + 400 * i, a, 0.4 * i + a, -0.2 * i) for i in range(11)
+            for a in (1, 2)]
+    tables = {}
+    for name, dx in (('near', 0.0), ('far', offset)):
+        path = tmp_path / f'{name}.csv'
+        path.write_text('frame,agent,x,y\n' + ''.join(
+            f'{f},{a},{x + dx!r},{y + dx!r}\n' for f, a, x, y in rows))
+        out = tmp_path / f'{name}_pred.csv'
+        cli.main(expand(base, predict(input=str(path), output=str(out))))
+        lines = out.read_text().splitlines()[1:]
+        tables[name] = [line.split(',') for line in lines]
+    near, far = tables['near'], tables['far']
+    assert [r[:5] for r in near] == [r[:5] for r in far]
+    assert near[0][0] == str(first + 400 * 3)  # window_start, as read
+    assert near[0][4] == str(first + 400 * 11)  # first predicted frame
+    for a, b in zip(near, far):
+        for i in (5, 6):
+            assert abs(float(b[i]) - offset - float(a[i])) < 1e-4, (a, b)
+
+
+# -- configs, manifests and the API (issue 31) -------------------------------
+def test_a_long_extends_chain_and_deep_json_are_one_line(
+        base, tmp_path, capsys):
+    for i in range(40):
+        (tmp_path / f'c{i}.json').write_text(
+            json.dumps({'extends': f'c{i + 1}.json'}))
+    (tmp_path / 'c40.json').write_text('{}')
+    assert_one_line_error(base, TRAIN + ['--config', str(tmp_path / 'c0.json'),
+                                         '--print-config'], DATA,
+                          'c0.json: more than 32 run configs extend one '
+                          'another in a row', capsys)
+    (tmp_path / 'deep.json').write_text('[' * 100000 + ']' * 100000)
+    assert_one_line_error(base, TRAIN + ['--config',
+                                         str(tmp_path / 'deep.json')], DATA,
+                          'deep.json: JSON nested too deeply', capsys)
+
+
+def test_a_fifo_model_url_is_an_error_not_a_hang(base, tmp_path, capsys,
+                                                 monkeypatch):
+    from metatra_pyg.pretrained import MANIFESTS_VARIABLE
+    fifo = tmp_path / 'model.fifo'
+    os.mkfifo(fifo)
+    manifest = tmp_path / 'fifo.json'
+    manifest.write_text(json.dumps({'models': [{
+        'name': 'mine/fifo', 'dataset': 'synthetic', 'fold': 'plaza',
+        'protocol': 'loo', 'url': f'file://{fifo}', 'sha256': '0' * 64}]}))
+    monkeypatch.setenv(MANIFESTS_VARIABLE, str(manifest))
+    monkeypatch.setenv('METATRA_CACHE', str(tmp_path / 'cache'))
+    assert_one_line_error(base, predict(checkpoint='mine/fifo'), DATA,
+                          f'file://{fifo} is a FIFO, not a regular file',
+                          capsys)
+
+
+def test_the_api_checks_k_and_the_baselines():
+    from metatra_pyg.evaluation import evaluate
+    from metatra_pyg.models.baselines import CVMS, ConstantVelocity
+    with pytest.raises(ValueError, match='k must be an integer >= 1'):
+        evaluate(ConstantVelocity(12), [], k=0)
+    with pytest.raises(ValueError, match='sigma_degrees must be a finite'):
+        CVMS(12, -3)
+    with pytest.raises(ValueError, match='pred_len must be an integer'):
+        ConstantVelocity(0)
+
+
+def test_many_skipped_agents_are_a_few_lines(base, tmp_path, capsys):
+    # 300 agents seen at only some observed frames: five named, one count.
+    rows = [f'{5 * i},{a},{0.4 * i + a},{-0.2 * i}'
+            for i in range(11) for a in (1, 2)]
+    rows += [f'{5 * 10},{100 + a},{a},0' for a in range(300)]
+    path = tmp_path / 'partial.csv'
+    path.write_text('frame,agent,x,y\n' + '\n'.join(rows) + '\n')
+    capsys.readouterr()
+    cli.main(expand(base, predict(input=str(path),
+                                  output=str(tmp_path / 'p.csv'))))
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 7, err  # 5 agents, the count, "wrote ..."
+    assert 'and 295 more agents skipped' in err[5]
+
+
+@pytest.mark.parametrize('layer', ['RelationAttention', 'DualTT'])
+def test_the_layers_name_a_bad_input(layer):
+    # One ValueError naming the input and the expected shape, not torch's
+    # "mat1 and mat2 shapes cannot be multiplied", an index error or a
+    # KeyError of an unknown node type.
+    from metatra_pyg import nn
+    meta = (['pedestrian'], [('pedestrian', 'neighbor', 'pedestrian')])
+    et = meta[1][0]
+    if layer == 'DualTT':
+        module, x = nn.DualTT(meta, 4, 8, heads=2, num_layers=1), \
+            torch.randn(3, 8, 4)
+        wrong, shape = torch.randn(3, 8, 5), r'\[\*, \*, 4\]'
+    else:
+        module, x = nn.RelationAttention(4, 8, meta, heads=2), \
+            torch.randn(3, 4)
+        wrong, shape = torch.randn(3, 5), r'\[\*, 4\]'
+    edges = torch.tensor([[0, 1], [1, 2]])
+    module({'pedestrian': x}, {et: edges})  # the good input runs
+    with pytest.raises(ValueError, match=r"x_dict\['pedestrian'\] must "
+                       r'have shape ' + shape + r' \(got \[3, '):
+        module({'pedestrian': wrong}, {et: edges})
+    with pytest.raises(ValueError, match=r'edge_index_dict\[.*\] has target '
+                       r'index 7, outside the 3 target nodes'):
+        module({'pedestrian': x}, {et: torch.tensor([[0], [7]])})
+    with pytest.raises(ValueError, match="x_dict has node type 'car', which "
+                       "the layer does not know"):
+        module({'pedestrian': x, 'car': x}, {et: edges})
+    with pytest.raises(ValueError, match='must be a floating-point tensor'):
+        module({'pedestrian': x.long()}, {et: edges})

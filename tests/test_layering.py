@@ -46,6 +46,7 @@ LAYERS: Dict[str, Set[str]] = {
 MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg': 'base',
     'metatra_pyg.atomic': 'base',
+    'metatra_pyg.progress': 'base',
     'metatra_pyg.device': 'base',
     'metatra_pyg.process_group': 'base',
     'metatra_pyg.data': 'data',
@@ -60,6 +61,7 @@ MODULE_LAYERS: Dict[str, str] = {
     'metatra_pyg.viz': 'analysis',
     'metatra_pyg.checkpoint': 'engine',
     'metatra_pyg.train': 'engine',
+    'metatra_pyg.training_log': 'engine',
     'metatra_pyg.meta': 'meta',
     'metatra_pyg.experiment': 'app',
     'metatra_pyg.predict': 'app',

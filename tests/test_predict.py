@@ -268,10 +268,11 @@ def test_non_finite_predictions_name_the_window_and_agent(tmp_path):
                        r'pedestrian agent 3 in window 0 \(tracks.csv, from '
                        r'frame 140\) is nan'):
         predict_tracks(model, path, k=2, protocol=PROTOCOL)
-    # An agent 1e30 m away overflows the model (float32): named too.
+    # An agent 1e30 m away would overflow the model (float32): the reader
+    # refuses coordinates past its stated range, naming the line.
     rows = walker_rows(12) + [(FIRST_FRAME + SPACING * i, 5, 1e30, 0.0)
                               for i in range(12)]
     far = write_csv(tmp_path / 'far.csv', sorted(rows))
-    with pytest.raises(FloatingPointError, match=r'window 0 .*[(]agent 5 is '
-                       r'observed [0-9.]+e\+29 m from the scene origin'):
+    with pytest.raises(TrackFormatError, match=r'far.csv:\d+: x 1e\+30 is '
+                       r'farther than 1e\+12 from 0'):
         predict_tracks(tiny_metatra(), far, k=2, protocol=PROTOCOL)

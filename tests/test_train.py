@@ -111,6 +111,68 @@ def test_a_cpu_budget_ends_the_epoch_early_and_validates(tmp_path):
     assert again.calls == 0
 
 
+def test_a_finished_run_is_extended_when_only_its_limits_grow(
+        tmp_path, capsys):
+    data, val = Lines(str(tmp_path / 'd')), Lines(str(tmp_path / 'd'), 'val')
+
+    def run(out, epochs, **options):
+        torch.manual_seed(7)
+        model = TinyModel()
+        config = TrainConfig(**{'epochs': epochs, 'batch_size': 8,
+                                'lr': 1e-2, 'val_k': 1, 'threads': 1,
+                                'lr_step': 1, **options})
+        history = train(model, data, val, config, str(tmp_path / out))
+        return model, history, capsys.readouterr().err
+
+    straight, history, err = run('straight', 3)
+    assert 'epoch 1/3: loss ' in err and ', val minADE ' in err
+    assert err.rstrip().endswith('done: 3 epochs')
+    assert '{"epoch"' not in err  # the records go to history.json
+    _, _, err = run('grown', 2)
+    _, _, err = run('grown', 2)
+    assert 'this run is complete: 2 epochs done; nothing to do' in err
+    grown, history2, err = run('grown', 3)
+    assert 'extending the run in' in err and 'epochs 2 -> 3' in err
+    for a, b in zip(straight.state_dict().values(),
+                    grown.state_dict().values()):
+        assert torch.equal(a, b)  # as if it had been asked for 3 at once
+    figures = ('epoch', 'train_loss', 'val_minADE', 'val_minFDE')
+    assert [[r[k] for k in figures] for r in history2['epochs']] == \
+        [[r[k] for k in figures] for r in history['epochs']]
+    with pytest.raises(ValueError, match=r'\(epochs 3 -> 2\); only a '
+                       r'larger epochs or max_seconds extends a run'):
+        run('grown', 2)  # fewer epochs: refused
+    with pytest.raises(ValueError, match='lr 0.01 -> 0.02'):
+        run('grown', 4, **{'lr': 2e-2})
+    run('cosine', 2, lr_schedule='cosine')
+    with pytest.raises(ValueError, match=r'\(epochs 2 -> 3\); only a '
+                       r'larger max_seconds extends'):
+        run('cosine', 3, lr_schedule='cosine')
+
+
+def test_a_budget_cut_says_where_it_stopped(tmp_path, capsys):
+    data, val = Lines(str(tmp_path)), Lines(str(tmp_path), 'val')
+    config = TrainConfig(epochs=20, batch_size=2, max_seconds=1e-9,
+                         threads=1)
+    train(TinyModel(), data, val, config, str(tmp_path / 'r'))
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith('stopped by the budget of 1e-09 training CPU '
+                              's (max_seconds) in epoch 1 after 1 of ')
+    train(TinyModel(), data, val, config, str(tmp_path / 'r'))
+    assert capsys.readouterr().err.startswith(
+        'this run is complete: its budget, max_seconds 1e-09 training CPU s,'
+        ' is spent after epoch 1; nothing to do')
+
+
+def test_without_a_terminal_progress_is_a_status_line(capsys):
+    from metatra_pyg.training_log import TrainingLog
+    log = TrainingLog('epoch', 2, every=0.0)
+    assert list(log.steps(range(3), 3, 'epoch 1/2')) == [0, 1, 2]
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith('epoch 1/2: 1/3 steps, ETA ')
+    assert len(lines) == 3 and '\r' not in ''.join(lines)
+
+
 def test_weight_decay_reaches_the_optimizer_and_shrinks_the_weights(
         tmp_path):
     data, val = Lines(str(tmp_path / 'd')), Lines(str(tmp_path / 'd'), 'val')

@@ -12,13 +12,14 @@ The modules: :mod:`~metatra_pyg.cli.errors` (the error texts),
 :mod:`~metatra_pyg.cli.arguments` (flag types and shared flags),
 :mod:`~metatra_pyg.cli.checks` (usage checks), :mod:`~metatra_pyg.cli.
 run_config` (``--config``), :mod:`~metatra_pyg.cli.commands` (the
-subcommands) and :mod:`~metatra_pyg.cli.parser`.
+subcommands), :mod:`~metatra_pyg.cli.catalog` (what the help says of the
+datasets) and :mod:`~metatra_pyg.cli.parser`. Parsing and ``--help`` import
+neither torch nor the datasets.
 """
 import sys
 import urllib.error
 from typing import List, Optional
 
-from metatra_pyg.cli.checks import check_args, dataset_root
 from metatra_pyg.cli.errors import DATA_ERRORS, CommandLineError, error_message
 from metatra_pyg.cli.parser import build_parser
 
@@ -33,6 +34,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     args = None
     try:
         args = build_parser().parse_args(argv)
+        from metatra_pyg.cli.checks import check_args  # imports torch
         check_args(args)
         args.func(args)
     except KeyboardInterrupt:
@@ -46,8 +48,11 @@ def main(argv: Optional[List[str]] = None) -> None:
         text = error_message(e)
         if isinstance(e, urllib.error.URLError) and args is not None and \
                 hasattr(args, 'dataset'):
+            from metatra_pyg.cli.checks import dataset_root
+            from metatra_pyg.datasets import registry
             text += (f'; without network, put the {args.dataset} files '
-                     f'under --root {dataset_root(args)} (see its README)')
+                     f'under --root {dataset_root(args)} (see python -m '
+                     f'pydoc {registry.DATASETS[args.dataset][0]})')
         elif not isinstance(e, (CommandLineError, ) + DATA_ERRORS):
             text = (f'{type(e).__name__}: {text} (unexpected; --debug shows '
                     f'the traceback)')

@@ -1,14 +1,16 @@
 r"""Flag types, help texts and the flag groups that several subcommands
-share."""
+share. Building the parser imports neither torch nor the datasets (their
+facts come from :mod:`~metatra_pyg.cli.catalog`), so that ``--help`` and
+``--version`` are fast."""
 import argparse
 import importlib.metadata
 import math
-from typing import Any, Callable, Dict, List, NoReturn, Optional
+from typing import Any, Callable, Dict, NoReturn, Optional
 
-import torch
-
+from metatra_pyg.cli.catalog import (DATASETS, LEAVE_ONE_OUT,
+                                     PROTOCOL_DESCRIPTIONS, datasets_taking,
+                                     fixed_folds)
 from metatra_pyg.cli.errors import CommandLineError
-from metatra_pyg.datasets import registry
 
 
 # -- argparse types: a bad value is argparse's one-line error naming the flag
@@ -34,6 +36,17 @@ def non_negative_int(text: str) -> int:
     r"""An argparse type: an integer >= 0."""
     return _number(text, int, 'an integer', lambda v: v >= 0,
                    'an integer >= 0')
+
+
+#: The most samples per agent (--k): memory grows with it.
+MAX_SAMPLES = 10000
+
+
+def sample_count(text: str) -> int:
+    r"""An argparse type: samples per agent, an integer from 1 to
+    :data:`MAX_SAMPLES`."""
+    return _number(text, int, 'an integer', lambda v: 1 <= v <= MAX_SAMPLES,
+                   f'an integer from 1 to {MAX_SAMPLES}')
 
 
 def seed_int(text: str) -> int:
@@ -118,17 +131,9 @@ def package_version() -> str:
         return __version__
 
 
-def fixed_folds(dataset: str) -> Optional[List[str]]:
-    # The fold names of a dataset that has fixed ones, else None.
-    try:
-        return registry.folds(dataset)
-    except ValueError:  # they depend on the data (your own files)
-        return None
-
-
 def fold_help(with_all: bool) -> str:
     names = []
-    for dataset in sorted(registry.DATASETS):
+    for dataset in sorted(DATASETS):
         folds = fixed_folds(dataset)
         names.append(f'{dataset}: {", ".join(folds)}' if folds else
                      f'{dataset}: the domains of your files')
@@ -139,29 +144,30 @@ def fold_help(with_all: bool) -> str:
 
 
 def _protocol_help() -> str:
-    names = '; '.join(f'{d}: {", ".join(registry.protocols(d))}'
-                      for d in sorted(registry.DATASETS))
+    names = '; '.join(f'{d}: {", ".join(facts["protocols"])}'
+                      for d, facts in sorted(DATASETS.items()))
     what = '; '.join(f'{name}: {text}' for name, text in
-                     registry.PROTOCOL_DESCRIPTIONS.items())
+                     PROTOCOL_DESCRIPTIONS.items())
     return (f'the protocol, by dataset ({names}). {what}').replace('%', '%%')
 
 
 def add_protocol_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--protocol', default=registry.LEAVE_ONE_OUT,
-                   choices=sorted(registry.PROTOCOL_DESCRIPTIONS),
+    p.add_argument('--protocol', default=LEAVE_ONE_OUT,
+                   choices=sorted(PROTOCOL_DESCRIPTIONS),
                    help=_protocol_help())
-
-
-def datasets_taking(option: str) -> List[str]:
-    return [name for name in sorted(registry.DATASETS)
-            if registry.accepted_options(name, {option: 1})]
 
 
 def add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--dataset', default='eth_ucy',
-                   choices=sorted(registry.DATASETS), help='the dataset')
+                   choices=sorted(DATASETS), help='the dataset')
+    other = ', '.join(f'{facts["folder"]} for {name}' for name, facts in
+                      sorted(DATASETS.items())
+                      if facts['folder'] != name)
     p.add_argument('--root', help='dataset folder (default: '
-                   '$METATRA_DATA/<dataset> or datasets/<dataset>)')
+                   '$METATRA_DATA/<folder> when METATRA_DATA is set, else '
+                   '$METATRA_CACHE/datasets/<folder>, $METATRA_CACHE being '
+                   '~/.cache/metatra-pyg unless set; <folder> is the '
+                   f'dataset name, {other})')
     p.add_argument('--obs-len', type=positive_int,
                    help='observed steps (default: the dataset\'s)')
     p.add_argument('--pred-len', type=positive_int,
@@ -200,12 +206,6 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
                    'processed files are in that unit; default 1: meters)')
 
 
-#: The dataset flags, by constructor option.
-DATASET_OPTIONS = ('obs_len', 'pred_len', 'unit', 'dt', 'min_agents',
-                   'source_dt', 'classes', 'files', 'relations',
-                   'eth_test_scale')
-
-
 #: The dataset flags that domain_tables (stats, the folds of your files)
 #: also takes.
 TABLE_OPTIONS = ('unit', 'dt', 'source_dt', 'classes', 'files')
@@ -215,8 +215,8 @@ def add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--seed', type=seed_int, default=0,
                    help='seed of the sampling (and training)')
     p.add_argument('--threads', type=positive_int,
-                   default=torch.get_num_threads(),
-                   help='torch CPU threads')
+                   help='torch CPU threads (default: torch\'s, the '
+                   'machine\'s cores)')
 
 
 def add_device_arg(p: argparse.ArgumentParser) -> None:

@@ -5,8 +5,9 @@ import os
 import os.path as osp
 from typing import Dict, List, Optional
 
-from metatra_pyg.cli.arguments import (DATASET_OPTIONS, TABLE_OPTIONS,
-                                       datasets_taking, fixed_folds)
+from metatra_pyg.cli.arguments import TABLE_OPTIONS
+from metatra_pyg.cli.catalog import (DATASET_OPTIONS, datasets_taking,
+                                     fixed_folds)
 from metatra_pyg.cli.errors import usage_error
 from metatra_pyg.datasets import registry
 
@@ -144,6 +145,9 @@ def check_args(args) -> None:
     r"""The usage errors that argparse cannot see: flags that do not go
     together or that the dataset does not take, unknown folds, outputs
     that would replace files."""
+    if hasattr(args, 'threads') and args.threads is None:
+        import torch
+        args.threads = torch.get_num_threads()
     if hasattr(args, 'dataset'):
         check_dataset_args(args)
     if getattr(args, 'checkpoint', None) is not None:
@@ -159,9 +163,17 @@ def check_args(args) -> None:
     if args.command in ('evaluate', 'plot') and (
             args.baseline is None) == (args.checkpoint is None):
         usage_error('give exactly one of --baseline, --checkpoint')
-    for flag in ('out', 'data_root'):
-        if args.command in ('train', 'plot', 'stats', 'demo') and \
-                getattr(args, flag, None) is not None:
+    check_flags_apply(args)
+    if args.command == 'train' and args.init is not None and \
+            args.out is not None:
+        from metatra_pyg.atomic import same_file
+        for name in ('best.pt', 'last.pt'):
+            if same_file(args.init, osp.join(args.out, name)):
+                usage_error(f'--init {args.init} is the {name} that '
+                            f'training in --out {args.out} replaces; copy '
+                            f'it elsewhere first, or use another --out')
+    for flag in ('out', 'data_root', 'plot'):  # output folders
+        if getattr(args, flag, None) is not None:
             check_out_folder('--' + flag.replace('_', '-'),
                              getattr(args, flag))
     if args.command == 'stats':
@@ -174,6 +186,10 @@ def check_args(args) -> None:
         check_outputs({f'--out ({kind})': path for kind, path in
                        stats_outputs(args).items()}, {}, args.overwrite,
                       dataset_root(args))
+    if args.command == 'demo':
+        from metatra_pyg.demo import REPORT_FILES
+        check_outputs({f'--out ({name})': osp.join(args.out, name)
+                       for name in REPORT_FILES}, {}, args.overwrite)
     if args.command == 'evaluate':
         check_outputs({'--json': args.json, '--csv': args.csv},
                       {'--checkpoint': args.checkpoint}, args.overwrite,
@@ -182,6 +198,42 @@ def check_args(args) -> None:
         check_outputs({'--output': args.output},
                       {'--input': args.input,
                        '--checkpoint': args.checkpoint}, args.overwrite)
+
+
+#: The flags of train that only MGTP takes, by their args name.
+MGTP_FLAGS = ('outer_steps', 'first_order', 'C', 'J', 'metamix')
+
+
+def check_flags_apply(args) -> None:
+    r"""Usage errors of flags given where they change nothing: the CVM-S
+    noise without :obj:`--baseline cvm-s`, :obj:`--k` with the
+    deterministic cv baseline, MGTP's flags with :obj:`--method erm` (and
+    :obj:`--epochs` with MGTP), :obj:`--eth-test-scale` on a fold other
+    than eth."""
+    baseline = getattr(args, 'baseline', None)
+    if getattr(args, 'sigma', None) is not None and baseline != 'cvm-s':
+        usage_error('--sigma is the noise of --baseline cvm-s; leave it '
+                    'out' + (' with --checkpoint' if baseline is None else
+                             f' with --baseline {baseline}'))
+    if baseline == 'cv' and getattr(args, 'k', None) is not None:
+        usage_error('--k: the cv baseline is deterministic (one sample); '
+                    'leave out --k')
+    if args.command == 'train':
+        if args.method == 'erm':
+            given = [name for name in MGTP_FLAGS
+                     if getattr(args, name) is not None]
+            if given:
+                flag = '--' + given[0].replace('_', '-')
+                usage_error(f'{flag} is for --method mgtp; leave it out '
+                            f'with --method erm')
+        elif args.epochs is not None:
+            usage_error('--epochs is for --method erm; MGTP runs '
+                        '--outer-steps')
+    scale = getattr(args, 'eth_test_scale', None)
+    fold = getattr(args, 'fold', None)
+    if scale is not None and fold not in (None, 'all', 'eth'):
+        usage_error(f'--eth-test-scale scales the eth test scene only; '
+                    f'leave it out with --fold {fold}')
 
 
 def checkpoint_file(name_or_path: str) -> str:

@@ -7,11 +7,13 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from metatra_pyg.cli.checks import (check_args, dataset_options,
+from metatra_pyg.cli.checks import (check_args, check_outputs,
+                                    dataset_options,
                                     dataset_root, folds_to_run, stats_options,
                                     stats_outputs)
 from metatra_pyg.cli.errors import usage_error
-from metatra_pyg.cli.run_config import effective_config, load_config
+from metatra_pyg.cli.run_config import (check_run_config, effective_config,
+                                        load_config)
 from metatra_pyg.datasets import registry
 from metatra_pyg.scoring import evaluate_folds, evaluation_csv, non_finite
 
@@ -51,7 +53,14 @@ def predictor(args) -> Tuple[torch.nn.Module, Dict]:
                                                         'pred_len')
     if args.baseline == 'cv':
         return ConstantVelocity(pred_len), options
-    return CVMS(pred_len, args.sigma), options
+    return CVMS(pred_len, 25.0 if args.sigma is None else args.sigma), \
+        options
+
+
+def samples_per_agent(args) -> int:
+    r"""The K of :obj:`--k`: 1 for the deterministic cv baseline, 20 by
+    default."""
+    return 1 if args.baseline == 'cv' else (20 if args.k is None else args.k)
 
 
 def cmd_stats(args) -> None:
@@ -76,15 +85,16 @@ def cmd_evaluate(args) -> None:
     from metatra_pyg.atomic import atomic_write
     torch.set_num_threads(args.threads)
     model, options = predictor(args)
-    k = args.k if args.k is not None else (1 if args.baseline == 'cv'
-                                           else 20)
+    k = samples_per_agent(args)
+    to_files = args.json is not None or args.csv is not None
     result = evaluate_folds(args.dataset, dataset_root(args),
                             folds_to_run(args), model,
                             k, options, args.reduction, args.horizons,
                             args.batch_size, args.seed,
-                            progress=sys.stderr.isatty(), check_finite=True,
+                            progress=True, check_finite=True,
                             protocol=args.protocol, device=args.device,
-                            trained=args.trained)
+                            trained=args.trained,
+                            table=sys.stderr if to_files else sys.stdout)
     result['model'] = repr(model)
     if args.checkpoint:
         result['checkpoint'] = args.checkpoint
@@ -95,9 +105,8 @@ def cmd_evaluate(args) -> None:
     text = json.dumps(result, indent=1, allow_nan=False)
     outputs = {'--json': (args.json, text + '\n'),
                '--csv': (args.csv, evaluation_csv(result))}
-    if args.json is None and args.csv is None:
-        print(text)
-        return
+    if not to_files:
+        return  # the table is on stdout
     check_args(args)  # again: the files may have changed meanwhile
     for flag, (path, content) in outputs.items():
         if path is not None:
@@ -119,6 +128,8 @@ def cmd_train(args) -> None:
     config['mgtp'].update({k: v for k, v in mgtp.items() if v is not None})
     if args.max_seconds is not None:
         config = with_budget(config, args.method, args.max_seconds)
+    check_run_config(config, f'--config {args.config}' if args.config
+                     else 'the run config')
     if args.print_config:
         print(json.dumps(effective_config(config), indent=1))
         return
@@ -201,17 +212,30 @@ def cmd_demo(args) -> None:
 
 
 def cmd_predict(args) -> None:
-    from metatra_pyg.predict import predict_tracks, write_prediction_csv
+    from metatra_pyg.predict import (plot_track_prediction, predict_tracks,
+                                     track_plot_paths, write_prediction_csv)
     torch.set_num_threads(args.threads)
     result = predict_tracks(args.checkpoint, args.input, k=args.k,
                             all_windows=args.all_windows, seed=args.seed,
                             device=args.device, source_dt=args.source_dt,
                             classes=args.classes)
+    unit = result.scenes[0].unit
+    if unit != 'm':  # e.g. an SDD pixel model on tracks in meters
+        print(f'note: the model works in {unit}; {args.input} was read as '
+              f'{unit} (the unit of its training data)', file=sys.stderr)
     check_args(args)  # again: the files may have changed meanwhile
+    stem = osp.splitext(osp.basename(args.input))[0]
+    if args.plot is not None:
+        check_outputs({f'--plot ({osp.basename(path)})': path for path in
+                       track_plot_paths(result, args.plot, stem)},
+                      {'--input': args.input}, args.overwrite)
     write_prediction_csv(result, args.output)
     print(f'wrote {args.output}: {len(result.scenes)} window(s), '
           f'{result.prediction.num_agents} agent prediction(s), K={args.k}',
           file=sys.stderr)
+    if args.plot is not None:
+        for path in plot_track_prediction(result, args.plot, stem):
+            print(f'wrote {path}', file=sys.stderr)
 
 
 def cmd_plot(args) -> None:
@@ -230,10 +254,13 @@ def cmd_plot(args) -> None:
     else:
         indices = torch.linspace(0, len(test) - 1, min(args.num, len(test))
                                  ).round().long().unique().tolist()
+    names = [f'{name}_{i:05d}' for i in indices]
+    check_outputs({f'--out ({n}.png)': osp.join(args.out, f'{n}.png')
+                   for n in names}, {}, args.overwrite)
     print(f'{name}: test {counts(test)}', file=sys.stderr)
-    paths = plot_predictions(model, [test[i] for i in indices],
-                             [f'{name}_{i:05d}' for i in indices], args.out,
-                             k=args.k, seed=args.seed)
+    paths = plot_predictions(model, [test[i] for i in indices], names,
+                             args.out, k=samples_per_agent(args),
+                             seed=args.seed)
     for path in paths:
         print(f'wrote {path}', file=sys.stderr)
 

@@ -1,20 +1,29 @@
-r"""The argument parser of ``metatra-pyg`` and its subcommands."""
+r"""The argument parser of ``metatra-pyg`` and its subcommands. The
+subcommands (:mod:`~metatra_pyg.cli.commands`, which import torch) are
+imported when one runs, not to parse or to show the help."""
 import argparse
 import os
+from typing import Callable
 
 from metatra_pyg.cli.arguments import (
     ArgumentParser, HelpFormatter, add_dataset_args, add_debug_arg,
     add_device_arg, add_protocol_arg, add_run_args, class_map, fold_help,
     non_negative_float, non_negative_int, package_version, positive_float,
-    positive_int)
-from metatra_pyg.cli.commands import (cmd_demo, cmd_evaluate, cmd_models,
-                                      cmd_plot, cmd_predict, cmd_stats,
-                                      cmd_train)
-from metatra_pyg.scoring import EVALUATE_CSV_COLUMNS
+    positive_int, sample_count)
+from metatra_pyg.cli.catalog import EVALUATE_CSV_COLUMNS, SYNTHETIC_DOMAINS
 
 
 CHECKPOINT_HELP = ('a trained model (best.pt), or the name of a pretrained '
                    'model, e.g. eth_ucy/zara1 (see metatra-pyg models)')
+
+
+def command(name: str) -> Callable:
+    r"""Runs :obj:`cmd_<name>` of :mod:`~metatra_pyg.cli.commands`,
+    imported then."""
+    def run(args) -> None:
+        import metatra_pyg.cli.commands as commands
+        getattr(commands, f'cmd_{name}')(args)
+    return run
 
 
 def subcommand(sub, name: str, help: str) -> argparse.ArgumentParser:
@@ -45,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
                    '--protocol loo, per split under the others)')
     p.add_argument('--overwrite', action='store_true',
                    help='replace the JSON and PNG files if they exist')
-    p.set_defaults(func=cmd_stats)
+    p.set_defaults(func=command('stats'))
 
     p = subcommand(sub, 'evaluate', 'best-of-K minADE/minFDE on the '
                    'test split of a protocol: the held-out domain(s) of the '
@@ -57,10 +66,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--baseline', choices=['cv', 'cvm-s'],
                    help='score a baseline (constant velocity, CVM-S)')
     p.add_argument('--checkpoint', help=CHECKPOINT_HELP)
-    p.add_argument('--k', type=positive_int,
-                   help='samples per agent (default: 1 for cv, 20 otherwise)')
-    p.add_argument('--sigma', type=non_negative_float, default=25.0,
-                   help='CVM-S heading noise in degrees')
+    p.add_argument('--k', type=sample_count,
+                   help='samples per agent (default: 20; not with the '
+                   'deterministic --baseline cv, which has one)')
+    p.add_argument('--sigma', type=non_negative_float,
+                   help='CVM-S heading noise in degrees (--baseline cvm-s; '
+                   'default: 25)')
     p.add_argument('--reduction', default='agent',
                    choices=['agent', 'scene', 'fde'],
                    help='minimum per agent, per scene, or the FDE-selected '
@@ -71,14 +82,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help='scenes per batch')
     add_run_args(p)
     add_device_arg(p)
-    p.add_argument('--json', help='write the results here (default: to '
-                   'stdout, unless --csv is given)')
+    p.add_argument('--json', help='write the results here as JSON (without '
+                   '--json and --csv, a table on stdout)')
     p.add_argument('--csv', help='write one row per fold here ('
                    + ','.join(EVALUATE_CSV_COLUMNS) + '; with several '
                    'folds also an "average" row)')
     p.add_argument('--overwrite', action='store_true',
                    help='replace the --json and --csv files if they exist')
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(func=command('evaluate'))
 
     p = subcommand(sub, 'train', 'train MetaTra on the train split of a '
                    'protocol: the source domains of one fold, or a fixed '
@@ -122,20 +133,23 @@ def build_parser() -> argparse.ArgumentParser:
                    'the number of processes (by default that number)')
     add_run_args(p)
     add_device_arg(p)
-    p.set_defaults(func=cmd_train)
+    p.set_defaults(func=command('train'))
 
-    from metatra_pyg.datasets.synthetic import DOMAINS
     p = subcommand(sub, 'demo', 'end to end on the built-in synthetic '
                    'domains; writes a report folder')
     p.add_argument('--out', default='reports/demo', help='report folder')
-    p.add_argument('--target', default='erratic', choices=list(DOMAINS),
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace the report files (report.json, stats.png, '
+                   'prediction.png) if they exist')
+    p.add_argument('--target', default='erratic',
+                   choices=list(SYNTHETIC_DOMAINS),
                    help='the synthetic domain held out as unseen')
     p.add_argument('--epochs', type=positive_int, default=6,
                    help='training epochs')
     p.add_argument('--data-root', default='datasets/synthetic',
                    help='cache of the generated scenes')
     add_run_args(p)
-    p.set_defaults(func=cmd_demo)
+    p.set_defaults(func=command('demo'))
 
     p = subcommand(sub, 'predict', 'K futures of the agents of a tracks '
                    'CSV (frame,agent,x,y[,class]) with a trained model')
@@ -148,8 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help='CSV of window_start,agent,sample,step,frame,x,y '
                    '(never the input or the checkpoint)')
     p.add_argument('--overwrite', action='store_true',
-                   help='replace the output file if it exists')
-    p.add_argument('--k', type=positive_int, default=20,
+                   help='replace the output file (and the --plot PNGs) if '
+                   'they exist')
+    p.add_argument('--plot', metavar='DIR',
+                   help='also save a PNG per window here: the observed '
+                   'tracks and the K predicted futures (<input stem>_'
+                   '<window>.png)')
+    p.add_argument('--k', type=sample_count, default=20,
                    help='samples per agent')
     p.add_argument('--all-windows', action='store_true',
                    help='predict from every window, not only the last '
@@ -165,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
                    '(default: the labels are the model\'s node types)')
     add_run_args(p)
     add_device_arg(p)
-    p.set_defaults(func=cmd_predict)
+    p.set_defaults(func=command('predict'))
 
     p = subcommand(sub, 'plot', 'PNGs of test scenes of a fold: past, K '
                    'predictions and ground truth')
@@ -175,22 +194,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--checkpoint', help=CHECKPOINT_HELP)
     p.add_argument('--baseline', choices=['cv', 'cvm-s'],
                    help='plot a baseline (constant velocity, CVM-S)')
-    p.add_argument('--sigma', type=non_negative_float, default=25.0,
-                   help='CVM-S heading noise in degrees')
+    p.add_argument('--sigma', type=non_negative_float,
+                   help='CVM-S heading noise in degrees (--baseline cvm-s; '
+                   'default: 25)')
     which = p.add_mutually_exclusive_group()
     which.add_argument('--index', type=non_negative_int,
                        help='plot this test scene')
     which.add_argument('--num', type=positive_int, default=4,
                        help='plot this many evenly spaced test scenes')
-    p.add_argument('--k', type=positive_int, default=20,
-                   help='samples per agent')
+    p.add_argument('--k', type=sample_count,
+                   help='samples per agent (default: 20; not with the '
+                   'deterministic --baseline cv, which has one)')
     p.add_argument('--out', required=True, help='folder of the PNGs')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace the PNG files if they exist')
     add_run_args(p)
-    p.set_defaults(func=cmd_plot)
+    p.set_defaults(func=command('plot'))
 
     p = subcommand(sub, 'models', 'the pretrained models that '
                    '--checkpoint takes by name: those shipped with the '
                    'package and those of the manifests in $METATRA_MODELS '
                    '(JSON files, separated by ' + repr(os.pathsep) + ')')
-    p.set_defaults(func=cmd_models)
+    p.set_defaults(func=command('models'))
     return parser

@@ -2,6 +2,7 @@ r"""The run config of ``train``: reading ``--config`` with one-line errors,
 and the effective config that ``--print-config`` prints."""
 import inspect
 import json
+import math
 from typing import Any, Dict, Optional
 
 import torch
@@ -103,4 +104,58 @@ def load_config(path: Optional[str]) -> Dict:
     try:
         return merge_config(override)
     except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f'{where}: {error_message(e)}') from e
+
+
+#: Options of the ``train`` and ``mgtp`` sections that must be > 0; their
+#: other numbers (and the model's) must be >= 0 (0: none, e.g. MGTP's
+#: epoch budget), and every number finite.
+POSITIVE_OPTIONS = {
+    'train': ('epochs', 'batch_size', 'lr', 'lr_gamma', 'val_k',
+              'val_every'),
+    'mgtp': ('outer_steps', 'paths', 'serial_steps', 'batch_size',
+             'inner_lr', 'outer_lr', 'lr_gamma', 'val_k', 'val_every')}
+
+
+def check_run_config(config: Dict, where: str) -> None:
+    r"""The checks ``train`` makes of a run config before it reads any
+    data, also made by ``--print-config``: the numbers of the ``model``,
+    ``train`` and ``mgtp`` sections are finite and not negative (those of
+    :data:`POSITIVE_OPTIONS` positive), the sections build their configs
+    and the ``model`` section builds a backbone within
+    :data:`~metatra_pyg.checkpoint.MAX_MODEL_PARAMETERS` (counted on the
+    meta device: nothing is allocated). Errors name :obj:`where` and the
+    key."""
+    import dataclasses
+
+    from metatra_pyg import models
+    from metatra_pyg.checkpoint import check_model_size
+    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.train import TrainConfig
+    for section in ('model', 'train', 'mgtp'):
+        for key, value in config[section].items():
+            if isinstance(value, bool) or not isinstance(
+                    value, (int, float)) or key == 'seed':
+                continue
+            positive = key in POSITIVE_OPTIONS.get(section, ())
+            if not math.isfinite(value) or value < 0 or (
+                    positive and value == 0):
+                rule = '> 0' if positive else '>= 0'
+                raise ValueError(f'{where}: "{section}.{key}" must be a '
+                                 f'finite number {rule}, not '
+                                 f'{json.dumps(value)}')
+            if key == 'dropout' and value >= 1:
+                raise ValueError(f'{where}: "model.dropout" must be below 1, '
+                                 f'not {json.dumps(value)}')
+    try:
+        for section, cls in (('train', TrainConfig), ('mgtp', MGTPConfig)):
+            dataclasses.replace(cls(), **config[section])
+        model_cls = getattr(models, config['backbone'])
+        types = {'node_types': ['agent'],
+                 'edge_types': [('agent', 'near', 'agent')]}
+        params = inspect.signature(model_cls).parameters
+        check_model_size(model_cls, {
+            **{k: v for k, v in types.items() if k in params},
+            **config['model']})
+    except (TypeError, ValueError) as e:
         raise ValueError(f'{where}: {error_message(e)}') from e

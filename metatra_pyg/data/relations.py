@@ -21,6 +21,61 @@ _EXACT = 'donot_use_mm_for_euclid_dist'
 #: Agents related at once by the distance-based rules: memory is
 #: :obj:`O(CHUNK_SIZE * N * T_obs)`, never :obj:`O(N^2 T_obs)`.
 CHUNK_SIZE = 256
+#: The default cap of the distance-based rules (:class:`NeighborRelation`,
+#: :class:`GroupRelation`, :class:`TeamRelation`): an agent receives at
+#: most this many edges of one relation per frame, from its nearest
+#: agents (fewer in scenes of thousands, :data:`MAX_EDGES`), so that a
+#: dense crowd stays linear in memory. It binds on no window of the
+#: benchmarks: the densest ETH-UCY window has 27 neighbours
+#: within 3 m and a group of 36 agents; NBA and Metrica scenes have 11 and
+#: 23 agents.
+MAX_NEIGHBORS = 64
+#: In a scene of :obj:`N` agents, the cap is at most :obj:`MAX_EDGES // N`
+#: (and at least 1): a relation has at most 131,072 edges per frame, so
+#: that 10,000 agents walking together (13 edges each) predict in under
+#: 2 GB. The benchmarks' largest scenes (57 agents) are far below it.
+MAX_EDGES = 2**17
+
+
+def _check_cap(max_neighbors: int) -> int:
+    if isinstance(max_neighbors, bool) or not isinstance(
+            max_neighbors, int) or max_neighbors < 1:
+        raise ValueError(f'max_neighbors must be an integer >= 1 (got '
+                         f'{max_neighbors!r})')
+    return max_neighbors
+
+
+def edge_cap(max_neighbors: int, num_agents: int) -> int:
+    r"""The most edges of one relation an agent receives per frame in a
+    scene of :obj:`num_agents` agents: :obj:`max_neighbors`, or fewer in a
+    scene so large that :data:`MAX_EDGES` binds (at least 1)."""
+    return max(1, min(max_neighbors, MAX_EDGES // max(num_agents, 1)))
+
+
+def _cap_params(max_neighbors: int) -> Dict[str, Any]:
+    # max_neighbors among the params only when not the default, so that
+    # the rules of before (and the caches and checkpoints that store them)
+    # keep their dicts.
+    return {} if max_neighbors == MAX_NEIGHBORS else {
+        'max_neighbors': max_neighbors}
+
+
+def nearest(dist: Tensor, close: Tensor, k: int) -> Tensor:
+    r""":obj:`close` with, along the last dimension, only the :obj:`k`
+    entries of smallest :obj:`dist` kept; unchanged where at most :obj:`k`
+    are set.
+
+    Args:
+        dist (Tensor): Distances, shape :obj:`[..., N]`.
+        close (Tensor): Candidates (bool), the shape of :obj:`dist`.
+        k (int): The most entries kept per row.
+    """
+    if close.size(-1) <= k or not bool((close.sum(-1) > k).any()):
+        return close
+    d = dist.masked_fill(~close, math.inf)
+    keep = torch.zeros_like(close).scatter_(
+        -1, d.topk(k, dim=-1, largest=False).indices, True)
+    return close & keep
 
 
 def _chunks(num_agents: int, chunk_size: int) -> List[Tuple[int, int]]:
@@ -103,19 +158,25 @@ class NeighborRelation(RelationRule):
             (:obj:`math.inf` relates everyone, e.g. on a court).
         name (str): Relation name.
         pairs: See :class:`RelationRule`.
+        max_neighbors (int): The most sources of a target per frame, the
+            nearest ones (see :data:`MAX_NEIGHBORS`).
     """
     def __init__(self, radius: float, name: str = 'neighbor',
-                 pairs: Optional[Sequence[Pair]] = None):
+                 pairs: Optional[Sequence[Pair]] = None,
+                 max_neighbors: int = MAX_NEIGHBORS):
         super().__init__(name, pairs)
         self.radius = radius
+        self.max_neighbors = _check_cap(max_neighbors)
 
     def params(self) -> Dict[str, Any]:
-        return {**super().params(), 'radius': self.radius}
+        return {**super().params(), 'radius': self.radius,
+                **_cap_params(self.max_neighbors)}
 
     def __call__(self, obs_pos, node_type, team, dt,
                  chunk_size: int = CHUNK_SIZE):
         n, t = obs_pos.shape[:2]
-        if math.isinf(self.radius):
+        cap = edge_cap(self.max_neighbors, n)
+        if math.isinf(self.radius) and n - 1 <= cap:
             full = torch.ones(n, n, dtype=torch.bool)
             full.fill_diagonal_(False)
             dst, src = full.nonzero(as_tuple=True)
@@ -127,10 +188,11 @@ class NeighborRelation(RelationRule):
         frames = obs_pos.transpose(0, 1).contiguous()
         per_frame: List[List[Tensor]] = [[] for _ in range(t)]
         for lo, hi in _chunks(n, chunk_size):
-            close = torch.cdist(frames[:, lo:hi], frames,
-                                compute_mode=_EXACT) <= self.radius
+            dist = torch.cdist(frames[:, lo:hi], frames, compute_mode=_EXACT)
+            close = dist <= self.radius
             rows = torch.arange(lo, hi)
             close[:, rows - lo, rows] = False
+            close = nearest(dist, close, cap)
             when, dst, src = close.nonzero(as_tuple=True)
             counts = torch.bincount(when, minlength=t).tolist()
             for parts, e in zip(per_frame, torch.stack(
@@ -152,23 +214,31 @@ class GroupRelation(RelationRule):
     is at most :obj:`radius` and their mean velocities differ by at most
     :obj:`velocity_tolerance` (unit per second); a group is a connected
     component of these links (found with :obj:`networkx`), and every ordered
-    pair of members is related at every observed frame.
+    pair of members is related at every observed frame; in a group of more
+    than :obj:`max_neighbors + 1`, a member receives edges from its
+    :obj:`max_neighbors` nearest members only (by mean distance), so that
+    a crowd walking together stays linear in memory.
 
     Args:
         radius (float): Largest mean distance of linked agents.
         velocity_tolerance (float): Largest difference of mean velocities.
         name (str): Relation name.
         pairs: See :class:`RelationRule`.
+        max_neighbors (int): The most members a member is related to (see
+            :data:`MAX_NEIGHBORS`).
     """
     def __init__(self, radius: float = 2.0, velocity_tolerance: float = 0.5,
-                 name: str = 'group', pairs: Optional[Sequence[Pair]] = None):
+                 name: str = 'group', pairs: Optional[Sequence[Pair]] = None,
+                 max_neighbors: int = MAX_NEIGHBORS):
         super().__init__(name, pairs)
         self.radius = radius
         self.velocity_tolerance = velocity_tolerance
+        self.max_neighbors = _check_cap(max_neighbors)
 
     def params(self) -> Dict[str, Any]:
         return {**super().params(), 'radius': self.radius,
-                'velocity_tolerance': self.velocity_tolerance}
+                'velocity_tolerance': self.velocity_tolerance,
+                **_cap_params(self.max_neighbors)}
 
     def groups(self, obs_pos: Tensor, dt: float,
                chunk_size: int = CHUNK_SIZE) -> List[List[int]]:
@@ -210,12 +280,38 @@ class GroupRelation(RelationRule):
         return [sorted(c) for c in nx.connected_components(graph)
                 if len(c) > 1]
 
+    def _nearest_members(self, obs_pos: Tensor, group: List[int], cap: int,
+                         chunk_size: int) -> Tensor:
+        # The edges of a group larger than cap + 1: each member from its
+        # cap nearest members (mean distance), sorted by source, then
+        # target.
+        members = torch.tensor(group)
+        pos = obs_pos[members]
+        parts = []
+        for lo, hi in _chunks(len(group), chunk_size):
+            dist = (pos[lo:hi, None] - pos[None]).norm(dim=-1).mean(-1)
+            rows = torch.arange(hi - lo)
+            dist[rows, rows + lo] = math.inf
+            src = dist.topk(cap, dim=-1, largest=False).indices
+            dst = (rows + lo).view(-1, 1).expand_as(src)
+            parts.append(torch.stack([members[src.flatten()],
+                                      members[dst.flatten()]]))
+        e = torch.cat(parts, dim=1)
+        return e[:, torch.argsort(e[0] * obs_pos.size(0) + e[1])]
+
     def __call__(self, obs_pos, node_type, team, dt,
                  chunk_size: int = CHUNK_SIZE):
-        pairs = [(s, d) for g in self.groups(obs_pos, dt, chunk_size)
-                 for s in g for d in g if s != d]
-        edge_index = (torch.tensor(pairs, dtype=torch.long).t()
-                      if pairs else torch.empty(2, 0, dtype=torch.long))
+        parts = []
+        cap = edge_cap(self.max_neighbors, obs_pos.size(0))
+        for g in self.groups(obs_pos, dt, chunk_size):
+            if len(g) - 1 > cap:
+                parts.append(self._nearest_members(obs_pos, g, cap,
+                                                   chunk_size))
+            else:
+                parts.append(torch.tensor([(s, d) for s in g for d in g
+                                           if s != d], dtype=torch.long).t())
+        edge_index = (torch.cat(parts, dim=1) if parts else
+                      torch.empty(2, 0, dtype=torch.long))
         edge_index = self._keep_pairs(edge_index, node_type)
         return [edge_index] * obs_pos.size(1)
 
@@ -235,16 +331,21 @@ class TeamRelation(RelationRule):
         same (bool): Relate teammates (:obj:`True`) or opponents.
         radius (float): Distance threshold (:obj:`math.inf` for all).
         pairs: See :class:`RelationRule`.
+        max_neighbors (int): The most agents (the nearest, of either team)
+            a target is compared with per frame (see :data:`MAX_NEIGHBORS`).
     """
     def __init__(self, name: str, same: bool, radius: float = math.inf,
-                 pairs: Optional[Sequence[Pair]] = None):
+                 pairs: Optional[Sequence[Pair]] = None,
+                 max_neighbors: int = MAX_NEIGHBORS):
         super().__init__(name, pairs)
         self.same = same
-        self.near = NeighborRelation(radius, name)
+        self.near = NeighborRelation(radius, name,
+                                     max_neighbors=max_neighbors)
 
     def params(self) -> Dict[str, Any]:
         return {**super().params(), 'same': self.same,
-                'radius': self.near.radius}
+                'radius': self.near.radius,
+                **_cap_params(self.near.max_neighbors)}
 
     def __call__(self, obs_pos, node_type, team, dt,
                  chunk_size: int = CHUNK_SIZE):

@@ -22,9 +22,10 @@ Layout of a scene built by :class:`SceneBuilder` (``T = obs_len``,
     (the interacted-temporal path; see :func:`time_expanded_edge_index`);
 
 * graph level: ``origin`` ``[1, 2]`` (the mean of all agents' last observed
-  positions, in the source unit), ``start_frame`` ``[1]`` and ``dt`` ``[1]``
-  (seconds per step; float64, so 0.4 stays 0.4), and the strings ``domain``,
-  ``source`` and ``unit``.
+  positions, in the source unit; float64, so that projected coordinates
+  of 10^6 m keep their millimetres in the absolute predictions),
+  ``start_frame`` ``[1]`` and ``dt`` ``[1]`` (seconds per step; float64, so
+  0.4 stays 0.4), and the strings ``domain``, ``source`` and ``unit``.
 
 Both index attributes contain ``index`` and are therefore offset per graph
 when PyG batches scenes; ``frame_edge_time`` is not.
@@ -234,7 +235,7 @@ class SceneBuilder:
                 data[et].frame_edge_index = local_pairs
                 data[et].frame_edge_time = frame
 
-        data.origin = torch.from_numpy(origin).float().view(1, 2)
+        data.origin = torch.from_numpy(origin).view(1, 2)  # float64
         data.start_frame = torch.tensor([window.start_frame],
                                         dtype=torch.float64)
         data.domain = domain

@@ -37,11 +37,61 @@ from metatra_pyg.data import (SceneBuilder, SceneGraph, SceneSchema,
 from metatra_pyg.datasets.splits import SPLITS
 from metatra_pyg.io.integrity import file_sha256, verify_checksums
 
-#: Bump when the processed scene layout changes, so old caches are rebuilt.
-PROCESSED_VERSION = 2
+#: Bump when the processed scene layout changes, so old caches are rebuilt
+#: (3: scene origins in float64).
+PROCESSED_VERSION = 3
 #: Marks the cache files of :meth:`TrajectoryDataset.save`; bump when what
-#: they hold besides the scenes changes.
-CACHE_FORMAT = 'metatra-pyg processed scenes 1'
+#: they hold besides the scenes changes (2: compact integer tensors, see
+#: :func:`compact_integers`).
+CACHE_FORMAT = 'metatra-pyg processed scenes 2'
+
+#: The integer types a cache stores int64 tensors in, smallest first.
+_COMPACT_DTYPES = (torch.int8, torch.int16, torch.int32)
+
+
+def compact_integers(tree: Dict[Any, Any], path: Tuple = ()
+                     ) -> Tuple[Dict[Any, Any], List[Tuple]]:
+    r"""The nested dict of tensors :obj:`tree` (a collated
+    :meth:`~torch_geometric.data.HeteroData.to_dict`) with every int64
+    tensor stored in the smallest integer type that holds its values (edge
+    indices are per scene, so int16 or int8 mostly: a quarter to an eighth
+    of the bytes), and the key paths of those tensors;
+    :func:`restore_integers` gives back the int64 tensors, bit for bit."""
+    out, compacted = {}, []
+    for key, value in tree.items():
+        where = (*path, key)
+        if isinstance(value, dict):
+            out[key], inner = compact_integers(value, where)
+            compacted += inner
+            continue
+        if isinstance(value, Tensor) and value.dtype == torch.int64 and \
+                value.numel():
+            low, high = int(value.min()), int(value.max())
+            dtype = next((d for d in _COMPACT_DTYPES
+                          if torch.iinfo(d).min <= low and
+                          high <= torch.iinfo(d).max), None)
+            if dtype is not None:
+                value = value.to(dtype)
+                compacted.append(where)
+        out[key] = value
+    return out, compacted
+
+
+def restore_integers(tree: Dict[Any, Any],
+                     compacted: Sequence[Tuple]) -> Dict[Any, Any]:
+    r"""The int64 tensors of :func:`compact_integers` back in
+    :obj:`tree` (in place, which it returns).
+
+    Raises:
+        KeyError: When a key path is not in :obj:`tree` (a malformed
+            cache).
+    """
+    for where in compacted:
+        node = tree
+        for key in where[:-1]:
+            node = node[key]
+        node[where[-1]] = node[where[-1]].long()
+    return tree
 
 
 def _jsonable(obj: Any) -> Any:
@@ -367,7 +417,8 @@ class TrajectoryDataset(InMemoryDataset):
                 f' and {len(missing) - 3} more' if len(missing) > 3 else '')
             raise OSError(f'{self.raw_dir}: download failed ({e.reason}); '
                           f'without network, put the raw files there '
-                          f'({shown}; see the dataset\'s README)') from e
+                          f'({shown}; see python -m pydoc '
+                          f'{type(self).__module__})') from e
 
     def _process(self) -> None:
         # Replaces PyG's Dataset._process, which unpickles pre_transform.pt
@@ -412,8 +463,9 @@ class TrajectoryDataset(InMemoryDataset):
         :obj:`torch.load(weights_only=True)` reads."""
         data, slices = self.collate(data_list)
         record = self._cache_record or self.cache_record()
-        atomic_save({**record, 'data': data.to_dict(), 'slices': slices},
-                    path)
+        tree, compacted = compact_integers(data.to_dict())
+        atomic_save({**record, 'data': tree, 'compacted': compacted,
+                     'slices': slices}, path)
 
     @staticmethod
     def _read_payload(path: str) -> Dict[str, Any]:
@@ -444,6 +496,11 @@ class TrajectoryDataset(InMemoryDataset):
         if not isinstance(payload.get('data'), dict) or not isinstance(
                 payload.get('slices'), (dict, type(None))):
             raise StaleCacheError('it lacks the scenes')
+        try:
+            restore_integers(payload['data'], payload.get('compacted', ()))
+        except (KeyError, TypeError, AttributeError) as e:
+            raise StaleCacheError(f'its scenes are malformed '
+                                  f'({_one_line(e)})') from None
         return payload
 
     def _read_cache(self, path: str,

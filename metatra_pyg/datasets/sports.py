@@ -20,13 +20,16 @@ from metatra_pyg.data import (NeighborRelation, RelationRule, SceneSchema,
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import protocol_domains, split_bounds
 
-#: Node and relation types of every sports scene.
+#: Node and relation types of every sports scene; the relation of players
+#: and ball is :obj:`"ball_link"`, a name apart from the node type
+#: :obj:`"ball"` (checkpoints of its old name, :obj:`"ball"`, load
+#: renamed: :data:`metatra_pyg.checkpoint.RENAMED_EDGE_TYPES`).
 SPORTS_SCHEMA = SceneSchema(
     node_types=('player', 'ball'),
     relations=(
         TeamRelation('teammate', same=True, pairs=[('player', 'player')]),
         TeamRelation('opponent', same=False, pairs=[('player', 'player')]),
-        NeighborRelation(math.inf, 'ball',
+        NeighborRelation(math.inf, 'ball_link',
                          pairs=[('player', 'ball'), ('ball', 'player')]),
     ))
 

@@ -50,6 +50,12 @@ _BOM = '\ufeff'
 DomainOf = Union[Mapping[str, str], Callable[[str], str], None]
 
 
+#: The largest coordinate magnitude of a track file: float64 keeps
+#: positions up to it to better than a millimetre before the scene origin
+#: is removed (e.g. projected coordinates of 10^6 m).
+MAX_COORDINATE = 1e12
+
+
 @dataclass
 class TrackFileFormat:
     r"""How to read a track file: the one reader of :class:`TrackFiles` and
@@ -194,7 +200,9 @@ class TrackFileFormat:
             TrackFormatError: Naming the file and line: a missing or empty
                 file, a truncated gzip stream, text that is not UTF-8, a
                 bad header, a row with the wrong number of fields, a bad
-                number or agent id, a class column without :obj:`classes`,
+                number or agent id (not an integer, or past 2^53), a
+                coordinate past :data:`MAX_COORDINATE`, a class column
+                without :obj:`classes`,
                 an unknown or changing class, a missing class column without
                 :obj:`default_type`, frames 1 apart or fractional without
                 :obj:`source_dt`, a non-finite value or a duplicate row.
@@ -215,6 +223,15 @@ class TrackFileFormat:
         cols, line = parse_table(lines, path, columns, delimiter,
                                  text_columns=('class', ))
         agent = integer_ids(cols['agent'], 'agent id', path, line)
+        for name in ('x', 'y'):
+            value = cols[name]
+            far = np.isfinite(value) & (np.abs(value) > MAX_COORDINATE)
+            if far.any():
+                i = int(np.flatnonzero(far)[0])
+                raise TrackFormatError(
+                    f'{name} {value[i]:g} is farther than '
+                    f'{MAX_COORDINATE:g} from 0 (move the origin of the '
+                    f'coordinates nearer)', path, int(line[i]))
         agent_type = self._agent_types(cols.get('class'), agent, path, line)
         frame = cols[frame_column]
         frame_seconds = self.source_dt
@@ -319,6 +336,28 @@ def domain_of_file(file: str, domain_of: DomainOf = None) -> str:
     if file not in domain_of:
         raise ValueError(f'domain_of has no domain for {file!r}')
     return str(domain_of[file])
+
+
+def file_domains(files: Sequence[str],
+                 domain_of: DomainOf = None) -> Dict[str, str]:
+    r"""The domain of every file (:func:`domain_of_file`).
+
+    Raises:
+        TrackFormatError: When two files have the same stem and no
+            :obj:`domain_of` says their domains (e.g. :obj:`plaza.txt` and
+            :obj:`plaza.csv`, which would silently become one domain).
+    """
+    out: Dict[str, str] = {}
+    for f in files:
+        domain = domain_of_file(f, domain_of)
+        other = next((g for g, d in out.items() if d == domain), None)
+        if domain_of is None and other is not None:
+            raise TrackFormatError(
+                f'{other} and {osp.basename(f)} have the same stem, the '
+                f'domain name {domain!r}; rename one (or read them with '
+                f'domain_of)', f)
+        out[f] = domain
+    return out
 
 
 def default_relations(units_per_meter: float = 1.0,
@@ -521,8 +560,7 @@ class TrackFiles(TrajectoryDataset):
         self.val_fraction = val_fraction
         self.relations = relation_rules(relations or None,
                                         default_relations())
-        self.file_domains = {f: domain_of_file(f, domain_of)
-                             for f in self.files}
+        self.file_domains = file_domains(self.files, domain_of)
         check_target(target, list(self.file_domains.values()))
         self.target = target
         self._root = osp.expanduser(root)
@@ -550,7 +588,8 @@ class TrackFiles(TrajectoryDataset):
         root = osp.expanduser(root)
         fmt = TrackFileFormat(**format_options)
         files = list_track_files(root, fmt) if files is None else files
-        return [(domain_of_file(f, domain_of), t) for f in files
+        domains = file_domains(files, domain_of)
+        return [(domains[f], t) for f in files
                 for t in fmt.to_protocol(fmt.read(osp.join(root, f)))]
 
     def _path(self, file: str) -> str:

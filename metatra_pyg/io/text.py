@@ -8,35 +8,58 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from metatra_pyg.atomic import special_file_kind
 from metatra_pyg.data import TrackFormatError
 
+#: The most text (decompressed) :func:`read_lines` reads from one file:
+#: 256 MiB, eight times the largest staged track table, so that a small
+#: gzip file that expands to gigabytes is an error, not a full memory.
+MAX_TEXT_BYTES = 256 * 2**20
 
-def read_lines(path: str) -> List[Tuple[int, str]]:
+#: The largest magnitude of an integer id that float64 columns (and the
+#: prediction CSV) keep exactly: :math:`2^{53}`.
+MAX_EXACT_INTEGER = 2**53
+
+
+def read_lines(path: str, max_bytes: Optional[int] = None
+               ) -> List[Tuple[int, str]]:
     r"""The non-blank lines of a text file, gzip-compressed when its name
     ends in :obj:`.gz`.
 
     Args:
         path (str): The file.
+        max_bytes (int, optional): The most (decompressed) text to read
+            (default: :data:`MAX_TEXT_BYTES`).
 
     Returns:
         List[Tuple[int, str]]: :obj:`(line number, text)` pairs (1-based,
         without the line break; CRLF and LF both work).
 
     Raises:
-        TrackFormatError: If the file is missing, the gzip stream is truncated
-            or corrupt, or a line is not UTF-8; the error names the line
-            where reading stopped.
+        TrackFormatError: If the file is missing or not a regular file (a
+            FIFO, a device), the gzip stream is truncated or corrupt, a
+            line is not UTF-8, or there is more than :obj:`max_bytes` of
+            text; the error names the line where reading stopped.
     """
     if osp.isdir(path):
         raise TrackFormatError('is a folder, not a file', path)
+    kind = special_file_kind(path)
+    if kind is not None:
+        raise TrackFormatError(f'is {kind}, not a regular file', path)
     if not osp.isfile(path):
         raise TrackFormatError('file is missing', path)
     opener = gzip.open if path.endswith('.gz') else open
+    max_bytes = MAX_TEXT_BYTES if max_bytes is None else max_bytes
     lines: List[Tuple[int, str]] = []
-    number = 0
+    number, size = 0, 0
     try:
         with opener(path, 'rt', encoding='utf-8', newline=None) as f:
             for number, text in enumerate(f, start=1):
+                size += len(text)
+                if size > max_bytes:
+                    raise TrackFormatError(
+                        f'more than {max_bytes / 2**20:g} MiB of text '
+                        f'(decompressed); split the file', path, number)
                 text = text.rstrip('\n')
                 if text.strip():
                     lines.append((number, text))
@@ -118,10 +141,14 @@ def parse_table(lines: Sequence[Tuple[int, str]], path: str,
                                  dtype=str)
             continue
         try:
+            if '_' in ''.join(column):  # float() reads 1_6 as 16
+                raise ValueError
             out[name] = np.array(column, dtype=np.float64)
         except ValueError:
             for number, token in zip(line, column):
                 try:
+                    if '_' in token:
+                        raise ValueError
                     float(token)
                 except ValueError:
                     raise TrackFormatError(
@@ -145,11 +172,19 @@ def integer_ids(values: np.ndarray, what: str, path: str,
 
     Raises:
         TrackFormatError: Naming the first line whose id is not a finite
-            integer.
+            integer, or is larger in magnitude than
+            :data:`MAX_EXACT_INTEGER` (it would not be written back
+            exactly).
     """
     bad = ~np.isfinite(values) | (values != np.round(values))
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise TrackFormatError(f'{what} {values[i]:g} is not an integer',
                                path, int(line[i]))
+    large = np.abs(values) > MAX_EXACT_INTEGER
+    if large.any():
+        i = int(np.flatnonzero(large)[0])
+        raise TrackFormatError(
+            f'{what} {values[i]:g} is larger than 2^53, the largest integer '
+            f'kept exactly', path, int(line[i]))
     return values.astype(np.int64)

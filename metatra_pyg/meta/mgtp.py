@@ -101,7 +101,6 @@ run in any order or in separate processes
 (:mod:`metatra_pyg.meta.distributed`) with identical results, and a killed
 :func:`train_mgtp` run resumes exactly.
 """
-import json
 import math
 import os
 import time
@@ -113,7 +112,6 @@ import torch
 from torch import Tensor
 from torch.func import functional_call
 from torch_geometric.data import HeteroData
-from tqdm import tqdm
 
 from metatra_pyg.checkpoint import ResumableRun
 from metatra_pyg.data.domains import DomainGroups, check_domain_groups
@@ -123,6 +121,7 @@ from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainTaskSampler,
 from metatra_pyg.nn.cvae import LatentStats
 from metatra_pyg.train import (cpu_seconds, seed_everything, spent_seconds,
                                stored_config, validate, within_budget)
+from metatra_pyg.training_log import TrainingLog
 
 OUTER_OPTIMIZERS = ('plain', 'adam')
 SERIAL_OPTIMIZERS = ('sgd', 'adam')
@@ -249,7 +248,8 @@ class MGTPConfig:
         val_k (int): Samples per agent in validation.
         seed (int): Seed of initialisation, tasks and sampling.
         threads (int): torch CPU threads.
-        progress (bool): Show a tqdm bar.
+        progress (bool): Report on stderr (a bar of the outer steps, a
+            line per validation, why the run stopped).
     """
     outer_steps: int = 1000
     paths: int = 4
@@ -784,17 +784,20 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         os.makedirs(out_dir, exist_ok=True)
     run = ResumableRun(out_dir, model, optimizer, 'mgtp_config',
                        stored_config(config, LATE_FIELDS), 'outer_step',
-                       'step', extra, is_main=paths.is_main)
+                       'step', extra, is_main=paths.is_main,
+                       extendable=('outer_steps', 'epochs', 'max_seconds'))
     start_step = run.resume()
     if start_step == 0:
         seed_everything(config.seed)
     spent, step_cost = spent_seconds(run.history['steps'])
 
     total = outer_step_limit(config, len(train_set))
-    bar = tqdm(range(start_step, total), initial=start_step,
-               total=total, desc='MGTP outer steps',
-               disable=not (config.progress and paths.is_main))
-    for step in bar:
+    log = TrainingLog('step', total, config.progress and paths.is_main)
+    complete = log.complete(start_step, not within_budget(
+        spent, step_cost, config.max_seconds), config.max_seconds)
+    log.start(start_step, run.last_path, run.extended, complete)
+    for step in log.steps(range(start_step, total), total,
+                          'MGTP outer steps', initial=start_step):
         if not within_budget(spent, step_cost, config.max_seconds):
             break
         start, clock = time.perf_counter(), cpu_seconds()
@@ -805,8 +808,6 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         step_cost = paths.total(cpu_seconds() - clock)
         spent += step_cost
         record.update(train_cpu_seconds=spent, step_cpu_seconds=step_cost)
-        bar.set_postfix(meta_test=f'{record["meta_test_loss"]:.4f}',
-                        cpu_s=f'{spent:.0f}')
         last = step + 1 == total or not within_budget(
             spent, step_cost, config.max_seconds)
         val = None
@@ -815,6 +816,8 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
                            max(config.batch_size, 128), config.seed)
         record['seconds'] = time.perf_counter() - start
         run.record(step, record, val)
-        if val is not None and config.progress:
-            tqdm.write(json.dumps(record))
+        if val is not None:
+            log.record(record, run.history['best_step'] == step + 1)
+    if complete is None:
+        log.stopped(len(run.history['steps']), config.max_seconds)
     return run.finish()

@@ -21,6 +21,10 @@ class ConstantVelocity(torch.nn.Module):
     """
     def __init__(self, pred_len: int) -> None:
         super().__init__()
+        if isinstance(pred_len, bool) or not isinstance(
+                pred_len, int) or pred_len < 1:
+            raise ValueError(f'pred_len must be an integer >= 1 (got '
+                             f'{pred_len!r})')
         self.pred_len = pred_len
 
     def extrapolate(self, x: Tensor, velocity: Tensor) -> Tensor:
@@ -58,6 +62,10 @@ class CVMS(ConstantVelocity):
     """
     def __init__(self, pred_len: int, sigma_degrees: float = 25.0) -> None:
         super().__init__(pred_len)
+        if not (isinstance(sigma_degrees, (int, float))
+                and 0 <= sigma_degrees < float('inf')):
+            raise ValueError(f'sigma_degrees must be a finite number >= 0 '
+                             f'(got {sigma_degrees!r})')
         self.sigma_degrees = sigma_degrees
 
     def sample(self, batch: HeteroData, k: int = 20,

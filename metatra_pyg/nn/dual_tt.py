@@ -47,6 +47,7 @@ from metatra_pyg.data.scene import (static_time_edge_index,
                                     time_edge_index_dict)
 from metatra_pyg.nn.relation_attention import (RelationAttention,
                                                coo_edge_index)
+from metatra_pyg.nn.inputs import check_graph_inputs
 from metatra_pyg.nn.temporal_mining import TemporalMining
 
 TensorDict = Dict[NodeType, Tensor]
@@ -179,6 +180,8 @@ class DualTT(nn.Module):
             Fused agent features per node type, shape :obj:`[N_nt, 2H]`, and
             the per-step features if :obj:`return_step_features`.
         """
+        check_graph_inputs(x_dict, edge_index_dict, self.node_types,
+                           self.in_channels, frame_edge_index_dict, True)
         num_steps = {x.size(1) for x in x_dict.values()}
         if len(num_steps) != 1:
             raise ValueError(f'node types have different numbers of observed '

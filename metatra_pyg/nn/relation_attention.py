@@ -79,6 +79,8 @@ from torch_geometric.utils import (add_self_loops, is_sparse,
                                    remove_self_loops, scatter, softmax,
                                    to_edge_index)
 
+from metatra_pyg.nn.inputs import check_graph_inputs
+
 SEMANTIC_POOLINGS = ('graph', 'batch')
 
 
@@ -222,6 +224,8 @@ class RelationAttention(MessagePassing):
             :obj:`return_attention_weights` and the semantic weights if
             :obj:`return_semantic_attention_weights`.
         """
+        check_graph_inputs(x_dict, edge_index_dict, self.node_types,
+                           self.in_channels)
         if (self.edge_dim is None) != (edge_attr_dict is None):
             raise ValueError(f'edge_attr_dict must be given exactly when '
                              f'edge_dim is set (edge_dim={self.edge_dim})')

@@ -150,3 +150,60 @@ def test_merged_relation_round_trips_and_builds_one_relation():
         relation_rules('collapsed', rules)
     with pytest.raises(ValueError, match='at least one'):
         MergedRelation([])
+
+
+# -- the cap on edges per agent (issue 31) ----------------------------------
+def walking_together(n, spacing=0.5, frames=8):
+    # n agents on a grid, all at the same velocity: one group, all close.
+    side = int(n ** 0.5) + 1
+    grid = torch.stack([torch.arange(n) % side, torch.arange(n) // side],
+                       dim=1).float() * spacing
+    steps = torch.arange(frames).float().view(1, -1, 1) * torch.tensor(
+        [0.4, 0.0])
+    return grid.view(n, 1, 2) + steps
+
+
+def test_the_cap_keeps_the_nearest_neighbours_and_group_members():
+    pos = torch.tensor([[[x, 0.0]] * 2 for x in (0.0, 1.0, 1.5, 3.0, 0.2)])
+    near = NeighborRelation(10.0, max_neighbors=2)
+    e = near(pos, ['p'] * 5, torch.full((5, ), -1), 0.4)[0]
+    assert sorted(e[0, e[1] == 0].tolist()) == [1, 4]  # 0.2 and 1.0 away
+    assert (torch.bincount(e[1], minlength=5) == 2).all()
+    group = GroupRelation(10.0, 1.0, max_neighbors=2)
+    e = group(pos, ['p'] * 5, torch.full((5, ), -1), 0.4)[0]
+    assert sorted(e[0, e[1] == 3].tolist()) == [1, 2]  # 1.5 and 2.0 away
+    assert (torch.bincount(e[1], minlength=5) == 2).all()
+    key = e[0] * 5 + e[1]
+    assert torch.equal(key, key.sort().values)  # by source, then target
+
+
+def test_the_default_cap_changes_no_edge_below_it():
+    torch.manual_seed(0)
+    pos = torch.randn(60, 8, 2).cumsum(1) * 0.3
+    for cls in (lambda k: NeighborRelation(3.0, max_neighbors=k),
+                lambda k: GroupRelation(2.0, 0.5, max_neighbors=k)):
+        capped, free = cls(64), cls(10**6)
+        for a, b in zip(capped(pos, ['p'] * 60, torch.full((60, ), -1), 0.4),
+                        free(pos, ['p'] * 60, torch.full((60, ), -1), 0.4)):
+            assert torch.equal(a, b)
+    # The default is not stored (the rules of before keep their dicts).
+    assert 'max_neighbors' not in NeighborRelation(3.0).to_dict()
+    rule = relation_from_dict(GroupRelation(max_neighbors=5).to_dict())
+    assert rule.max_neighbors == 5
+    with pytest.raises(ValueError, match='max_neighbors must be an integer'):
+        NeighborRelation(3.0, max_neighbors=0)
+
+
+def test_a_crowd_walking_together_stays_linear():
+    # 3,000 agents in one group and all within 3 m of dozens: at most
+    # MAX_EDGES edges per relation and frame, the nearest of each agent.
+    from metatra_pyg.data.relations import MAX_EDGES, edge_cap
+    n = 3000
+    pos = walking_together(n)
+    cap = edge_cap(64, n)
+    assert cap == MAX_EDGES // n < 64
+    for rule in (NeighborRelation(3.0), GroupRelation(2.0, 0.5)):
+        per_frame = rule(pos, ['p'] * n, torch.full((n, ), -1), 0.4)
+        for e in per_frame:
+            assert e.size(1) <= MAX_EDGES
+            assert int(torch.bincount(e[1], minlength=n).max()) == cap

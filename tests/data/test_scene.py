@@ -36,11 +36,12 @@ def test_layout_and_coordinates():
     assert ped.agent_id.tolist() == [0, 1, 3]
     # Origin: mean of all last observed positions.
     last = np.array([[2.8, 0.0], [2.8, 0.5], [2.8, 1.0], [2.8, 50.0]])
-    assert torch.allclose(scene.origin, torch.tensor(last.mean(0)).float()
-                          .view(1, 2))
+    assert scene.origin.dtype == torch.float64  # kept to the millimetre
+    assert torch.allclose(scene.origin, torch.tensor(last.mean(0)).view(1, 2))
     # y + origin restores the raw future.
     future = absolute(ped.y, scene.origin, torch.zeros(3, dtype=torch.long))
-    assert torch.allclose(future[0, :, 0], torch.arange(8, 20) * 0.4)
+    assert torch.allclose(future[0, :, 0],
+                          torch.arange(8, 20, dtype=torch.float64) * 0.4)
     assert torch.allclose(ped.x[:, :, 2], torch.full((3, 8), 0.4))
     assert scene.domain == 'd' and scene.source == 'toy.txt'
     assert scene.start_frame.tolist() == [0.0]

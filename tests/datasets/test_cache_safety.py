@@ -248,3 +248,46 @@ def test_killed_write_leaves_no_partial_cache(tmp_path, capfd):
     assert len(hall(tmp_path)) == len(first)
     assert not notices(capfd)
     assert not osp.exists(leftover)  # cleaned up
+
+
+def test_caches_are_compact_and_load_bit_identical(tmp_path, capfd,
+                                                   monkeypatch):
+    # Integer tensors (edge indices, frame indices, ids) are stored in the
+    # smallest integer type: the cache is smaller, the scenes the same.
+    import metatra_pyg.datasets.base as base
+    from metatra_pyg.datasets.base import compact_integers, restore_integers
+    for folder in ('ref', 'compact'):
+        (tmp_path / folder).mkdir()
+        write_hall(tmp_path / folder, frames=40, agents=6)
+    with monkeypatch.context() as m:  # a cache of int64 tensors
+        m.setattr(base, 'compact_integers', lambda tree: (tree, []))
+        ref = hall(tmp_path / 'ref')
+        scenes = [ref[i] for i in range(len(ref))]
+    built = hall(tmp_path / 'compact')
+    assert osp.getsize(built.processed_paths[0]) < 0.6 * osp.getsize(
+        ref.processed_paths[0])
+    payload = torch.load(built.processed_paths[0], weights_only=True)
+    stored = payload['data'][('pedestrian', 'neighbor', 'pedestrian')]
+    assert stored['frame_edge_index'].dtype == torch.int8
+    assert payload['compacted']
+    loaded = hall(tmp_path / 'compact')  # read back from the cache
+    assert 'rebuilding' not in capfd.readouterr().err
+
+    def same(x, y):
+        if isinstance(x, dict):  # the file paths differ, all else not
+            return x.keys() == y.keys() and all(
+                same(x[k], y[k]) for k in x if k != 'source')
+        if torch.is_tensor(x):
+            return x.dtype == y.dtype and torch.equal(x, y)
+        return x == y
+
+    assert len(loaded) == len(scenes) > 0
+    assert all(same(a.to_dict(), loaded[i].to_dict())
+               for i, a in enumerate(scenes))
+    tree = {'a': {'i': torch.tensor([0, 40000])}, 'b': torch.tensor([-3])}
+    small, where = compact_integers(tree)
+    assert small['a']['i'].dtype == torch.int32
+    assert small['b'].dtype == torch.int8
+    back = restore_integers(small, where)
+    assert back['a']['i'].dtype == torch.int64
+    assert back['a']['i'].tolist() == [0, 40000]

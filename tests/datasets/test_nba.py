@@ -141,8 +141,8 @@ def test_scenes_of_one_team(nba_root, clips):
     assert scene.dt == 0.4 and scene.unit == 'm'
     assert scene['player', 'teammate', 'player'].edge_index.size(1) == 40
     assert scene['player', 'opponent', 'player'].edge_index.size(1) == 50
-    assert scene['player', 'ball', 'ball'].edge_index.size(1) == 10
-    assert scene['ball', 'ball', 'player'].edge_index.size(1) == 10
+    assert scene['player', 'ball_link', 'ball'].edge_index.size(1) == 10
+    assert scene['ball', 'ball_link', 'player'].edge_index.size(1) == 10
     team = scene['player'].team
     src, dst = scene['player', 'teammate', 'player'].edge_index
     assert (team[src] == team[dst]).all()

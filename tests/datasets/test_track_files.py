@@ -44,7 +44,7 @@ def test_worked_example(tmp_path):
     # Positions are the recorded ones, every 4th frame.
     pos = data['pedestrian'].x[:, :, :2] + data.origin
     steps = torch.arange(8, dtype=torch.float32) * 0.4
-    torch.testing.assert_close(pos[0, :, 0], steps)
+    torch.testing.assert_close(pos[0, :, 0].float(), steps)
     torch.testing.assert_close(data['cyclist'].x[0, :, 2],
                                torch.full((8,), -1.6), atol=1e-5, rtol=0)
     group = data['pedestrian', 'group', 'pedestrian'].edge_index

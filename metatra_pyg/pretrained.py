@@ -287,16 +287,17 @@ def intended_use(model: PretrainedModel) -> str:
 
 def models_table(models: Sequence[PretrainedModel]) -> str:
     r"""The text table of ``metatra-pyg models``: name, dataset, fold,
-    protocol, what it is for (:func:`intended_use`), size, sha256 and
-    where the checkpoint is."""
-    rows = [('name', 'dataset', 'fold', 'protocol', 'use', 'size', 'sha256',
-             'file or url')]
+    protocol, size, sha256, where the checkpoint is and what it is for
+    (:func:`intended_use`)."""
+    rows = [('name', 'dataset', 'fold', 'protocol', 'size', 'sha256',
+             'file or url', 'use')]
     for m in models:
         size = m.size
         if size is None and m.file is not None and osp.isfile(m.file):
             size = osp.getsize(m.file)
-        rows.append((m.name, m.dataset, m.fold, m.protocol, intended_use(m),
-                     format_size(size), m.sha256, m.location))
+        rows.append((m.name, m.dataset, m.fold, m.protocol,
+                     format_size(size), m.sha256, m.location,
+                     intended_use(m)))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     return '\n'.join('  '.join(c.ljust(w) for c, w in zip(r, widths))
                      + '  ' + r[-1] for r in rows)

@@ -206,7 +206,9 @@ def test_models_lists_the_shipped_models(capsys, monkeypatch):
                           'sdd/trajnet']
     assert rows['sdd/trajnet'][1:4] == ['sdd', 'trajnet', 'trajnet']
     name, dataset, fold, protocol, size, unit, sha, path = rows[
-        'eth_ucy/zara1']
+        'eth_ucy/zara1'][:8]
+    assert ' '.join(rows['eth_ucy/zara1'][8:]) == \
+        'unseen zara1 (never trained on it)'
     assert (dataset, fold, protocol, unit) == ('eth_ucy', 'zara1', 'loo',
                                                'KiB')
     assert sha == sha256_of(path) and path.endswith('eth_ucy_zara1.pt')
@@ -243,9 +245,10 @@ def test_evaluate_on_the_cpu_device_is_the_default(crowds):
 
 
 def published_recipe():
-    # The run config of the README's ERM benchmark, as its JSON records it.
+    # The run config of the README's CVAE row (the default decoder), as its
+    # JSON records it.
     with open(osp.join(ROOT, 'benchmarks', 'results',
-                       'eth_ucy_dualtt_erm.json')) as f:
+                       'eth_ucy_dualtt_cvae.json')) as f:
         return json.load(f)['config']
 
 

@@ -223,5 +223,5 @@ def test_the_models_table_says_what_each_model_is_for():
     assert intended_use(entry('nba', 'games', 'games')) == \
         'nba (games split, in-domain)'
     table = models_table([entry('eth_ucy', 'all', 'all')]).splitlines()
-    assert table[0].split()[:5] == ['name', 'dataset', 'fold', 'protocol',
-                                    'use']
+    assert table[0].split()[-1] == 'use'
+    assert table[1].endswith('your own pedestrian data (all ETH-UCY scenes)')

@@ -202,8 +202,9 @@ def add_dataset_args(p: argparse.ArgumentParser) -> None:
     p.add_argument('--eth-test-scale', type=positive_float,
                    help='factor on the positions of the eth test scene ('
                    + ', '.join(datasets_taking('eth_test_scale')) + '; '
-                   '0.6 is MID\'s convention: figures computed on MID\'s '
-                   'processed files are in that unit; default 1: meters)')
+                   '0.6 is the input half of MID\'s convention: the errors '
+                   'come out in that unit, and MID divides them by 0.6; '
+                   'default 1: meters)')
 
 
 #: The dataset flags that domain_tables (stats, the folds of your files)

@@ -28,7 +28,7 @@ DATASETS: Dict[str, Dict] = {
     'eth_ucy': {
         'folder': 'eth_ucy',
         'folds': ['eth', 'hotel', 'univ', 'zara1', 'zara2'],
-        'protocols': ['loo'],
+        'protocols': ['loo', 'all'],
         'options': ['eth_test_scale', 'min_agents', 'obs_len', 'pred_len',
                     'relations']},
     'files': {
@@ -85,6 +85,9 @@ PROTOCOL_DESCRIPTIONS: Dict[str, str] = {
     'videos': 'split by video (11 train, 4 val, 8 test videos)',
     'games': 'split by game (70% / 10% / 20% of each home team\'s games to '
     'train / val / test)',
+    'all': 'every scene: the _train files of all eight scenes to train, '
+    'their _val files to validate and test (in-domain, the selection '
+    'windows; for a model of one\'s own pedestrian data, not a benchmark)',
 }
 
 #: The synthetic domains

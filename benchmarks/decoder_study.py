@@ -40,8 +40,10 @@ ARMS = {
     'modes, scale [0.7, 2.0]': ('decoder_modes.json', 'decoder_modes'),
     'modes, scale from source speeds': (
         'decoder_modes_source_speeds.json', 'decoder_modes_source_speeds'),
-    'modes, scale [0.7, 2.0], 30 epochs': (
-        'decoder_modes_30epochs.json', 'decoder_modes_30epochs'),
+    # Chosen: its seed-0 runs are those of the headline, read from
+    # eth_ucy_dualtt_erm (trained by the command that its JSON records,
+    # with benchmarks/configs/decoder_modes_30epochs.json).
+    'modes, scale [0.7, 2.0], 30 epochs': (None, 'dualtt_erm'),
 }
 #: Arms added after the choice was made: reported next to the others (once
 #: run with ``--extra``), never part of the rule.
@@ -53,11 +55,12 @@ FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0
 
 
-def run_arm(config: str, name: str, jobs: int) -> None:
+def run_arm(config: str, name: str, jobs: int, train: bool = True) -> None:
     subprocess.run([sys.executable, '-m', 'benchmarks.learned',
                     '--config', osp.join(HERE, 'configs', config),
                     '--name', name, '--seeds', str(SEED), '--jobs',
-                    str(jobs), '--weights-dtype', 'float16'], check=True)
+                    str(jobs), '--weights-dtype', 'float16']
+                   + ([] if train else ['--no-train']), check=True)
 
 
 def arm_row(name: str) -> dict:
@@ -101,13 +104,15 @@ def main() -> None:
     p.add_argument('--jobs', type=int, default=2)
     p.add_argument('--extra', action='store_true',
                    help='also run the arms added after the choice')
+    p.add_argument('--no-train', action='store_true',
+                   help='only collect the finished runs')
     args = p.parse_args()
     extra = EXTRA_ARMS if args.extra else {
         label: arm for label, arm in EXTRA_ARMS.items()
         if osp.isfile(osp.join(HERE, 'results', f'eth_ucy_{arm[1]}.json'))}
     for config, name in [*ARMS.values(), *extra.values()]:
         if config is not None:
-            run_arm(config, name, args.jobs)
+            run_arm(config, name, args.jobs, not args.no_train)
     arms = {label: arm_row(name) for label, (_, name) in ARMS.items()}
     chosen = min(arms, key=lambda label: arms[label]['best_val_minADE'])
     arms.update({label: arm_row(name) for label, (_, name) in extra.items()})

@@ -111,6 +111,9 @@ def main() -> None:
     summaries = {}
     for p in args.results or sorted(
             glob.glob(osp.join(HERE, 'results', '*.json'))):
+        if not osp.isfile(p):
+            sys.exit(f'{p}: no such results file (give a path such as '
+                     f'benchmarks/results/<name>.json)')
         with open(p) as f:
             summaries[p] = json.load(f)
     known = artifacts.by_benchmark(artifacts.read_manifest())

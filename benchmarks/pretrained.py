@@ -1,9 +1,11 @@
 r"""Builds the pretrained models shipped with the package
 (``metatra_pyg/weights/``: checkpoints and ``manifest.json``, see
-:mod:`metatra_pyg.pretrained`) from committed benchmarks: one model per
-ETH-UCY fold (``eth_ucy/<held-out scene>``), the NBA model of the split by
-game (``nba/games``, meters) and the SDD model of the TrajNet split
-(``sdd/trajnet``, pixels).
+:mod:`metatra_pyg.pretrained`) from committed benchmarks, all with the mode
+decoder of the headline recipe: one model per ETH-UCY fold
+(``eth_ucy/<held-out scene>``), the model of all ETH-UCY scenes
+(``eth_ucy/all``, the one for your own pedestrian data), the NBA model of
+the split by game (``nba/games``, meters) and the SDD model of the TrajNet
+split (``sdd/trajnet``, pixels).
 
 Selection rule (source data only): per fold, the seed with the lowest best
 source-validation minADE20 (``best_val_minADE`` of the run in the result
@@ -36,8 +38,9 @@ def pick_runs(summary: Dict) -> Dict[str, Dict]:
 
 
 #: The committed benchmarks whose models are shipped, in manifest order.
-BENCHMARKS = ('eth_ucy_dualtt_erm', 'nba_relations_recipe_erm',
-              'sdd_trajnet_recipe_erm')
+BENCHMARKS = ('eth_ucy_dualtt_erm', 'eth_ucy_all_decoder_modes_30epochs',
+              'nba_games_decoder_modes_30epochs',
+              'sdd_trajnet_decoder_modes_30epochs')
 
 
 def manifest_entries(benchmark: str) -> List[Dict]:

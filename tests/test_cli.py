@@ -202,8 +202,8 @@ def test_models_lists_the_shipped_models(capsys, monkeypatch):
                                     'size', 'sha256']
     rows = {line.split()[0]: line.split() for line in lines[1:]}
     assert list(rows) == ['eth_ucy/eth', 'eth_ucy/hotel', 'eth_ucy/univ',
-                          'eth_ucy/zara1', 'eth_ucy/zara2', 'nba/games',
-                          'sdd/trajnet']
+                          'eth_ucy/zara1', 'eth_ucy/zara2', 'eth_ucy/all',
+                          'nba/games', 'sdd/trajnet']
     assert rows['sdd/trajnet'][1:4] == ['sdd', 'trajnet', 'trajnet']
     name, dataset, fold, protocol, size, unit, sha, path = rows[
         'eth_ucy/zara1'][:8]

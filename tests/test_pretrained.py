@@ -25,17 +25,22 @@ def _no_user_manifests(monkeypatch):
 SHIPPED = {
     'eth_ucy_dualtt_erm': ('eth_ucy', 'm',
                            [f'eth_ucy/{f}' for f in ETHUCY.FOLDS]),
-    'nba_relations_recipe_erm': ('nba', 'm', ['nba/games']),
-    'sdd_trajnet_recipe_erm': ('sdd', 'px', ['sdd/trajnet']),
+    'eth_ucy_all_decoder_modes_30epochs': ('eth_ucy', 'm', ['eth_ucy/all']),
+    'nba_games_decoder_modes_30epochs': ('nba', 'm', ['nba/games']),
+    'sdd_trajnet_decoder_modes_30epochs': ('sdd', 'px', ['sdd/trajnet']),
 }
 
 
 def test_shipped_models_are_picked_on_source_data():
-    # One model per ETH-UCY fold, the NBA split by game and the SDD TrajNet
-    # split, each the seed with the best source-validation score.
+    # One model per ETH-UCY fold, all ETH-UCY scenes, the NBA split by game
+    # and the SDD TrajNet split, each the seed with the best
+    # source-validation score.
     models = available_models()
     assert list(models) == [n for _, _, names in SHIPPED.values()
                             for n in names]
+    with open(osp.join(ROOT, 'benchmarks', 'artifacts.json')) as f:
+        artifact_sha256 = {e['file']: e['sha256']
+                           for e in json.load(f)['files']}
     total = 0
     for benchmark, (dataset, unit, names) in SHIPPED.items():
         with open(osp.join(ROOT, 'benchmarks', 'results',
@@ -53,8 +58,11 @@ def test_shipped_models_are_picked_on_source_data():
             source = osp.join(ROOT, 'benchmarks', 'checkpoints', benchmark,
                               f'{fold}_s{seed}.pt')
             assert model.info['source'] == osp.relpath(source, ROOT)
-            assert sha256_of(fetch(model)) == sha256_of(source) == \
-                model.sha256
+            # The source checkpoint is in the tree, or described (sha256)
+            # by the artifacts manifest when its benchmark stays out of git.
+            expected = (sha256_of(source) if osp.isfile(source) else
+                        artifact_sha256[f'{benchmark}/{fold}_s{seed}.pt'])
+            assert sha256_of(fetch(model)) == expected == model.sha256
             assert osp.getsize(model.file) == model.size
             total += model.size
             ckpt = load_checkpoint(model.file)

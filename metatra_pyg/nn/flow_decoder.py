@@ -28,6 +28,8 @@ import torch
 from torch import Tensor
 from torch_geometric.nn import MLP
 
+from metatra_pyg.nn.inputs import check_decoder_inputs
+
 #: Channels of the sinusoidal code of the flow time.
 TIME_CHANNELS = 16
 
@@ -81,13 +83,7 @@ class FlowDecoder(torch.nn.Module):
         self.field.reset_parameters()
 
     def _check(self, h: Tensor, past: Tensor) -> None:
-        n = h.size(0)
-        if h.dim() != 2 or h.size(1) != self.in_channels:
-            raise ValueError(f'features must have shape [N, '
-                             f'{self.in_channels}] (got {list(h.shape)})')
-        if past.shape != (n, self.obs_len, 2):
-            raise ValueError(f'observed trajectory must have shape [{n}, '
-                             f'{self.obs_len}, 2] (got {list(past.shape)})')
+        check_decoder_inputs(h, past, self.in_channels, self.obs_len)
 
     def encode(self, h: Tensor, past: Tensor) -> Tensor:
         r"""The per-agent context :obj:`[N, hidden_channels]`."""

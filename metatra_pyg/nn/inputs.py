@@ -31,6 +31,14 @@ def check_features(name: str, x: Tensor, shape: Sequence[Optional[int]]
                          f'{list(x.shape)})')
 
 
+def check_decoder_inputs(h: Tensor, past: Tensor, in_channels: int,
+                         obs_len: int) -> None:
+    r"""The inputs of a decoder: fused features :obj:`h [N, in_channels]`
+    and observed positions :obj:`past [N, obs_len, 2]`."""
+    check_features('features', h, [None, in_channels])
+    check_features('observed trajectory', past, [h.size(0), obs_len, 2])
+
+
 def check_node_features(name: str, x_dict: Mapping[str, Tensor],
                         node_types: Sequence[str],
                         shape: Mapping[str, Sequence[Optional[int]]]

@@ -40,6 +40,7 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch_geometric.nn import MLP, Linear
 
+from metatra_pyg.nn.inputs import check_decoder_inputs
 from metatra_pyg.nn.temporal_mining import TemporalEncoderLayer
 
 #: Agents whose :obj:`K` tokens are decoded at once.
@@ -119,13 +120,7 @@ class ModeDecoder(torch.nn.Module):
             ModeOutput: Hypotheses :obj:`[K, N, T_pred, 2]` (positions in
             the frame of :obj:`past`) and scores :obj:`[N, K]`.
         """
-        n = h.size(0)
-        if h.dim() != 2 or h.size(1) != self.in_channels:
-            raise ValueError(f'features must have shape [N, '
-                             f'{self.in_channels}] (got {list(h.shape)})')
-        if past.shape != (n, self.obs_len, 2):
-            raise ValueError(f'observed trajectory must have shape [{n}, '
-                             f'{self.obs_len}, 2] (got {list(past.shape)})')
+        check_decoder_inputs(h, past, self.in_channels, self.obs_len)
         parts = [self._decode(*args)
                  for args in zip(h.split(AGENT_CHUNK),
                                  past.split(AGENT_CHUNK))]

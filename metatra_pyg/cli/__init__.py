@@ -16,12 +16,38 @@ subcommands), :mod:`~metatra_pyg.cli.catalog` (what the help says of the
 datasets) and :mod:`~metatra_pyg.cli.parser`. Parsing and ``--help`` import
 neither torch nor the datasets.
 """
+import contextlib
+import os
+import signal
 import sys
+import threading
 import urllib.error
-from typing import List, Optional
+from typing import Iterator, List, Optional
 
 from metatra_pyg.cli.errors import DATA_ERRORS, CommandLineError, error_message
 from metatra_pyg.cli.parser import build_parser
+
+
+def _exit_interrupted(signum, frame) -> None:
+    os.write(2, b'error: interrupted\n')
+    os._exit(130)
+
+
+@contextlib.contextmanager
+def start_up_interrupts() -> Iterator[None]:
+    r"""While the command starts (parsing, importing torch and the
+    datasets), Ctrl-C ends the process at once with exit code 130 and one
+    line: a :class:`KeyboardInterrupt` raised inside an import can leave a
+    module half-imported and surface as an unrelated error. Afterwards the
+    previous handler is back, and the command handles Ctrl-C itself."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, _exit_interrupted)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def main(argv: Optional[List[str]] = None) -> None:
@@ -33,9 +59,10 @@ def main(argv: Optional[List[str]] = None) -> None:
     """
     args = None
     try:
-        args = build_parser().parse_args(argv)
-        from metatra_pyg.cli.checks import check_args  # imports torch
-        check_args(args)
+        with start_up_interrupts():
+            args = build_parser().parse_args(argv)
+            from metatra_pyg.cli.checks import check_args  # imports torch
+            check_args(args)
         args.func(args)
     except KeyboardInterrupt:
         if args is not None and args.debug:

@@ -28,15 +28,19 @@ from metatra_pyg.stats import (domain_statistics, format_table,
 from metatra_pyg.train import TrainConfig, seed_everything, train
 from metatra_pyg.viz import plot_scene
 
-#: The demo's small model. Its input frame, KL weight and extrapolation are
-#: the ones ``benchmarks/demo_recipe.py`` picks by the lowest best
-#: source-validation minADE20 (the target domain plays no part in the choice).
 #: The files of the report folder (besides the training run, :obj:`run/`).
 REPORT_FILES = ('report.json', 'stats.png', 'prediction.png')
 
+#: The demo's small model. Its decoder, input frame, KL weight and
+#: extrapolation are the ones ``benchmarks/demo_recipe.py`` picks by the
+#: lowest best source-validation minADE20 (the target domain plays no part in
+#: the choice): the mode decoder, which reads neither the latent size, the
+#: variety term, the KL weight nor the extrapolation (the CVAE candidates of
+#: the choice do).
 DEMO_MODEL = dict(hidden_channels=32, latent_dim=8, num_layers=1,
                   variety_k=20, input_frame='heading', edge_features=True,
-                  zeta=0.1, extrapolation='velocity')
+                  zeta=0.1, extrapolation='velocity', decoder='modes',
+                  heading='last_moving')
 
 
 def run_demo(out: str, target: str = 'erratic', epochs: int = 6,

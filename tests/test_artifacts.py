@@ -15,9 +15,11 @@ from benchmarks import artifacts
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 #: Bytes of all tracked weight files (benchmarks/checkpoints and the shipped
 #: models of metatra_pyg/weights). 344.8 MB after issue 30's first removal
-#: (113.1 MB); lower it as folders leave the tree, never raise it. The
+#: (113.1 MB), 339.1 MB when the CVAE row's checkpoints (9.6 MB) left and the
+#: mode decoder's headline (5.6 MB) came; lower it as folders leave the
+#: tree, never raise it. The
 #: target is 30 MB.
-WEIGHT_CEILING = 345_000_000
+WEIGHT_CEILING = 340_000_000
 #: The checkpoint folders that may still be tracked. Remove names as their
 #: folders leave the tree; never add one (new checkpoints are released with
 #: python -m benchmarks.artifacts pack, not committed).

@@ -150,10 +150,22 @@ def profile_split(model: MetaTra, tests: List[ETHUCY]) -> Dict:
         spent['edge_features'] += time.perf_counter() - begin
         return out
 
+    def timed_sampling(*args, **kwargs):
+        begin = time.perf_counter()
+        out = sampling(*args, **kwargs)
+        spent['decoder'] += time.perf_counter() - begin
+        return out
+
     features = metatra.relative_features
-    parts = [('encoder', model.encoder), ('decoder', model.decoder)]
+    parts = [('encoder', model.encoder)]
     if hasattr(model, 'cvae'):
         parts.append(('cvae_prior', model.cvae))
+    # The flow decoder samples through its sample method, not forward.
+    sampling = getattr(model.decoder, 'sample', None)
+    if sampling is None:
+        parts.append(('decoder', model.decoder))
+    else:
+        model.decoder.sample = timed_sampling
     hooks = [h for name, module in parts for h in timing_hooks(name, module)]
     metatra.relative_features = timed_features
     torch.set_num_threads(1)
@@ -164,6 +176,8 @@ def profile_split(model: MetaTra, tests: List[ETHUCY]) -> Dict:
         total = time.perf_counter() - begin
     finally:
         metatra.relative_features = features
+        if sampling is not None:
+            del model.decoder.sample
         for hook in hooks:
             hook.remove()
     split = {name: spent[name] for name in

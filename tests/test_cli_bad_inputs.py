@@ -316,8 +316,8 @@ CASES = [
      "known model name (metatra-pyg models lists them: eth_ucy/eth, "),
     ('evaluate-model-unknown', ['evaluate', '--checkpoint', 'nba/CLE'],
      USAGE, "--checkpoint: 'nba/CLE' is neither a checkpoint file"),
-    ('plot-model-unknown', PLOT[:1] + ['--checkpoint', 'eth_ucy/all']
-     + PLOT[3:], USAGE, "--checkpoint: 'eth_ucy/all' is neither"),
+    ('plot-model-unknown', PLOT[:1] + ['--checkpoint', 'eth_ucy/every_scene']
+     + PLOT[3:], USAGE, "--checkpoint: 'eth_ucy/every_scene' is neither"),
     ('data-shards-zero', TRAIN + ['--data-shards', '0'], USAGE,
      'argument --data-shards: must be an integer >= 1'),
     ('data-shards-mgtp', TRAIN + ['--method', 'mgtp', '--data-shards', '2'],

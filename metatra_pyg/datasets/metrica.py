@@ -163,8 +163,8 @@ class MetricaExcerpt(Metrica):
           - #ball
           - #player-teammate-player edges
           - #player-opponent-player edges
-          - #player-ball-ball edges
-          - #ball-ball-player edges
+          - #player-ball_link-ball edges
+          - #ball-ball_link-player edges
         * - loo
           - kloppy_epts_excerpt
           - test

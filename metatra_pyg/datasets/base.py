@@ -172,8 +172,9 @@ def is_writable(folder: str) -> bool:
 
 
 def default_cache_dir() -> str:
-    r"""Where processed files go when a dataset's root is read-only:
-    :obj:`$METATRA_CACHE`, else :obj:`~/.cache/metatra-pyg`."""
+    r"""Where processed files go when a dataset's root is under
+    :obj:`$METATRA_DATA` or read-only: :obj:`$METATRA_CACHE`, else
+    :obj:`~/.cache/metatra-pyg`."""
     return os.environ.get('METATRA_CACHE',
                           osp.join(osp.expanduser('~'), '.cache',
                                    'metatra-pyg'))
@@ -181,6 +182,17 @@ def default_cache_dir() -> str:
 
 #: The environment variable naming the folder of the staged datasets.
 DATA_VARIABLE = 'METATRA_DATA'
+
+
+def in_staged_data(root: str) -> bool:
+    r"""Whether :obj:`root` lies under :obj:`$METATRA_DATA`, the staged
+    data, which is never written to (root may write to it whatever its
+    write bits say)."""
+    staged = os.environ.get(DATA_VARIABLE)
+    if not staged:
+        return False
+    staged, root = osp.realpath(staged), osp.realpath(root)
+    return root == staged or root.startswith(staged + os.sep)
 
 
 def default_data_root(folder: str) -> str:
@@ -245,6 +257,9 @@ class TrajectoryDataset(InMemoryDataset):
     #: The dataset's folder under :obj:`$METATRA_DATA` (see
     #: :meth:`default_root`).
     data_folder: str = ''
+    #: Whether the dataset writes its own raw files (a simulator): then its
+    #: default root is in the cache, never under :obj:`$METATRA_DATA`.
+    generated: bool = False
 
     def __init__(self, root: Optional[str], split: str, obs_len: int,
                  pred_len: int, min_agents: int = 2,
@@ -263,7 +278,8 @@ class TrajectoryDataset(InMemoryDataset):
         self.min_agents = min_agents
         self.even_spacing = even_spacing
         root = osp.expanduser(self.default_root() if root is None else root)
-        if processed_dir is None and not is_writable(root):
+        if processed_dir is None and (in_staged_data(root)
+                                      or not is_writable(root)):
             key = hashlib.sha256(osp.abspath(root).encode()).hexdigest()[:12]
             processed_dir = osp.join(default_cache_dir(),
                                      type(self).__name__.lower(), key)
@@ -290,6 +306,8 @@ class TrajectoryDataset(InMemoryDataset):
         if not cls.data_folder:
             raise ValueError(f'{cls.__name__} has no data_folder; give its '
                              f'root')
+        if cls.generated:  # never under the staged data
+            return osp.join(default_cache_dir(), 'datasets', cls.data_folder)
         return default_data_root(cls.data_folder)
 
     # -- what subclasses define -------------------------------------------

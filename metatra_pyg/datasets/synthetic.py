@@ -433,6 +433,7 @@ class SyntheticCrowds(TrajectoryDataset):
     #: The built-in target domains of :meth:`leave_one_domain_out`.
     FOLDS: Tuple[str, ...] = tuple(DOMAINS)
     data_folder = 'synthetic'
+    generated = True
 
     def __init__(self, root: Optional[str] = None, split: str = 'train', *,
                  target: Optional[str] = None, obs_len: int = 8,

@@ -284,3 +284,18 @@ def test_merged_relations_keep_the_edges(small_sets, tmp_path):
                  for e in a[et].edge_index.t().tolist()}
         got = b['pedestrian', 'interacts', 'pedestrian'].edge_index
         assert {tuple(e) for e in got.t().tolist()} == union
+
+
+def test_generated_data_and_caches_stay_out_of_the_data_root(
+        tmp_path, monkeypatch):
+    # A simulator's default root is in the cache, never under the staged
+    # data; a root under $METATRA_DATA caches in $METATRA_CACHE even when it
+    # is writable (root ignores write bits).
+    from metatra_pyg.datasets.base import default_cache_dir
+    monkeypatch.setenv('METATRA_DATA', str(tmp_path / 'staged'))
+    monkeypatch.setenv('METATRA_CACHE', str(tmp_path / 'cache'))
+    assert SyntheticCrowds.default_root().startswith(default_cache_dir())
+    root = tmp_path / 'staged' / 'mine'
+    data = SyntheticCrowds(str(root), 'val', frames_per_split=SMALL)
+    assert data.processed_dir.startswith(str(tmp_path / 'cache'))
+    assert not (root / 'processed').exists()

@@ -775,7 +775,14 @@ def test_ctrl_c_during_start_up_is_one_line(base):
     proc = subprocess.Popen([sys.executable, '-m', 'metatra_pyg.cli',
                              *expand(base, FILES)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    time.sleep(0.3)
+    # Wait until torch's library is loading (inside the guarded imports;
+    # a fixed sleep can end before Python's own start-up on a busy machine).
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        with open(f'/proc/{proc.pid}/maps') as f:
+            if 'libtorch' in f.read():
+                break
+        time.sleep(0.01)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

@@ -8,16 +8,16 @@ from metatra_pyg.meta.metamix import (MIX_MODES, metamix_loss, mix_latents,
 from metatra_pyg.meta.mgtp import (LatentModel, MetaLearnable, MetaOptimizer,
                                    MGTPConfig, PathGroup, adam_step,
                                    functional_loss, learning_rates,
-                                   meta_gradient, outer_step_limit,
-                                   run_path, scenes_drawn, serial_update,
-                                   spt_step, train_mgtp)
+                                   lookahead_step, meta_gradient,
+                                   outer_step_limit, run_path, scenes_drawn,
+                                   serial_update, spt_step, train_mgtp)
 
 __all__ = [
     'DOMAIN_GROUP_PRESETS', 'TASK_SAMPLING', 'DomainTaskSampler', 'MetaTask',
     'resolve_domain_groups', 'task_seed', 'MIX_MODES', 'metamix_loss',
     'mix_latents', 'pooled_posterior', 'variety_loss', 'LatentModel',
     'MetaLearnable', 'MetaOptimizer', 'MGTPConfig', 'PathGroup', 'adam_step',
-    'functional_loss', 'learning_rates', 'meta_gradient',
+    'functional_loss', 'learning_rates', 'lookahead_step', 'meta_gradient',
     'outer_step_limit', 'run_path',
     'scenes_drawn', 'serial_update', 'spt_step', 'train_mgtp'
 ]

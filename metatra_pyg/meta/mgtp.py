@@ -19,6 +19,16 @@ the losses are evaluated under explicit parameters with
 with :obj:`create_graph=True`). :obj:`first_order=True` treats
 :math:`\nabla_\theta L_S` in :math:`\theta'` as a constant, so the meta-test
 term contributes :math:`\nabla L_T` evaluated at :math:`\theta'`.
+
+**Look-ahead length** (:obj:`lookahead`, :func:`lookahead_step`). The
+paper's look-ahead is the SGD step above (:obj:`"sgd"`); its length
+:math:`\lambda \|\nabla L_S\|` is tiny at the paper's :math:`\lambda`
+next to one Adam update of the weights. :obj:`"normalized"` takes the step
+along :math:`-\nabla L_S` with the length :math:`\lambda \sqrt{P}`
+(:obj:`P` parameters), the length of an update that moves every parameter by
+:math:`\lambda` (about one Adam step of size :math:`\lambda`):
+:math:`\theta' = \theta - \lambda \sqrt{P}\, \nabla L_S /
+\|\nabla L_S\|`.
 With MetaMix on, :math:`L_T` is :func:`~metatra_pyg.meta.metamix.metamix_loss`
 with the pooled posterior of the meta-train batch at :math:`\theta` (one
 extra gradient-free posterior pass).
@@ -105,8 +115,8 @@ import math
 import os
 import time
 from dataclasses import dataclass
-from typing import (Any, Callable, Dict, Optional, Protocol, Tuple,
-                    runtime_checkable)
+from typing import (Any, Callable, Dict, Optional, Protocol, Sequence,
+                    Tuple, runtime_checkable)
 
 import torch
 from torch import Tensor
@@ -127,11 +137,14 @@ OUTER_OPTIMIZERS = ('plain', 'adam')
 SERIAL_OPTIMIZERS = ('sgd', 'adam')
 #: Which learning rate the MGTP schedule decays (:obj:`MGTPConfig.lr_decay`).
 LR_DECAYS = ('serial', 'outer', 'both')
+#: How the look-ahead :math:`\theta'` steps (:func:`lookahead_step`).
+LOOKAHEADS = ('sgd', 'normalized')
 #: :class:`MGTPConfig` fields added after runs were checkpointed: stored in
 #: checkpoints only when not at their defaults, so that those runs resume
 #: (see :func:`~metatra_pyg.train.stored_config`).
 LATE_FIELDS = ('task_sampling', 'domain_groups', 'metamix_keep_variety',
-               'lr_step', 'lr_gamma', 'lr_decay', 'epochs', 'weight_decay')
+               'lr_step', 'lr_gamma', 'lr_decay', 'epochs', 'weight_decay',
+               'lookahead', 'serial_lr')
 
 
 class MetaLearnable(Protocol):
@@ -201,6 +214,13 @@ class MGTPConfig:
             task.
         inner_lr (float): Serial learning rate :math:`\lambda` (of the
             look-ahead and of the serial update).
+        lookahead (str): :obj:`"sgd"` (the paper's look-ahead) or
+            :obj:`"normalized"` (a step of length :math:`\lambda\sqrt{P}`);
+            see :func:`lookahead_step`.
+        serial_lr (float): Step size of the serial update (0: the paper's
+            single :math:`\lambda`, :obj:`inner_lr`); with it the
+            look-ahead's :math:`\lambda` can be swept while the serial
+            update keeps the step size of ERM's optimizer.
         serial_optimizer (str): :obj:`"sgd"` (the paper's serial update)
             or :obj:`"adam"` (an Adam step on the meta-gradient; see the
             module docstring).
@@ -256,6 +276,8 @@ class MGTPConfig:
     serial_steps: int = 4
     batch_size: int = 32
     inner_lr: float = 0.0015
+    lookahead: str = 'sgd'
+    serial_lr: float = 0.0
     serial_optimizer: str = 'sgd'
     outer_lr: float = 0.001
     outer_optimizer: str = 'plain'
@@ -303,6 +325,12 @@ class MGTPConfig:
         if self.lr_step < 0 or self.lr_gamma <= 0:
             raise ValueError(f'MGTPConfig.lr_step must be >= 0 and lr_gamma '
                              f'> 0 (got {self.lr_step}, {self.lr_gamma})')
+        if not self.serial_lr >= 0:
+            raise ValueError(f'MGTPConfig.serial_lr must be >= 0 (got '
+                             f'{self.serial_lr})')
+        if self.lookahead not in LOOKAHEADS:
+            raise ValueError(f'unknown lookahead {self.lookahead!r}; '
+                             f'expected one of {LOOKAHEADS}')
         if self.lr_decay not in LR_DECAYS:
             raise ValueError(f'unknown lr_decay {self.lr_decay!r}; expected '
                              f'one of {LR_DECAYS}')
@@ -333,6 +361,12 @@ def outer_step_limit(config: MGTPConfig, num_scenes: int) -> int:
     return min(config.outer_steps, max(needed, 1))
 
 
+def serial_step_size(config: MGTPConfig) -> float:
+    r"""The unscheduled step size of the serial update:
+    :obj:`config.serial_lr`, or :obj:`config.inner_lr` when that is 0."""
+    return config.serial_lr or config.inner_lr
+
+
 def learning_rates(config: MGTPConfig, outer_step: int,
                    num_scenes: int) -> Tuple[float, float]:
     r"""The serial and the outer learning rate of outer step
@@ -352,18 +386,18 @@ def learning_rates(config: MGTPConfig, outer_step: int,
         num_scenes (int): :obj:`N`, the scenes of the source training set.
 
     Returns:
-        Tuple[float, float]: The serial step size (:math:`\lambda` of the
-        serial update; the look-ahead always uses :obj:`inner_lr`) and
-        :math:`\kappa`.
+        Tuple[float, float]: The serial step size (of the serial update,
+        :func:`serial_step_size`; the look-ahead always uses
+        :obj:`inner_lr`) and :math:`\kappa`.
     """
     if config.lr_step <= 0:
-        return config.inner_lr, config.outer_lr
+        return serial_step_size(config), config.outer_lr
     if num_scenes < 1:
         raise ValueError(f'num_scenes must be >= 1 (got {num_scenes})')
     decays = scenes_drawn(config, outer_step) // (config.lr_step *
                                                   num_scenes)
     factor = config.lr_gamma ** decays
-    serial, outer = config.inner_lr, config.outer_lr
+    serial, outer = serial_step_size(config), config.outer_lr
     if config.lr_decay in ('serial', 'both'):
         serial = serial * factor
     if config.lr_decay in ('outer', 'both'):
@@ -406,9 +440,41 @@ def _check_finite(loss: Tensor, what: str, task: MetaTask) -> None:
             f'{task.unseen_domain!r}); lower inner_lr or check the data')
 
 
+def lookahead_step(params: Dict[str, Tensor], grads: Sequence[Tensor],
+                   inner_lr: float, lookahead: str = 'sgd'
+                   ) -> Dict[str, Tensor]:
+    r"""The look-ahead :math:`\theta'` of :math:`\theta` and
+    :math:`\nabla_\theta L_S` (differentiable in both; see the module
+    docstring).
+
+    Args:
+        params (Dict[str, Tensor]): :math:`\theta`.
+        grads (Sequence[Tensor]): :math:`\nabla_\theta L_S`, in the order
+            of :obj:`params`.
+        inner_lr (float): :math:`\lambda`.
+        lookahead (str, optional): :obj:`"sgd"`
+            (:math:`\theta - \lambda \nabla L_S`) or :obj:`"normalized"`
+            (the step of length :math:`\lambda \sqrt{P}` along
+            :math:`-\nabla L_S`). (default: :obj:`"sgd"`)
+
+    Returns:
+        Dict[str, Tensor]: :math:`\theta'`, keyed like :obj:`params`.
+    """
+    if lookahead not in LOOKAHEADS:
+        raise ValueError(f'unknown lookahead {lookahead!r}; expected one of '
+                         f'{LOOKAHEADS}')
+    step = inner_lr
+    if lookahead == 'normalized':
+        size = sum(p.numel() for p in params.values())
+        norm = torch.sqrt(sum(g.pow(2).sum() for g in grads))
+        step = inner_lr * math.sqrt(size) / (norm + 1e-12)
+    return {n: p - step * g for (n, p), g in zip(params.items(), grads)}
+
+
 def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
                   task: MetaTask, inner_lr: float, first_order: bool = False,
-                  metamix: str = 'off', keep_variety: bool = False
+                  metamix: str = 'off', keep_variety: bool = False,
+                  lookahead: str = 'sgd'
                   ) -> Tuple[Dict[str, Tensor], Tensor, Tensor]:
     r""":math:`\nabla_\theta (L_S(\theta) + L_T(\theta'))` of one serial
     step.
@@ -428,6 +494,8 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
             variety term in the meta-test loss (see
             :func:`~metatra_pyg.meta.metamix.metamix_loss`).
             (default: :obj:`False`)
+        lookahead (str, optional): How :math:`\theta'` steps
+            (:func:`lookahead_step`). (default: :obj:`"sgd"`)
 
     Returns:
         Tuple[Dict[str, Tensor], Tensor, Tensor]: The gradient (detached,
@@ -440,8 +508,7 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
     train_grads = torch.autograd.grad(train_loss, values,
                                       create_graph=not first_order,
                                       materialize_grads=True)
-    adapted = {n: p - inner_lr * g
-               for n, p, g in zip(names, values, train_grads)}
+    adapted = lookahead_step(params, train_grads, inner_lr, lookahead)
     if metamix == 'off':
         test_loss = functional_loss(model, adapted, _loss, task.meta_test)
     else:
@@ -512,7 +579,7 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
         lr (float, optional): The step size of the update (the scheduled
             rate of :func:`learning_rates`); the look-ahead uses
             :obj:`config.inner_lr` regardless. (default:
-            :obj:`config.inner_lr`)
+            :func:`serial_step_size`)
 
     Returns:
         Tuple: The new parameters (fresh leaves requiring grad), the new
@@ -520,7 +587,7 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
     """
     grads, train_loss, test_loss = meta_gradient(
         model, params, task, config.inner_lr, config.first_order,
-        config.metamix, config.metamix_keep_variety)
+        config.metamix, config.metamix_keep_variety, config.lookahead)
     if config.grad_clip > 0:
         norm = torch.nn.utils.get_total_norm(list(grads.values()))
         scale = float(torch.clamp(config.grad_clip / (norm + 1e-6), max=1.0))
@@ -528,7 +595,7 @@ def serial_update(model: torch.nn.Module, params: Dict[str, Tensor],
     if config.weight_decay:
         grads = {n: g + config.weight_decay * params[n].detach()
                  for n, g in grads.items()}
-    lr = config.inner_lr if lr is None else lr
+    lr = serial_step_size(config) if lr is None else lr
     if config.serial_optimizer == 'adam':
         new, moments = adam_step(params, grads, moments, step, lr)
     else:
@@ -557,7 +624,8 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
             moments at the start of the outer step (serial Adam only).
         adam_steps (int): Serial Adam steps taken before this outer step.
         serial_lr (float, optional): The step size of the serial updates
-            (see :func:`serial_update`). (default: :obj:`config.inner_lr`)
+            (see :func:`serial_update`). (default:
+            :func:`serial_step_size`)
 
     Returns:
         Tuple: :math:`\tilde\theta_J` (detached), the path's final Adam

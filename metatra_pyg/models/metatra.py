@@ -85,7 +85,8 @@ DECODERS = ('cvae', 'modes', 'flow')
 #: Constructor options added after the first checkpoints, with the values
 #: those checkpoints were made with; a config stores them only where they
 #: differ, so older checkpoints keep their config.
-LATER_OPTIONS = {'decoder': 'cvae', 'heading': 'last', 'num_modes': 20}
+LATER_OPTIONS = {'decoder': 'cvae', 'heading': 'last', 'num_modes': 20,
+                 'refine': False}
 
 
 class MetaTra(LatentTrajectoryModel):
@@ -122,6 +123,8 @@ class MetaTra(LatentTrajectoryModel):
             :obj:`"last_moving"` (see :mod:`metatra_pyg.data.frames`).
         num_modes (int): Hypotheses of the mode decoder (the largest
             :obj:`K` it predicts).
+        refine (bool): The mode decoder's refinement stage (see
+            :class:`~metatra_pyg.nn.ModeDecoder`).
     """
     training_only = ('future_encoder', 'cvae.posterior')
 
@@ -134,7 +137,8 @@ class MetaTra(LatentTrajectoryModel):
                  input_frame: str = 'scene',
                  edge_features: bool = False,
                  extrapolation: str = 'position', decoder: str = 'cvae',
-                 heading: str = 'last', num_modes: int = 20) -> None:
+                 heading: str = 'last', num_modes: int = 20,
+                 refine: bool = False) -> None:
         super().__init__()
         for name, value, allowed in (('input_frame', input_frame,
                                       INPUT_FRAMES),
@@ -153,7 +157,11 @@ class MetaTra(LatentTrajectoryModel):
             eta=eta, variety_k=variety_k, scale=scale,
             input_frame=input_frame, edge_features=edge_features,
             extrapolation=extrapolation)
-        later = dict(decoder=decoder, heading=heading, num_modes=num_modes)
+        if refine and decoder != 'modes':
+            raise ValueError(f'refine needs decoder="modes" (got '
+                             f'decoder={decoder!r})')
+        later = dict(decoder=decoder, heading=heading, num_modes=num_modes,
+                     refine=refine)
         self.config.update({key: value for key, value in later.items()
                             if value != LATER_OPTIONS[key]})
         self.node_types = node_types
@@ -174,7 +182,7 @@ class MetaTra(LatentTrajectoryModel):
         if decoder == 'modes':
             self.decoder = ModeDecoder(2 * hidden_channels, hidden_channels,
                                        obs_len, pred_len, num_modes,
-                                       heads=heads)
+                                       heads=heads, refine=refine)
             return
         if decoder == 'flow':
             self.decoder = FlowDecoder(2 * hidden_channels, hidden_channels,
@@ -294,7 +302,11 @@ class MetaTra(LatentTrajectoryModel):
         if frames is None:
             return self.decoder(h, past)
         out = self.decoder(h, to_frame(past, *frames))
-        return ModeOutput(from_frame(out.future, *frames), out.logits)
+        proposal = out.proposal
+        if proposal is not None:
+            proposal = from_frame(proposal, *frames)
+        return ModeOutput(from_frame(out.future, *frames), out.logits,
+                          proposal)
 
     def flow_samples(self, h: Tensor, past: Tensor, k: int,
                      generator: Optional[torch.Generator] = None) -> Tensor:

@@ -19,21 +19,28 @@ per-agent features of :class:`~metatra_pyg.nn.DualTT`:
    linearly in time onto the corrected endpoint. So a zero output of the
    heads is the constant-velocity guess, and the endpoint of a hypothesis is
    set by its endpoint head alone.
-4. **Scores.** A linear head gives one logit per token: the mode's
-   confidence, which ranks the hypotheses (:func:`ranked_modes`).
+4. **Refinement** (optional, :obj:`refine=True`, propose-then-refine as in
+   QCNet). Each first-stage hypothesis (detached) is embedded by an MLP and
+   added to its token; a second transformer layer over the :obj:`K` tokens
+   and an MLP give per-step corrections of the hypothesis. The first-stage
+   hypotheses are kept in :obj:`ModeOutput.proposal` and trained too.
+5. **Scores.** A linear head gives one logit per token (after the
+   refinement, if any): the mode's confidence, which ranks the hypotheses
+   (:func:`ranked_modes`).
 
 Training (:func:`mode_loss`): the hypothesis closest to the truth (least
 ADE + FDE, picked without gradients) is the winner of each agent; the loss
 is the winner's mean Euclidean step error plus its endpoint error, plus the
 cross-entropy of the scores with the winner as label. Only the winner's path
-gets a regression gradient.
+gets a regression gradient. With a refinement stage the proposals get the
+same regression term, with their own winner.
 
 Unlike the CVAE's :obj:`K` independent prior samples, the :obj:`K`
 hypotheses are deterministic: the same input gives the same :obj:`K`
 futures. Agents are decoded :obj:`AGENT_CHUNK` at a time (the
 :obj:`[N, K, C]` activations of a whole batch would not fit in cache).
 """
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import torch
 import torch.nn.functional as F
@@ -53,9 +60,13 @@ class ModeOutput(NamedTuple):
     Args:
         future (Tensor): Hypotheses, shape :obj:`[K, N, T_pred, 2]`.
         logits (Tensor): Mode scores, shape :obj:`[N, K]`.
+        proposal (Tensor, optional): The first-stage hypotheses of a
+            decoder with a refinement stage, shape :obj:`[K, N, T_pred, 2]`
+            (:obj:`None` without one).
     """
     future: Tensor
     logits: Tensor
+    proposal: Optional[Tensor] = None
 
 
 class ModeDecoder(torch.nn.Module):
@@ -72,10 +83,12 @@ class ModeDecoder(torch.nn.Module):
             divide :obj:`hidden_channels`. (default: :obj:`4`)
         mixer (bool, optional): The transformer layer over the modes of an
             agent. (default: :obj:`True`)
+        refine (bool, optional): A refinement stage (see the module
+            docstring). (default: :obj:`False`)
     """
     def __init__(self, in_channels: int, hidden_channels: int, obs_len: int,
                  pred_len: int, num_modes: int = 20, heads: int = 4,
-                 mixer: bool = True):
+                 mixer: bool = True, refine: bool = False):
         super().__init__()
         if obs_len < 2:
             raise ValueError(f'obs_len must be >= 2 (got {obs_len})')
@@ -98,6 +111,15 @@ class ModeDecoder(torch.nn.Module):
         self.path = MLP([hidden_channels, hidden_channels, 2 * pred_len],
                         act='relu', norm=None)
         self.score = Linear(hidden_channels, 1)
+        self.refine = refine
+        if refine:
+            self.proposal_embedding = MLP(
+                [2 * pred_len, hidden_channels, hidden_channels], act='relu',
+                norm=None)
+            self.refiner = TemporalEncoderLayer(hidden_channels, heads,
+                                                2 * hidden_channels)
+            self.correction = MLP([hidden_channels, hidden_channels,
+                                   2 * pred_len], act='relu', norm=None)
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -108,6 +130,10 @@ class ModeDecoder(torch.nn.Module):
         self.endpoint.reset_parameters()
         self.path.reset_parameters()
         self.score.reset_parameters()
+        if self.refine:
+            self.proposal_embedding.reset_parameters()
+            self.refiner.reset_parameters()
+            self.correction.reset_parameters()
 
     def forward(self, h: Tensor, past: Tensor) -> ModeOutput:
         r"""Decodes the hypotheses of every agent.
@@ -124,8 +150,11 @@ class ModeDecoder(torch.nn.Module):
         parts = [self._decode(*args)
                  for args in zip(h.split(AGENT_CHUNK),
                                  past.split(AGENT_CHUNK))]
-        return ModeOutput(torch.cat([p.future for p in parts], dim=1),
-                          torch.cat([p.logits for p in parts], dim=0))
+        return ModeOutput(
+            torch.cat([p.future for p in parts], dim=1),
+            torch.cat([p.logits for p in parts], dim=0),
+            torch.cat([p.proposal for p in parts], dim=1) if self.refine
+            else None)
 
     def _decode(self, h: Tensor, past: Tensor) -> ModeOutput:
         n, t_pred = h.size(0), self.pred_len
@@ -144,13 +173,24 @@ class ModeDecoder(torch.nn.Module):
         bend = self.endpoint(tokens).unsqueeze(2) * ramp
         path = self.path(tokens).view(n, -1, t_pred, 2)
         path = path - path[:, :, -1:] * ramp
-        future = (cv + bend + path).transpose(0, 1)  # [K, n, T, 2]
-        return ModeOutput(future, self.score(tokens).squeeze(-1))
+        future = cv + bend + path  # [n, K, T, 2]
+        if not self.refine:
+            return ModeOutput(future.transpose(0, 1),
+                              self.score(tokens).squeeze(-1))
+        proposal = future
+        shape = (n, -1, 2 * t_pred)
+        tokens = self.refiner(tokens + self.proposal_embedding(
+            (proposal.detach() - last.unsqueeze(1)).reshape(shape)))
+        future = proposal + self.correction(tokens).view(n, -1, t_pred, 2)
+        return ModeOutput(future.transpose(0, 1),
+                          self.score(tokens).squeeze(-1),
+                          proposal.transpose(0, 1))
 
     def __repr__(self) -> str:
         return (f'{self.__class__.__name__}({self.in_channels}, '
                 f'{self.hidden_channels}, num_modes={self.num_modes}, '
-                f'mixer={self.mixer is not None})')
+                f'mixer={self.mixer is not None}'
+                f'{", refine=True" if self.refine else ""})')
 
 
 def best_mode(future: Tensor, target: Tensor) -> Tensor:
@@ -183,11 +223,28 @@ def mode_loss(out: ModeOutput, target: Tensor,
         Tensor: The loss averaged over agents, a scalar.
     """
     pick = best_mode(out.future, target)
-    index = pick.view(1, -1, 1, 1).expand(1, -1, *out.future.shape[2:])
-    err = (out.future.gather(0, index)[0] - target).norm(dim=-1)  # [N, T]
-    regression = err.mean(-1) + err[:, -1]
-    return (regression.mean() +
+    loss = (winner_error(out.future, target, pick) +
             score_weight * F.cross_entropy(out.logits, pick))
+    if out.proposal is not None:
+        loss = loss + winner_error(out.proposal, target,
+                                   best_mode(out.proposal, target))
+    return loss
+
+
+def winner_error(future: Tensor, target: Tensor, pick: Tensor) -> Tensor:
+    r"""Mean over agents of the picked hypothesis' ADE + FDE.
+
+    Args:
+        future (Tensor): Hypotheses, shape :obj:`[K, N, T, 2]`.
+        target (Tensor): True futures, shape :obj:`[N, T, 2]`.
+        pick (Tensor): Each agent's hypothesis, shape :obj:`[N]`.
+
+    Returns:
+        Tensor: A scalar, differentiable in the picked hypotheses only.
+    """
+    index = pick.view(1, -1, 1, 1).expand(1, -1, *future.shape[2:])
+    err = (future.gather(0, index)[0] - target).norm(dim=-1)  # [N, T]
+    return (err.mean(-1) + err[:, -1]).mean()
 
 
 def ranked_modes(out: ModeOutput, k: int) -> Tensor:

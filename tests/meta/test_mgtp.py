@@ -8,7 +8,8 @@ from metatra_pyg.meta import mgtp
 from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
                                    MGTPConfig, PathGroup, adam_step,
                                    functional_loss, learning_rates,
-                                   meta_gradient, outer_step_limit,
+                                   lookahead_step, meta_gradient,
+                                   outer_step_limit,
                                    run_path, scenes_drawn,
                                    serial_update, spt_step, train_mgtp)
 from metatra_pyg.train import stored_config
@@ -466,7 +467,8 @@ def test_new_options_are_validated_and_stored_only_when_set():
                 dict(weight_decay=-1e-4), dict(weight_decay=float('nan')),
                 dict(lr_gamma=0.0), dict(task_sampling='uniform'),
                 dict(domain_groups='scenes'),
-                dict(domain_groups={'zara3': 3})):
+                dict(domain_groups={'zara3': 3}), dict(serial_lr=-0.1),
+                dict(lookahead='adam')):
         with pytest.raises(ValueError):
             MGTPConfig(**bad)
     stored = stored_config(MGTPConfig(), LATE_FIELDS)
@@ -474,7 +476,8 @@ def test_new_options_are_validated_and_stored_only_when_set():
     config = MGTPConfig(task_sampling='proportional', lr_step=2,
                         domain_groups='merged', metamix_keep_variety=True)
     assert set(LATE_FIELDS) - set(stored_config(config, LATE_FIELDS)) == {
-        'lr_gamma', 'lr_decay', 'epochs', 'weight_decay'}
+        'lr_gamma', 'lr_decay', 'epochs', 'weight_decay', 'lookahead',
+        'serial_lr'}
 
 
 def test_resume_with_the_parity_options_is_exact(crowds, tmp_path):
@@ -510,3 +513,51 @@ def test_resume_with_the_parity_options_is_exact(crowds, tmp_path):
         assert torch.equal(a, b)
     assert history2['steps'][-1]['serial_lr'] == \
         history['steps'][-1]['serial_lr']
+
+
+def test_lookahead_steps():
+    params = {'a': torch.tensor([1.0, 2.0]), 'b': torch.tensor([[3.0]])}
+    grads = [torch.tensor([3.0, 0.0]), torch.tensor([[4.0]])]
+    sgd = lookahead_step(params, grads, 0.1)
+    assert torch.equal(sgd['a'], torch.tensor([1.0, 2.0]) - 0.1 * grads[0])
+    normed = lookahead_step(params, grads, 0.1, 'normalized')
+    step = torch.cat([(params[n] - normed[n]).flatten() for n in params])
+    # Length lambda * sqrt(P) (P = 3) along the gradient (norm 5).
+    assert float(step.norm()) == pytest.approx(0.1 * 3 ** 0.5)
+    assert torch.allclose(step, 0.1 * 3 ** 0.5 * torch.tensor(
+        [3.0, 0.0, 4.0]) / 5)
+    with pytest.raises(ValueError, match='unknown lookahead'):
+        lookahead_step(params, grads, 0.1, 'adam')
+    with pytest.raises(ValueError, match='unknown lookahead'):
+        MGTPConfig(lookahead='adam')
+
+
+def test_normalized_lookahead_is_differentiable_twice(crowds):
+    torch.manual_seed(0)
+    model, task = SmoothNet(), a_task(crowds)
+    params = {n: p.detach().clone().requires_grad_()
+              for n, p in model.named_parameters()}
+    grads, _, test_loss = meta_gradient(model, params, task, 0.05,
+                                        lookahead='normalized')
+    first, _, _ = meta_gradient(model, params, task, 0.05, True,
+                                lookahead='normalized')
+    assert torch.isfinite(flat(grads)).all()
+    assert not torch.allclose(flat(grads), flat(first))
+    config = MGTPConfig(lookahead='normalized', metamix='off', **SMALL)
+    assert stored_config(config, LATE_FIELDS)['lookahead'] == 'normalized'
+    assert 'lookahead' not in stored_config(replace(config, lookahead='sgd'),
+                                            LATE_FIELDS)
+
+
+def test_serial_lr_decouples_the_serial_step_from_the_lookahead(crowds):
+    torch.manual_seed(0)
+    model, task = SmoothNet(), a_task(crowds)
+    params = {n: p.detach().clone().requires_grad_()
+              for n, p in model.named_parameters()}
+    config = MGTPConfig(inner_lr=0.5, serial_lr=0.01, metamix='off',
+                        **SMALL)
+    grads, _, _ = meta_gradient(model, params, task, 0.5)
+    new, _, _, _ = serial_update(model, params, task, config)
+    assert torch.allclose(flat(new), flat(params) - 0.01 * flat(grads))
+    assert learning_rates(config, 0, 10) == (0.01, config.outer_lr)
+    assert learning_rates(replace(config, serial_lr=0.0), 0, 10)[0] == 0.5

@@ -198,8 +198,12 @@ def standing(batch):
     return batch
 
 
-@pytest.mark.parametrize('decoder', ['cvae', 'modes', 'flow'])
-def test_last_moving_heading_makes_standing_agents_equivariant(decoder):
+@pytest.mark.parametrize('decoder,refine', [('cvae', False),
+                                            ('modes', False),
+                                            ('modes', True),
+                                            ('flow', False)])
+def test_last_moving_heading_makes_standing_agents_equivariant(decoder,
+                                                               refine):
     batch = standing(scenes())
     a = math.radians(40)
     turn = torch.tensor([[math.cos(a), math.sin(a)],
@@ -207,7 +211,7 @@ def test_last_moving_heading_makes_standing_agents_equivariant(decoder):
     shift = torch.tensor([-1.5, 3.0])
     net = model(input_frame='heading', edge_features=True,
                 extrapolation='velocity', decoder=decoder,
-                heading='last_moving', num_modes=5)
+                heading='last_moving', num_modes=5, refine=refine)
     base = sample(net, batch)
     other = sample(net, moved(batch, turn, shift))
     for nt in SCHEMA.node_types:
@@ -256,8 +260,24 @@ def test_mode_decoder_trains_and_has_no_latent_space():
 def test_the_cvae_config_stores_no_later_option():
     # Checkpoints written before the decoder switch keep equal configs.
     net = model(input_frame='heading')
-    assert not {'decoder', 'heading', 'num_modes'} & set(net.config)
+    assert not {'decoder', 'heading', 'num_modes', 'refine'} & set(
+        net.config)
     assert net.decoder_type == 'cvae' and net.heading == 'last'
+
+
+def test_refined_modes_train_both_stages_and_rebuild_from_the_config():
+    net = model(input_frame='heading', edge_features=True, decoder='modes',
+                heading='last_moving', num_modes=6, refine=True).train()
+    h, past = net.encode(scenes())
+    out = net.modes(h, past)
+    assert out.proposal.shape == out.future.shape
+    net.loss(scenes()).backward()
+    assert all(p.grad is not None for p in net.decoder.parameters())
+    assert net.config['refine'] is True
+    assert MetaTra(**net.config).decoder.refine
+    assert 'refine' not in model(decoder='modes').config
+    with pytest.raises(ValueError, match='refine needs decoder="modes"'):
+        model(refine=True)
 
 
 def test_flow_decoder_samples_iid_reproducible_futures_and_trains():

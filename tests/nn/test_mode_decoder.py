@@ -67,6 +67,37 @@ def test_deterministic_and_chunked_equals_whole(monkeypatch):
     assert torch.allclose(chunked.logits, whole.logits, atol=1e-6)
 
 
+def test_refinement_corrects_the_proposals():
+    net = decoder(refine=True)
+    assert repr(net) == ('ModeDecoder(8, 16, num_modes=6, mixer=True, '
+                         'refine=True)')
+    h, past = inputs()
+    out = net(h, past)
+    assert out.proposal.shape == out.future.shape == (K, 7, PRED, 2)
+    assert decoder()(h, past).proposal is None
+    # A zero correction head leaves the proposals as they are.
+    head = net.correction.lins[-1]
+    torch.nn.init.zeros_(head.weight)
+    torch.nn.init.zeros_(head.bias)
+    out = net(h, past)
+    assert torch.equal(out.future, out.proposal)
+    shift = torch.tensor([3.0, -2.0])
+    moved = net(h, past + shift)
+    assert torch.allclose(moved.future, out.future + shift, atol=1e-5)
+    assert torch.allclose(moved.logits, out.logits, atol=1e-5)
+
+
+def test_refined_loss_adds_the_proposals_winner_error():
+    future = torch.zeros(3, 2, PRED, 2)
+    proposal = future + 1.0
+    logits = torch.zeros(2, 3)
+    target = torch.zeros(2, PRED, 2)
+    plain = mode_loss(ModeOutput(future, logits), target)
+    refined = mode_loss(ModeOutput(future, logits, proposal), target)
+    # The proposals are 2 ** 0.5 from the truth at every step: ADE + FDE.
+    assert torch.isclose(refined - plain, torch.tensor(2 * 2 ** 0.5))
+
+
 def test_hypotheses_differ_at_initialisation():
     out = decoder()(*inputs())
     ends = out.future[:, :, -1]  # [K, N, 2]
@@ -134,8 +165,9 @@ def test_training_lowers_the_loss():
     assert loss.item() < 0.5 * first
 
 
-def test_twice_differentiable():
-    net = decoder().double()
+@pytest.mark.parametrize('refine', [False, True])
+def test_twice_differentiable(refine):
+    net = decoder(refine=refine).double()
     h, past = inputs(3)
     h, past = h.double(), past.double()
     target = torch.randn(3, PRED, 2, dtype=torch.float64)

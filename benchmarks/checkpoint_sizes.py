@@ -1,6 +1,8 @@
 r"""The size table of the committed checkpoints (``benchmarks/README.md``).
 
-For every folder ``benchmarks/checkpoints/<name>/``: the number of
+For every folder ``benchmarks/checkpoints/<name>/`` that git tracks (a
+study's checkpoints kept out of git and fetched ones are left out; outside
+a git checkout every folder present counts): the number of
 checkpoints, their weight format (read from each file: ``weights_dtype``,
 float32 when absent, and ``inference_only``), their size in KiB and the size
 per checkpoint, and the size of the benchmark's results
@@ -15,6 +17,7 @@ import argparse
 import glob
 import os
 import os.path as osp
+import subprocess
 from typing import Dict, List
 
 import torch
@@ -29,6 +32,20 @@ def content_kib(paths: List[str]) -> int:
     size += sum(os.stat(osp.join(path, f)).st_size for p in paths
                 for path, _, files in os.walk(p) for f in files)
     return round(size / 1024)
+
+
+def committed_folders(checkpoints: str) -> List[str]:
+    r"""The checkpoint folders under :obj:`checkpoints` that hold files git
+    tracks (every folder present when it is not a git checkout)."""
+    try:
+        out = subprocess.run(['git', 'ls-files', '-z', '--', '.'],
+                             cwd=checkpoints, capture_output=True,
+                             check=True).stdout.decode()
+    except (OSError, subprocess.CalledProcessError):
+        return sorted(f for f in glob.glob(osp.join(checkpoints, '*'))
+                      if osp.isdir(f))
+    names = {p.split('/')[0] for p in out.split('\0') if '/' in p}
+    return sorted(osp.join(checkpoints, name) for name in names)
 
 
 def weight_format(path: str) -> str:
@@ -67,9 +84,8 @@ def main() -> None:
     p.add_argument('--checkpoints', default=osp.join(HERE, 'checkpoints'),
                    help='the folder of the benchmarks\' checkpoint folders')
     args = p.parse_args()
-    folders = sorted(f for f in glob.glob(osp.join(args.checkpoints, '*'))
-                     if osp.isdir(f))
-    print(markdown([benchmark_row(f) for f in folders]))
+    print(markdown([benchmark_row(f)
+                    for f in committed_folders(args.checkpoints)]))
 
 
 if __name__ == '__main__':

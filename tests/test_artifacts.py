@@ -16,17 +16,15 @@ ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 #: Bytes of all tracked weight files (benchmarks/checkpoints and the shipped
 #: models of metatra_pyg/weights). 344.8 MB after issue 30's first removal
 #: (113.1 MB), 339.1 MB when the CVAE row's checkpoints (9.6 MB) left and the
-#: mode decoder's headline (5.6 MB) came; lower it as folders leave the
-#: tree, never raise it. The
+#: mode decoder's headline (5.6 MB) came, 233.5 MB after the second removal
+#: (105.6 MB); lower it as folders leave the tree, never raise it. The
 #: target is 30 MB.
-WEIGHT_CEILING = 340_000_000
+WEIGHT_CEILING = 234_000_000
 #: The checkpoint folders that may still be tracked. Remove names as their
 #: folders leave the tree; never add one (new checkpoints are released with
 #: python -m benchmarks.artifacts pack, not committed).
 TRACKED_FOLDERS = frozenset((
     'eth_ucy_dualtt_erm',
-    'eth_ucy_dualtt_erm_second',
-    'eth_ucy_dualtt_erm_wd1e4',
     'eth_ucy_long_budget_erm',
     'eth_ucy_long_budget_ml',
     'eth_ucy_long_budget_recipe_erm',
@@ -53,13 +51,9 @@ TRACKED_FOLDERS = frozenset((
     'eth_ucy_mgtp_recipe_ml_spt_first_order',
     'eth_ucy_mgtp_recipe_ml_spt_mm',
     'eth_ucy_mgtp_recipe_ml_spt_mm_first_order',
-    'eth_ucy_recipe_agent_edge',
-    'eth_ucy_recipe_heading_edge',
-    'eth_ucy_recipe_heading_edge_scale',
     'eth_ucy_recipe_heading_edge_scale_control',
     'eth_ucy_recipe_heading_edge_scale_cv',
     'eth_ucy_recipe_heading_edge_scale_flip',
-    'eth_ucy_recipe_heading_edge_scale_hidden128',
     'eth_ucy_recipe_heading_edge_scale_layers2',
     'eth_ucy_recipe_heading_edge_scale_lr2e3',
     'eth_ucy_recipe_heading_edge_scale_no_variety',
@@ -72,18 +66,13 @@ TRACKED_FOLDERS = frozenset((
     'eth_ucy_recipe_heading_edge_scale_zeta01_cv_heads8',
     'eth_ucy_recipe_heading_edge_scale_zeta01_cv_latent32',
     'eth_ucy_recipe_heading_edge_scale_zeta01_cv_wd1e4',
-    'eth_ucy_recipe_heading_speed_edge',
     'eth_ucy_sensitivity_c1_j4',
     'eth_ucy_sensitivity_c2_j4',
     'eth_ucy_sensitivity_c4_j1',
     'eth_ucy_sensitivity_c4_j2',
     'eth_ucy_sensitivity_c4_j4',
     'eth_ucy_sensitivity_c4_j4_first_order',
-    'eth_ucy_warm_start_erm',
-    'eth_ucy_warm_start_ml',
     'eth_ucy_warm_start_ml_spt_mm',
-    'nba_loo_erm',
-    'nba_loo_recipe_erm',
     'nba_mgtp_erm',
     'nba_mgtp_ml',
     'nba_mgtp_ml_spt',
@@ -98,7 +87,6 @@ TRACKED_FOLDERS = frozenset((
     'sdd_all_relations_erm_merged',
     'sdd_all_relations_recipe_erm',
     'sdd_all_relations_recipe_erm_merged',
-    'sdd_loo_recipe_erm',
     'sdd_mgtp_trajnet_erm',
     'sdd_mgtp_trajnet_ml',
     'sdd_mgtp_trajnet_ml_spt',

@@ -62,7 +62,9 @@ def test_readme_size_table_is_current():
     # The table of benchmarks/README.md is what benchmarks.checkpoint_sizes
     # prints for the committed checkpoints.
     sizes = importlib.import_module('benchmarks.checkpoint_sizes')
-    table = sizes.markdown([sizes.benchmark_row(f) for f in CHECKPOINTS])
+    table = sizes.markdown([sizes.benchmark_row(f) for f in
+                            sizes.committed_folders(osp.join(BENCHMARKS,
+                                                             'checkpoints'))])
     with open(osp.join(BENCHMARKS, 'README.md')) as f:
         assert table in f.read()
 

@@ -12,7 +12,8 @@ rate halved every 15), about the CVAE's 10 epochs in training CPU time, since
 an epoch of the mode decoder costs about a third of one of the CVAE.
 ``--extra`` also runs the arms of :data:`EXTRA_ARMS`, added after the choice
 (the flow decoder, :class:`~metatra_pyg.nn.FlowDecoder`, 10 Euler steps,
-``last_moving`` heading, 10 epochs): they are reported, not chosen from.
+``last_moving`` heading, 10 epochs; the mode decoder with its refinement
+stage, ``refine=True``, 10 epochs): they are reported, not chosen from.
 Each new arm runs the five leave-one-scene-out folds with seed 0 through
 :mod:`benchmarks.learned` (resumable; finished runs are skipped).
 
@@ -50,6 +51,8 @@ ARMS = {
 EXTRA_ARMS = {
     'flow, scale [0.7, 2.0] (after the choice)': ('decoder_flow.json',
                                                   'decoder_flow'),
+    'modes + refinement, scale [0.7, 2.0] (after the choice)': (
+        'decoder_modes_refine.json', 'decoder_modes_refine'),
 }
 FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0

@@ -34,6 +34,7 @@ from tqdm import tqdm
 from metatra_pyg.atomic import atomic_save, remove_temp_files
 from metatra_pyg.data import (SceneBuilder, SceneGraph, SceneSchema,
                               TrackFormatError, Tracks, scenes_from_tracks)
+from metatra_pyg.datasets.cache_format import decode_scenes, encode_scenes
 from metatra_pyg.datasets.splits import SPLITS
 from metatra_pyg.io.integrity import file_sha256, verify_checksums
 
@@ -42,8 +43,9 @@ from metatra_pyg.io.integrity import file_sha256, verify_checksums
 PROCESSED_VERSION = 3
 #: Marks the cache files of :meth:`TrajectoryDataset.save`; bump when what
 #: they hold besides the scenes changes (2: compact integer tensors, see
-#: :func:`compact_integers`).
-CACHE_FORMAT = 'metatra-pyg processed scenes 2'
+#: :func:`compact_integers`; 3: positions, edges and slices stored once, see
+#: :mod:`metatra_pyg.datasets.cache_format`).
+CACHE_FORMAT = 'metatra-pyg processed scenes 3'
 
 #: The integer types a cache stores int64 tensors in, smallest first.
 _COMPACT_DTYPES = (torch.int8, torch.int16, torch.int32)
@@ -474,16 +476,20 @@ class TrajectoryDataset(InMemoryDataset):
             if log:
                 print('Done!', file=sys.stderr)
 
-    def save(self, data_list: Sequence[HeteroData], path: str) -> None:
+    def save(self, data_list: Sequence[HeteroData], path: str,
+             tracks: Sequence[Tracks] = ()) -> None:
         r"""Writes :obj:`data_list` to :obj:`path` atomically (a temporary
         file in the same folder, then :func:`os.replace`), with
         :meth:`cache_record`: a dict of plain types and tensors that
-        :obj:`torch.load(weights_only=True)` reads."""
+        :obj:`torch.load(weights_only=True)` reads; the scenes in the
+        compact form of :mod:`~metatra_pyg.datasets.cache_format`, their
+        positions as rows of :obj:`tracks` (the tables the windows were
+        cut from) where these give them back."""
         data, slices = self.collate(data_list)
         record = self._cache_record or self.cache_record()
-        tree, compacted = compact_integers(data.to_dict())
-        atomic_save({**record, 'data': tree, 'compacted': compacted,
-                     'slices': slices}, path)
+        tree, compacted = compact_integers(encode_scenes(data.to_dict(),
+                                                         slices, tracks))
+        atomic_save({**record, 'data': tree, 'compacted': compacted}, path)
 
     @staticmethod
     def _read_payload(path: str) -> Dict[str, Any]:
@@ -511,12 +517,13 @@ class TrajectoryDataset(InMemoryDataset):
                 'format') != CACHE_FORMAT:
             raise StaleCacheError(f'it is not a cache of the format '
                                   f'{CACHE_FORMAT!r}')
-        if not isinstance(payload.get('data'), dict) or not isinstance(
-                payload.get('slices'), (dict, type(None))):
+        if not isinstance(payload.get('data'), dict):
             raise StaleCacheError('it lacks the scenes')
         try:
-            restore_integers(payload['data'], payload.get('compacted', ()))
-        except (KeyError, TypeError, AttributeError) as e:
+            payload['data'], payload['slices'] = decode_scenes(
+                restore_integers(payload['data'],
+                                 payload.get('compacted', ())))
+        except Exception as e:  # e.g. KeyError, zlib.error
             raise StaleCacheError(f'its scenes are malformed '
                                   f'({_one_line(e)})') from None
         return payload
@@ -584,7 +591,8 @@ class TrajectoryDataset(InMemoryDataset):
             raise TrackFormatError(f'no window of {self.obs_len}+'
                                    f'{self.pred_len} steps with at least '
                                    f'{self.min_agents} agents', self.raw_dir)
-        self.save(data_list, self.processed_paths[0])
+        self.save(data_list, self.processed_paths[0],
+                  [t for _, t in tables])
 
     @property
     def domain_of_scene(self) -> List[str]:

@@ -267,8 +267,8 @@ def test_caches_are_compact_and_load_bit_identical(tmp_path, capfd,
     assert osp.getsize(built.processed_paths[0]) < 0.6 * osp.getsize(
         ref.processed_paths[0])
     payload = torch.load(built.processed_paths[0], weights_only=True)
-    stored = payload['data'][('pedestrian', 'neighbor', 'pedestrian')]
-    assert stored['frame_edge_index'].dtype == torch.int8
+    stored = payload['data']['scenes'][('pedestrian', 'group', 'pedestrian')]
+    assert stored['edge_index'].dtype == torch.int8
     assert payload['compacted']
     loaded = hall(tmp_path / 'compact')  # read back from the cache
     assert 'rebuilding' not in capfd.readouterr().err

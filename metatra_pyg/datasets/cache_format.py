@@ -379,8 +379,8 @@ def encode_scenes(tree: Tree, slices: Optional[Tree],
         return out
     slices = {k: dict(v) if isinstance(v, dict) else v
               for k, v in slices.items()}
-    nodes = [v['x'] for v in tree.values()
-             if isinstance(v, dict) and isinstance(v.get('x'), Tensor)]
+    nodes = [v['x'] for v in tree.values() if isinstance(v, dict) and
+             isinstance(v.get('x'), Tensor) and v['x'].dim() == 3]
     if nodes:
         obs_len = out['obs_len'] = nodes[0].size(1)
         for key, store in tree.items():

@@ -147,10 +147,16 @@ def _encode_positions(tree: Tree, slices: Tree,
     for rows in first.values():
         used[(rows.view(-1, 1) + torch.arange(obs_len + pred_len))
              .flatten()] = True
+    points = points[used]
+    stored = sum(tree[nt][k].numel() * tree[nt][k].element_size()
+                 for nt in first for k in ('x', 'y'))
+    if points.numel() * points.element_size() + 4 * sum(
+            len(rows) for rows in first.values()) >= stored:
+        return None  # windows that share no rows (e.g. TrajNet's)
     renumber = used.cumsum(0) - 1
     for nt in first:
         tree[nt]['x'] = tree[nt]['y'] = None
-    return {'obs_len': obs_len, 'pred_len': pred_len, 'points': points[used],
+    return {'obs_len': obs_len, 'pred_len': pred_len, 'points': points,
             'first': {nt: renumber[rows] for nt, rows in first.items()}}
 
 

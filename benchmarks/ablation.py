@@ -9,7 +9,7 @@ Arms (``benchmarks/configs/ablation.json``):
 * ``ml_spt_mm``: plus MetaMix (the paper's formula).
 
 **Equal compute**: every run gets the same budget of training CPU seconds
-on one thread (:func:`metatra_pyg.train.cpu_seconds`; validation and the
+on one thread (:func:`metatra_pyg.engine.train.cpu_seconds`; validation and the
 final test excluded), and each JSON states the CPU seconds the run actually
 used. Model selection: best source-validation minADE20; the held-out scene
 is only scored at the end (K=20 independent samples, per-agent minimum,

@@ -3,19 +3,19 @@ r"""Constant-velocity baselines on every dataset with staged data.
 For each dataset (ETH-UCY, SDD TrajNet in pixels, all-agent SDD in pixels,
 NBA), scores CV (K = 1) and CVM-S (K = 20, 25 degree heading noise) on the
 target test split of every fold of its leave-one-domain-out protocol with
-:func:`metatra_pyg.scoring.evaluate_folds`. NBA is also scored at the 1, 2, 3
-and 4 s horizons, both at its default 5 + 10 steps of 0.4 s and at LED's
+:func:`metatra_pyg.apps.scoring.evaluate_folds`. NBA is also scored at the 1,
+2, 3 and 4 s horizons, both at its default 5 + 10 steps of 0.4 s and at LED's
 10 + 20 steps of 0.2 s (where all four horizons are whole steps). ETH-UCY is
 scored both ways: with Social-GAN's windows (the
 default) and with the windows that span a time gap dropped
 (:obj:`even_spacing=True`). Writes
 
 * ``<out>/baselines_<dataset>.json``: per variant its dataset options and
-  the :func:`~metatra_pyg.scoring.evaluate_folds` result of each model,
+  the :func:`~metatra_pyg.apps.scoring.evaluate_folds` result of each model,
 * ``<out>/baselines.md``: minADE / minFDE per fold as markdown tables, for
   every dataset with a JSON file in ``<out>`` (run now or before),
 * ``<stats_out>/<dataset>_stats.{json,png}``: per-domain density, speed and
-  acceleration (:func:`metatra_pyg.stats.domain_statistics`) of the
+  acceleration (:func:`metatra_pyg.analysis.stats.domain_statistics`) of the
   dataset's :meth:`~metatra_pyg.datasets.TrajectoryDataset.domain_tables`.
 
 Run from the repository root (one thread; processed scenes are cached, see
@@ -32,8 +32,8 @@ from typing import Dict, List
 import torch
 from tqdm import tqdm
 
-from metatra_pyg import stats
-from metatra_pyg.scoring import evaluate_folds
+from metatra_pyg.analysis import stats
+from metatra_pyg.apps.scoring import evaluate_folds
 from metatra_pyg.datasets import registry
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 

@@ -50,13 +50,11 @@ START, END = '.. statistics:', '.. end statistics'
 
 def split_row(dataset) -> Dict:
     r"""The windows, agents per node type and edges per edge type of one
-    processed split (read from its collated storage)."""
-    data = dataset._data
-    return {'windows': len(dataset),
-            'agents': {nt: data[nt].num_nodes
-                       for nt in dataset.schema.node_types},
-            'edges': {et[1] if len(data.node_types) == 1 else '-'.join(et):
-                      data[et].edge_index.size(1) for et in data.edge_types}}
+    processed split (:meth:`~metatra_pyg.datasets.TrajectoryDataset.sizes`)."""
+    agents, edges = dataset.sizes()
+    return {'windows': len(dataset), 'agents': agents,
+            'edges': {et[1] if len(agents) == 1 else '-'.join(et): n
+                      for et, n in edges.items()}}
 
 
 def table(class_name: str) -> str:

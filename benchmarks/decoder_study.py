@@ -6,7 +6,7 @@ and the mode decoder (:class:`~metatra_pyg.nn.ModeDecoder`, with the
 (``[0.7, 2.0]``, a range chosen when eth's speeds were known) or with a range
 set from the source scenes' speeds alone (``"source_speeds"``: ``[1/r, r]``,
 ``r`` the ratio of the fastest to the slowest source scene's mean speed, see
-:func:`metatra_pyg.experiment.source_speed_ratio`), for 10 epochs (the
+:func:`metatra_pyg.apps.experiment.source_speed_ratio`), for 10 epochs (the
 CVAE's budget in epochs), and with the recipe's range for 30 epochs (learning
 rate halved every 15), about the CVAE's 10 epochs in training CPU time, since
 an epoch of the mode decoder costs about a third of one of the CVAE.

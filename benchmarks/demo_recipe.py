@@ -6,8 +6,8 @@ the demo's 6 epochs, the demo's own best-epoch selection) and records its best
 source-validation minADE20 (the selection figure: validation windows of the
 four source domains) and its figures on the held-out target (reported, never
 used for the choice). Rule: the candidate with the lowest best source-val
-minADE20 is picked; :obj:`metatra_pyg.demo.DEMO_MODEL` holds that pick, and a
-test checks that it matches ``benchmarks/results/demo_recipe.json``.
+minADE20 is picked; :obj:`metatra_pyg.apps.demo.DEMO_MODEL` holds that pick,
+and a test checks that it matches ``benchmarks/results/demo_recipe.json``.
 
 Candidates: the CVAE decoder with every input frame, KL weight and
 extrapolation of the grid, and the mode decoder (``heading_modes``: heading
@@ -28,7 +28,7 @@ import torch
 
 from benchmarks.learned import HERE, commit
 
-from metatra_pyg.demo import DEMO_MODEL, run_demo
+from metatra_pyg.apps.demo import DEMO_MODEL, run_demo
 
 OUT = osp.join(HERE, 'results', 'demo_recipe')
 RUNS = osp.join('runs', 'demo_recipe')

@@ -27,10 +27,10 @@ from torch_geometric.loader import DataLoader
 
 from metatra_pyg.data import SceneGraph, SceneSchema
 from metatra_pyg.datasets import registry
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 from metatra_pyg.models import MetaTra
-from metatra_pyg.predict import load_model
-from metatra_pyg.pretrained import available_models, package_manifest
+from metatra_pyg.apps.predict import load_model
+from metatra_pyg.apps.pretrained import available_models, package_manifest
 
 HERE = osp.dirname(osp.abspath(__file__))
 GOLDEN = osp.join(osp.dirname(HERE), 'tests', 'golden')
@@ -74,7 +74,7 @@ def shipped_models() -> Dict:
 
 class WindowSet(list):
     r"""A few scenes of one test split, with the attributes that
-    :func:`~metatra_pyg.evaluation.evaluate` reads of a dataset.
+    :func:`~metatra_pyg.analysis.evaluation.evaluate` reads of a dataset.
 
     Args:
         scenes (List[SceneGraph]): The windows.

@@ -53,11 +53,12 @@ import torch
 
 from benchmarks.baselines import baselines
 
-from metatra_pyg.checkpoint import export_checkpoint, load_model
+from metatra_pyg.engine.checkpoint import export_checkpoint, load_model
 from metatra_pyg.datasets import registry
-from metatra_pyg.evaluation import evaluate, horizon_steps
-from metatra_pyg.experiment import (load_config, merge_config,
-                                    resolve_extends, train_fold, with_budget)
+from metatra_pyg.analysis.evaluation import evaluate, horizon_steps
+from metatra_pyg.apps.experiment import (load_config, merge_config,
+                                         resolve_extends, train_fold,
+                                         with_budget)
 from metatra_pyg.meta import MGTPConfig
 
 HERE = osp.dirname(osp.abspath(__file__))
@@ -99,7 +100,7 @@ def load_spec(path: str) -> dict:
     friends). Its ``base`` run config may start from a run config file: an
     ``"extends"`` entry, a path relative to the spec's folder (e.g.
     ``{"extends": "recipe_current.json", "train": {"epochs": 1000}}``, see
-    :func:`~metatra_pyg.experiment.resolve_extends`)."""
+    :func:`~metatra_pyg.apps.experiment.resolve_extends`)."""
     with open(path) as f:
         spec = json.load(f)
     spec['base'] = resolve_extends(spec.get('base', {}), osp.dirname(path),
@@ -111,7 +112,7 @@ def arm_config(spec: dict, name: str) -> tuple:
     r"""The method and run config of arm :obj:`name` of a benchmark spec
     (``benchmarks/configs/ablation.json`` and friends): the spec's ``base``
     config updated with the arm's sections, with the spec's budget of
-    training CPU seconds (:func:`metatra_pyg.experiment.with_budget`)."""
+    training CPU seconds (:func:`metatra_pyg.apps.experiment.with_budget`)."""
     arm = spec['arms'][name]
     override = copy.deepcopy(spec['base'])
     for section, values in arm.items():
@@ -205,7 +206,8 @@ def collect(args, fold: Optional[str], seed: int, result: dict,
     With ``args.weights_dtype`` ``'float16'`` or ``'int8'`` the committed
     checkpoint holds half-precision or row-quantized int8 weights, with
     ``args.inference_only`` without the training-only submodules
-    (:func:`~metatra_pyg.checkpoint.export_checkpoint`), and the held-out
+    (:func:`~metatra_pyg.engine.checkpoint.export_checkpoint`), and the
+    held-out
     figures are those of that checkpoint (the float32 figures stay in the
     JSON as ``minADE_float32`` / ``minFDE_float32``). :obj:`source` is the
     checkpoint to commit (default: the run's ``best.pt``); a committed one

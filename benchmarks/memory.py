@@ -14,7 +14,7 @@ model's :obj:`obs_len` frames at its step), it measures:
   package (the target is under 2 GB);
 * **time to build and predict a 1,000-agent scene**: reading the CSV,
   building the scene graph and sampling K=20 futures
-  (:func:`metatra_pyg.predict.predict_tracks`), 1 thread, min and median
+  (:func:`metatra_pyg.apps.predict.predict_tracks`), 1 thread, min and median
   of repeats, with the scene building and the sampling also timed apart
   (the target is under 1 s); wall-clock and process CPU seconds, since the
   machine may be shared (the load average is recorded before and after).
@@ -86,7 +86,7 @@ def _predict_memory_worker(checkpoint: str, tracks: str, output: str,
 def predict_memory(checkpoint: str, num_agents: int, folder: str) -> Dict:
     r"""Peak extra resident memory of the predict command on one window of
     :obj:`num_agents` agents, in a fresh process."""
-    from metatra_pyg.checkpoint import checkpoint_protocol, load_model
+    from metatra_pyg.engine.checkpoint import checkpoint_protocol, load_model
     obs_len = load_model(checkpoint).config['obs_len']
     dt = checkpoint_protocol(checkpoint).dt
     tracks = osp.join(folder, f'tracks_{num_agents}.csv')
@@ -113,10 +113,10 @@ def scene_time(checkpoint: str, num_agents: int, folder: str,
     import torch
     from torch_geometric.data import Batch
 
-    from metatra_pyg.checkpoint import checkpoint_protocol, load_model
+    from metatra_pyg.engine.checkpoint import checkpoint_protocol, load_model
     from metatra_pyg.data import SceneBuilder
-    from metatra_pyg.predict import (observed_scene, observed_windows,
-                                     predict_tracks, read_tracks)
+    from metatra_pyg.apps.predict import (observed_scene, observed_windows,
+                                          predict_tracks, read_tracks)
     torch.set_num_threads(1)
     model = load_model(checkpoint)
     protocol = checkpoint_protocol(checkpoint)

@@ -2,7 +2,7 @@ r"""CPU cost of one MGTP serial update relative to one ERM step.
 
 On the ETH-UCY ``hotel`` fold's source training scenes, with the Dual-TT of
 ``benchmarks/configs/ablation.json`` and one thread, measures the process
-CPU seconds (:func:`metatra_pyg.train.cpu_seconds`) of
+CPU seconds (:func:`metatra_pyg.engine.train.cpu_seconds`) of
 
 * an ERM step: loss, backward and Adam on a batch of B=32 scenes;
 * a serial MGTP update (meta-train and meta-test batches of B=32 scenes
@@ -40,13 +40,13 @@ import torch
 from benchmarks.learned import HERE, arm_config, command_line, commit, \
     default_root, load_spec
 
-from metatra_pyg.checkpoint import load_checkpoint, load_weights
+from metatra_pyg.engine.checkpoint import load_checkpoint, load_weights
 from metatra_pyg.datasets.eth_ucy import ETHUCY
-from metatra_pyg.experiment import build_model
+from metatra_pyg.apps.experiment import build_model
 from metatra_pyg.meta.mgtp import (MGTPConfig, MetaOptimizer, meta_gradient,
                                    serial_update)
 from metatra_pyg.meta.tasks import DomainTaskSampler
-from metatra_pyg.train import cpu_seconds
+from metatra_pyg.engine.train import cpu_seconds
 
 
 def median_seconds(fn, tasks: list) -> float:

@@ -23,7 +23,7 @@ import platform
 from benchmarks.learned import HERE, arm_config, commit, default_root, \
     load_spec
 
-from metatra_pyg.experiment import train_fold
+from metatra_pyg.apps.experiment import train_fold
 
 
 def run_variant(job) -> dict:

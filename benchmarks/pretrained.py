@@ -1,7 +1,7 @@
 r"""Builds the pretrained models shipped with the package
 (``metatra_pyg/weights/``: checkpoints and ``manifest.json``, see
-:mod:`metatra_pyg.pretrained`) from committed benchmarks, all with the mode
-decoder of the headline recipe: one model per ETH-UCY fold
+:mod:`metatra_pyg.apps.pretrained`) from committed benchmarks, all with the
+mode decoder of the headline recipe: one model per ETH-UCY fold
 (``eth_ucy/<held-out scene>``), the model of all ETH-UCY scenes
 (``eth_ucy/all``, the one for your own pedestrian data), the NBA model of
 the split by game (``nba/games``, meters) and the SDD model of the TrajNet
@@ -23,7 +23,7 @@ import shutil
 import sys
 from typing import Dict, List
 
-from metatra_pyg.pretrained import sha256_of
+from metatra_pyg.apps.pretrained import sha256_of
 
 HERE = osp.dirname(osp.abspath(__file__))
 WEIGHTS = osp.join(osp.dirname(HERE), 'metatra_pyg', 'weights')

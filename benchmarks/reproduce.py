@@ -31,9 +31,9 @@ import torch
 from benchmarks import artifacts
 from benchmarks.learned import default_root
 
-from metatra_pyg.checkpoint import load_model
+from metatra_pyg.engine.checkpoint import load_model
 from metatra_pyg.datasets import registry
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 
 HERE = osp.dirname(osp.abspath(__file__))
 

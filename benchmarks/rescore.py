@@ -32,9 +32,9 @@ from benchmarks import artifacts
 from benchmarks.learned import (baseline_scores, commit, default_root,
                                 markdown, mean_std)
 
-from metatra_pyg.checkpoint import load_model
+from metatra_pyg.engine.checkpoint import load_model
 from metatra_pyg.datasets import registry
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 
 HERE = osp.dirname(osp.abspath(__file__))
 

@@ -42,10 +42,10 @@ from benchmarks.learned import EVAL, HERE, arm_config, commit, default_root, \
     load_spec
 from benchmarks.recipe import arm_rows
 
-from metatra_pyg.checkpoint import load_model
+from metatra_pyg.engine.checkpoint import load_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
-from metatra_pyg.evaluation import evaluate
-from metatra_pyg.experiment import hold_out_source, train_fold
+from metatra_pyg.analysis.evaluation import evaluate
+from metatra_pyg.apps.experiment import hold_out_source, train_fold
 
 RUNS = osp.join(HERE, 'results', 'selection_runs')
 

@@ -1,13 +1,14 @@
 r"""Speed of MetaTra's hot path on CPU.
 
 Measures, with a MetaTra of the benchmarks' size
-(:obj:`metatra_pyg.experiment.DEFAULT_CONFIG['model']`, with each decoder of
-``--decoders``: ``cvae`` as it is, ``modes`` with the mode decoder and the
+(:obj:`metatra_pyg.apps.experiment.DEFAULT_CONFIG['model']`, with each decoder
+of ``--decoders``: ``cvae`` as it is, ``modes`` with the mode decoder and the
 ``last_moving`` heading) and **randomly initialised weights** (timing does
 not depend on training):
 
-* **full ETH-UCY test evaluation**: :func:`metatra_pyg.evaluation.evaluate`
-  with K=20 on the target-test splits of the five leave-one-scene-out folds,
+* **full ETH-UCY test evaluation**:
+  :func:`metatra_pyg.analysis.evaluation.evaluate` with K=20 on the
+  target-test splits of the five leave-one-scene-out folds,
   at 1 and 2 threads, the decoders alternating within each repeat (data
   loading excluded: the processed datasets are read first);
 * **profile split** of one such evaluation per decoder (1 thread): seconds in
@@ -59,11 +60,11 @@ from metatra_pyg.data import SceneBuilder, Tracks
 from metatra_pyg.data.transforms import augmentation
 from metatra_pyg.data.windowing import sliding_windows
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
-from metatra_pyg.evaluation import evaluate
-from metatra_pyg.experiment import DEFAULT_CONFIG
+from metatra_pyg.analysis.evaluation import evaluate
+from metatra_pyg.apps.experiment import DEFAULT_CONFIG
 from metatra_pyg.models import metatra
 from metatra_pyg.models.metatra import DECODERS, MetaTra
-from metatra_pyg.train import TrainConfig, epoch_loader
+from metatra_pyg.engine.train import TrainConfig, epoch_loader
 
 HERE = osp.dirname(osp.abspath(__file__))
 SCENE_SIZES = (10, 30, 100, 300, 1000)
@@ -293,7 +294,7 @@ def scene_scaling(schema, repeats: int) -> List[Dict]:
 
 def train_epoch(dataset: ETHUCY, repeats: int) -> Dict:
     r"""One training epoch as a run pays it: the batches of
-    :func:`~metatra_pyg.train.epoch_loader` under the default training
+    :func:`~metatra_pyg.engine.train.epoch_loader` under the default training
     config (shuffled, 32 scenes), with the default augmentation
     (:func:`~metatra_pyg.data.transforms.augmentation`), loading and
     collating included, forward, backward and an Adam step; and the
@@ -319,7 +320,7 @@ def train_epoch(dataset: ETHUCY, repeats: int) -> Dict:
         for _ in epoch_loader(dataset, config, 0):
             pass
 
-    agents = int(dataset._data['pedestrian'].num_nodes)
+    agents = dataset.num_agents()
     out = {'windows': len(dataset), 'agents': agents,
            'epoch': repeat(epoch, repeats), 'loading': repeat(loading,
                                                               repeats)}
@@ -426,7 +427,7 @@ def main() -> None:
         'torch': torch.__version__, 'model': DEFAULT_CONFIG['model'],
         'decoders': args.decoders,
         'k': K, 'windows': sum(len(d) for d in tests),
-        'agents': sum(int(d._data['pedestrian'].num_nodes) for d in tests),
+        'agents': sum(d.num_agents() for d in tests),
         'load_before': load_before,
     }
     parts = {

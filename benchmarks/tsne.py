@@ -1,5 +1,5 @@
 r"""Does MGTP align domains? Encoder features of committed ETH-UCY models,
-measured (:mod:`metatra_pyg.features`) and drawn (t-SNE), per domain.
+measured (:mod:`metatra_pyg.analysis.features`) and drawn (t-SNE), per domain.
 
 For every fold and seed of each named benchmark (default: the ERM and
 ML+SPT+MM arms of the equal-compute ablation), the committed checkpoint
@@ -35,10 +35,10 @@ import torch
 
 from benchmarks import artifacts
 from benchmarks.learned import command_line
-from metatra_pyg.checkpoint import load_model
+from metatra_pyg.engine.checkpoint import load_model
 from metatra_pyg.data.domains import resolve_domain_groups
 from metatra_pyg.datasets.eth_ucy import ETHUCY, FOLDS
-from metatra_pyg.features import balanced_sample, domain_probe, \
+from metatra_pyg.analysis.features import balanced_sample, domain_probe, \
     encoder_features
 
 HERE = osp.dirname(osp.abspath(__file__))

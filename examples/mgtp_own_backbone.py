@@ -20,7 +20,7 @@ from torch import Tensor
 from torch_geometric.data import HeteroData
 
 from metatra_pyg.datasets import SyntheticCrowds
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 from metatra_pyg.meta import MGTPConfig, train_mgtp
 from metatra_pyg.nn import RelationAttention
 

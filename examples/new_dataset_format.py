@@ -23,7 +23,7 @@ import numpy as np
 from metatra_pyg.data import NeighborRelation, SceneSchema, Tracks
 from metatra_pyg.datasets import TrajectoryDataset
 from metatra_pyg.datasets.splits import hold_out_by_time, protocol_domains
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 from metatra_pyg.models import ConstantVelocity
 
 DT = 0.4  # seconds between rows of a file

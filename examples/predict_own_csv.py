@@ -15,7 +15,7 @@ import os.path as osp
 
 import numpy as np
 
-from metatra_pyg.predict import predict_tracks, write_prediction_csv
+from metatra_pyg.apps.predict import predict_tracks, write_prediction_csv
 
 
 def write_tracks(path: str, agents: int = 4, frames: int = 10) -> None:

@@ -14,9 +14,9 @@ trains a small model for one epoch on a slice of the windows, in seconds::
 import argparse
 
 from metatra_pyg.datasets import ETHUCY
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 from metatra_pyg.models import CVMS, MetaTra
-from metatra_pyg.train import TrainConfig, train
+from metatra_pyg.engine.train import TrainConfig, train
 
 
 def main() -> None:

@@ -5,7 +5,7 @@ are removed by the next write (:func:`remove_temp_files`). An output that
 is not a regular file (a device such as :obj:`/dev/null`, a FIFO) is
 written in place, never replaced (:func:`special_file_kind`).
 
-Used by the checkpoints (:mod:`metatra_pyg.checkpoint`), the processed
+Used by the checkpoints (:mod:`metatra_pyg.engine.checkpoint`), the processed
 dataset caches (:mod:`metatra_pyg.datasets.base`) and the files the command
 line writes; it imports nothing else of the package.
 """

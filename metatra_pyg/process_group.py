@@ -1,6 +1,6 @@
 r"""The :mod:`torch.distributed` plumbing shared by the multi-process runs
-(data-parallel ERM, :class:`~metatra_pyg.train.DistributedShards`, and
-MGTP's parallel paths, :class:`~metatra_pyg.meta.distributed.
+(data-parallel ERM, :class:`~metatra_pyg.engine.train.DistributedShards`, and
+MGTP's parallel paths, :class:`~metatra_pyg.apps.distributed.
 DistributedPaths`): the process group of a :obj:`torchrun` launch, and the
 collective operations they use.
 
@@ -94,7 +94,7 @@ class ProcessMember:
     shards, MGTP's paths) in an initialised process group: units
     :obj:`rank, rank + W, ...` of :obj:`W` processes. A mixin for the
     single-process classes that the multi-process runs replace
-    (:class:`~metatra_pyg.train.DataShards`,
+    (:class:`~metatra_pyg.engine.train.DataShards`,
     :class:`~metatra_pyg.meta.mgtp.PathGroup`); it overrides their
     :obj:`is_main`, :meth:`total` and :meth:`broadcast`."""
 

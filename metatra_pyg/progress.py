@@ -1,9 +1,9 @@
 r"""Progress of a long loop on stderr: a bar with an ETA on a terminal, a
 one-line status every :obj:`every` seconds otherwise (a log file gets
 readable lines, not a bar redrawn with carriage returns). Shared by
-training (:mod:`metatra_pyg.training_log`) and evaluation
-(:func:`metatra_pyg.evaluation.evaluate`); it imports nothing else of the
-package."""
+training (:mod:`metatra_pyg.engine.training_log`) and evaluation
+(:func:`metatra_pyg.analysis.evaluation.evaluate`); it imports nothing else of
+the package."""
 import sys
 import time
 from typing import Iterable, Iterator, Optional, TextIO

@@ -1,5 +1,5 @@
 r"""The Python API as the README writes it: lazy top-level exports, model
-names accepted by :func:`metatra_pyg.predict.load_model` and
+names accepted by :func:`metatra_pyg.apps.predict.load_model` and
 :meth:`from_pretrained`, and dataset roots that default like the command
 line's."""
 import os.path as osp
@@ -12,8 +12,8 @@ import metatra_pyg
 from metatra_pyg.datasets import (ETHUCY, SyntheticCrowds, TrajectoryDataset,
                                   registry)
 from metatra_pyg.models import LSTMCVAE, MetaTra
-from metatra_pyg.predict import load_model
-from metatra_pyg.pretrained import UnknownModelError
+from metatra_pyg.apps.predict import load_model
+from metatra_pyg.apps.pretrained import UnknownModelError
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 

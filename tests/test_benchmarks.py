@@ -12,7 +12,7 @@ import shutil
 import pytest
 import torch
 
-from metatra_pyg.experiment import read_config
+from metatra_pyg.apps.experiment import read_config
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 BENCHMARKS = osp.join(ROOT, 'benchmarks')
@@ -242,7 +242,7 @@ def test_an_mgtp_summary_states_its_budget_from_any_run_config():
 def test_the_demo_model_is_the_pick_of_its_source_selection():
     # benchmarks/demo_recipe.py picks by source validation only; the demo
     # must run what it picked.
-    from metatra_pyg.demo import DEMO_MODEL
+    from metatra_pyg.apps.demo import DEMO_MODEL
     with open(osp.join(BENCHMARKS, 'results', 'demo_recipe.json')) as f:
         summary = json.load(f)
     best = min(summary['arms'], key=lambda r: r['best_val_minADE'])

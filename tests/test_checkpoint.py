@@ -5,12 +5,13 @@ import os.path as osp
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import (ResumableRun, checkpoint_weights,
-                                    export_checkpoint, quantize_rows,
-                                    load_checkpoint, load_model, model_entry,
-                                    model_from_entry, save_checkpoint)
+from metatra_pyg.engine.checkpoint import (ResumableRun, checkpoint_weights,
+                                           export_checkpoint, quantize_rows,
+                                           load_checkpoint, load_model,
+                                           model_entry, model_from_entry,
+                                           save_checkpoint)
 from metatra_pyg.models import MetaTra
-from metatra_pyg.predict import checkpoint_protocol
+from metatra_pyg.apps.predict import checkpoint_protocol
 
 COMMITTED = sorted(glob.glob(osp.join(
     osp.dirname(__file__), '..', 'benchmarks', 'checkpoints', '*', '*.pt')))
@@ -179,7 +180,7 @@ def test_int8_export_loads_as_float32_and_continues_training(tmp_path):
         step = a.abs().max() / 127 if a.dim() >= 2 else 1e-3 * a.abs().max()
         assert (a - b).abs().max() <= step + 1e-6, key
     assert torch.equal(checkpoint_weights(ckpt)[key], b)
-    from metatra_pyg.experiment import load_initial_weights
+    from metatra_pyg.apps.experiment import load_initial_weights
     fresh = small_metatra(32)
     load_initial_weights(fresh, dst, 'x')
     assert all(torch.equal(a, b) for a, b in zip(
@@ -206,7 +207,7 @@ def test_inference_only_export_predicts_like_a_full_one(tmp_path):
     again = str(tmp_path / 'again.pt')  # exporting it again keeps the list
     export_checkpoint(slim, again, torch.float16, inference_only=True)
     assert load_checkpoint(again)['inference_only'] == ckpt['inference_only']
-    from metatra_pyg.experiment import load_initial_weights
+    from metatra_pyg.apps.experiment import load_initial_weights
     with pytest.raises(ValueError, match='inference-only checkpoint'):
         load_initial_weights(small_metatra(32), slim, 'x')
     del ckpt['state_dict']['decoder.stages.0.encoder.bias_ih']  # not listed

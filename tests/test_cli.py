@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import (load_checkpoint, model_entry,
-                                    save_checkpoint)
-from metatra_pyg.predict import TrainingProtocol
+from metatra_pyg.engine.checkpoint import (load_checkpoint, model_entry,
+                                           save_checkpoint)
+from metatra_pyg.apps.predict import TrainingProtocol
 from metatra_pyg.cli import main
 from metatra_pyg.data import TrackFormatError
 from metatra_pyg.datasets.synthetic import SCHEMA
@@ -194,7 +194,7 @@ ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 
 
 def test_models_lists_the_shipped_models(capsys, monkeypatch):
-    from metatra_pyg.pretrained import MANIFESTS_VARIABLE, sha256_of
+    from metatra_pyg.apps.pretrained import MANIFESTS_VARIABLE, sha256_of
     monkeypatch.delenv(MANIFESTS_VARIABLE, raising=False)
     main(['models'])
     lines = capsys.readouterr().out.splitlines()
@@ -237,7 +237,7 @@ def test_predict_and_evaluate_with_a_model_name(tmp_path, tracks_csv,
 
 def test_evaluate_on_the_cpu_device_is_the_default(crowds):
     from metatra_pyg.models.baselines import CVMS
-    from metatra_pyg.evaluation import evaluate
+    from metatra_pyg.analysis.evaluation import evaluate
     test = crowds[2]
     a = evaluate(CVMS(3), test, progress=False)
     b = evaluate(CVMS(3), test, progress=False, device='cpu')
@@ -254,7 +254,7 @@ def published_recipe():
 
 def test_train_defaults_are_the_published_recipe(capsys):
     from metatra_pyg.cli.run_config import effective_config
-    from metatra_pyg.experiment import merge_config
+    from metatra_pyg.apps.experiment import merge_config
     main(['train', '--print-config'])
     config = json.loads(capsys.readouterr().out)
     assert config == effective_config(merge_config(published_recipe()))

@@ -19,11 +19,11 @@ import torch
 
 from metatra_pyg import cli
 from metatra_pyg.cli import commands
-from metatra_pyg.checkpoint import model_entry, save_checkpoint
+from metatra_pyg.engine.checkpoint import model_entry, save_checkpoint
 from metatra_pyg.data import TrackFormatError
 from metatra_pyg.datasets.synthetic import SCHEMA
 from metatra_pyg.models import MetaTra
-from metatra_pyg.predict import TrainingProtocol
+from metatra_pyg.apps.predict import TrainingProtocol
 
 USAGE, DATA = 2, 1
 SMALL = {'train': 30, 'val': 30, 'test': 30}
@@ -698,7 +698,7 @@ def test_cuda_without_cuda_is_one_line(base, capsys, argv):
 ])
 def test_bad_model_manifests_are_one_line(base, capsys, monkeypatch,
                                           manifest, argv, match):
-    from metatra_pyg.pretrained import MANIFESTS_VARIABLE
+    from metatra_pyg.apps.pretrained import MANIFESTS_VARIABLE
     monkeypatch.setenv(MANIFESTS_VARIABLE, str(base / 'in' / manifest))
     err = assert_one_line_error(base, argv, DATA, match, capsys)
     if manifest == 'manifest_sha.json':
@@ -875,7 +875,7 @@ def test_a_long_extends_chain_and_deep_json_are_one_line(
 
 def test_a_fifo_model_url_is_an_error_not_a_hang(base, tmp_path, capsys,
                                                  monkeypatch):
-    from metatra_pyg.pretrained import MANIFESTS_VARIABLE
+    from metatra_pyg.apps.pretrained import MANIFESTS_VARIABLE
     fifo = tmp_path / 'model.fifo'
     os.mkfifo(fifo)
     manifest = tmp_path / 'fifo.json'
@@ -890,7 +890,7 @@ def test_a_fifo_model_url_is_an_error_not_a_hang(base, tmp_path, capsys,
 
 
 def test_the_api_checks_k_and_the_baselines():
-    from metatra_pyg.evaluation import evaluate
+    from metatra_pyg.analysis.evaluation import evaluate
     from metatra_pyg.models.baselines import CVMS, ConstantVelocity
     with pytest.raises(ValueError, match='k must be an integer >= 1'):
         evaluate(ConstantVelocity(12), [], k=0)

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from metatra_pyg.evaluation import evaluate, horizon_steps
+from metatra_pyg.analysis.evaluation import evaluate, horizon_steps
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 
 

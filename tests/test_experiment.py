@@ -3,15 +3,15 @@ import json
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import load_checkpoint, load_model
-from metatra_pyg.experiment import (DEFAULT_CONFIG, build_model,
-                                    hold_out_source, load_config,
-                                    merge_config, read_config,
-                                    source_speed_ratio, train_fold,
-                                    update_config, with_budget)
+from metatra_pyg.engine.checkpoint import load_checkpoint, load_model
+from metatra_pyg.apps.experiment import (DEFAULT_CONFIG, build_model,
+                                         hold_out_source, load_config,
+                                         merge_config, read_config,
+                                         source_speed_ratio, train_fold,
+                                         update_config, with_budget)
 from metatra_pyg.meta import PathGroup
 from metatra_pyg.models import LSTMCVAE, MetaTra
-from metatra_pyg.predict import checkpoint_protocol
+from metatra_pyg.apps.predict import checkpoint_protocol
 
 
 def test_merge_config_sections_and_backbones():

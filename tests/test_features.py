@@ -1,9 +1,9 @@
 import pytest
 import torch
 
-from metatra_pyg.features import (balanced_sample, domain_probe,
-                                  encoder_features, linear_probe_accuracy,
-                                  silhouette)
+from metatra_pyg.analysis.features import (balanced_sample, domain_probe,
+                                           encoder_features,
+                                           linear_probe_accuracy, silhouette)
 from metatra_pyg.models import MetaTra
 
 

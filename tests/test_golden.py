@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from benchmarks import golden
-from metatra_pyg.predict import load_model
-from metatra_pyg.pretrained import package_manifest
+from metatra_pyg.apps.predict import load_model
+from metatra_pyg.apps.pretrained import package_manifest
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 

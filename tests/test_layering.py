@@ -17,11 +17,16 @@ from typing import Dict, List, Optional, Set
 
 import pytest
 
+from metatra_pyg import MOVED_MODULES
+
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 PACKAGE = 'metatra_pyg'
 
 #: The layers, lowest first, with the layers each may import besides its
-#: own. A layer may only name layers listed before it.
+#: own. A layer may only name layers listed before it. Every layer but the
+#: base is a folder of the package, named like the layer; the modules of
+#: the package root are the base, and ``benchmarks`` (outside the package)
+#: sits on top.
 LAYERS: Dict[str, Set[str]] = {
     'base': set(),
     'data': {'base'},
@@ -32,53 +37,29 @@ LAYERS: Dict[str, Set[str]] = {
     'analysis': {'base', 'data'},
     'engine': {'base', 'data', 'nn', 'models', 'analysis'},
     'meta': {'base', 'data', 'nn', 'models', 'analysis', 'engine'},
-    'app': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
-            'engine', 'meta'},
-    'entry': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
-              'engine', 'meta', 'app'},
+    'apps': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
+             'engine', 'meta'},
     'cli': {'base', 'data', 'io', 'datasets', 'nn', 'models', 'analysis',
-            'engine', 'meta', 'app', 'entry'},
+            'engine', 'meta', 'apps'},
+    'benchmarks': {'base', 'data', 'io', 'datasets', 'nn', 'models',
+                   'analysis', 'engine', 'meta', 'apps', 'cli'},
 }
 
-#: The layer of every module: a module takes the layer of its own name or,
-#: failing that, of its closest package listed here (the package root only
-#: by its exact name, so a new top-level module must be listed).
-MODULE_LAYERS: Dict[str, str] = {
-    'metatra_pyg': 'base',
-    'metatra_pyg.atomic': 'base',
-    'metatra_pyg.progress': 'base',
-    'metatra_pyg.device': 'base',
-    'metatra_pyg.process_group': 'base',
-    'metatra_pyg.data': 'data',
-    'metatra_pyg.io': 'io',
-    'metatra_pyg.datasets': 'datasets',
-    'metatra_pyg.nn': 'nn',
-    'metatra_pyg.models': 'models',
-    'metatra_pyg.metrics': 'analysis',
-    'metatra_pyg.evaluation': 'analysis',
-    'metatra_pyg.features': 'analysis',
-    'metatra_pyg.stats': 'analysis',
-    'metatra_pyg.viz': 'analysis',
-    'metatra_pyg.checkpoint': 'engine',
-    'metatra_pyg.train': 'engine',
-    'metatra_pyg.training_log': 'engine',
-    'metatra_pyg.meta': 'meta',
-    'metatra_pyg.experiment': 'app',
-    'metatra_pyg.predict': 'app',
-    'metatra_pyg.pretrained': 'app',
-    'metatra_pyg.scoring': 'app',
-    'metatra_pyg.demo': 'entry',
-    # the torchrun entry point (python -m metatra_pyg.meta.distributed)
-    # runs metatra_pyg.experiment, so it sits above it
-    'metatra_pyg.meta.distributed': 'entry',
-    'metatra_pyg.cli': 'cli',
-}
+#: The folders read: the package and the benchmarks.
+TOP_FOLDERS = (PACKAGE, 'benchmarks')
 
 
 def module_files() -> Dict[str, str]:
     r"""Module name -> source file of every module of the package."""
     modules = {}
-    for folder, dirs, files in os.walk(osp.join(ROOT, PACKAGE)):
+    for top in TOP_FOLDERS:
+        modules.update(_module_files(top))
+    return modules
+
+
+def _module_files(top: str) -> Dict[str, str]:
+    modules = {}
+    for folder, dirs, files in os.walk(osp.join(ROOT, top)):
         dirs[:] = sorted(d for d in dirs if d != '__pycache__')
         for name in sorted(files):
             if not name.endswith('.py'):
@@ -95,11 +76,17 @@ MODULES = module_files()
 
 
 def layer_of(module: str) -> Optional[str]:
+    r"""The layer of a module, from its folder: the first folder under the
+    package, :obj:`"base"` for the package root and its modules,
+    :obj:`"benchmarks"` for the benchmarks; :obj:`None` for a folder of the
+    package that is no layer."""
     parts = module.split('.')
-    for n in range(len(parts), 1, -1):
-        if '.'.join(parts[:n]) in MODULE_LAYERS:
-            return MODULE_LAYERS['.'.join(parts[:n])]
-    return MODULE_LAYERS.get(module)
+    if parts[0] == 'benchmarks':
+        return 'benchmarks'
+    if len(parts) == 1 or MODULES.get(module, '').endswith(
+            f'{PACKAGE}{os.sep}{parts[1]}.py'):
+        return 'base'
+    return parts[1] if parts[1] in LAYERS else None
 
 
 def _known(name: str) -> Optional[str]:
@@ -156,23 +143,28 @@ def test_layer_table_only_names_lower_layers():
     for layer, allowed in LAYERS.items():
         assert allowed <= seen, (layer, allowed - seen)
         seen.add(layer)
-    assert set(MODULE_LAYERS.values()) <= set(LAYERS)
 
 
 def test_every_module_has_a_layer():
     missing = [m for m in MODULES if layer_of(m) is None]
-    assert not missing, (f'add these modules to MODULE_LAYERS (and to '
+    assert not missing, (f'put these modules in the folder of a layer, or '
+                         f'add their folder to LAYERS (and to '
                          f'docs/architecture.md): {missing}')
-    stale = [m for m in MODULE_LAYERS if m not in MODULES]
-    assert not stale, f'MODULE_LAYERS names modules that are gone: {stale}'
+    folders = {osp.basename(osp.dirname(p)) for p in MODULES.values()
+               if osp.dirname(osp.dirname(p)) == osp.join(ROOT, PACKAGE)}
+    assert folders <= set(LAYERS), folders - set(LAYERS)
+    assert layer_of('metatra_pyg.atomic') == 'base'
+    assert layer_of('metatra_pyg.engine.train') == 'engine'
 
 
 def test_the_graph_sees_known_imports():
     # The AST reading finds what the code does import (a guard against a
     # check that passes because it sees nothing).
-    assert 'metatra_pyg.train' in GRAPH['metatra_pyg.meta.mgtp']
-    assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.experiment']
-    assert 'metatra_pyg.viz' in GRAPH['metatra_pyg.predict']  # in a function
+    assert 'metatra_pyg.engine.train' in GRAPH['metatra_pyg.meta.mgtp']
+    assert 'metatra_pyg.datasets.registry' in \
+        GRAPH['metatra_pyg.apps.experiment']
+    # in a function:
+    assert 'metatra_pyg.analysis.viz' in GRAPH['metatra_pyg.apps.predict']
     assert 'metatra_pyg.data.relations' in GRAPH['metatra_pyg.data.scene']
     assert 'metatra_pyg.datasets.registry' in GRAPH['metatra_pyg.cli.checks']
     assert 'metatra_pyg.io.text' in GRAPH['metatra_pyg.io.trajnet']
@@ -192,12 +184,45 @@ def test_every_import_goes_down_the_layers():
 
 
 def test_nothing_imports_the_cli():
-    # Only the command line's own modules import it.
+    # Only the command line's own modules (and the benchmarks) import it.
     users = [m for m, targets in GRAPH.items()
-             if layer_of(m) != 'cli' and any(layer_of(t) == 'cli'
-                                             for t in targets)]
+             if layer_of(m) not in ('cli', 'benchmarks')
+             and any(layer_of(t) == 'cli' for t in targets)]
     assert not users
     assert layer_of('metatra_pyg.cli.commands') == 'cli'
+
+
+def _private(name: str) -> bool:
+    return any(part.startswith('_') and not part.endswith('__')
+               for part in name.split('.'))
+
+
+def test_benchmarks_use_public_names_only():
+    # Neither a private name of the package (a leading underscore) is
+    # imported, nor a private attribute read of anything but the
+    # benchmarks' own objects (e.g. PyG's dataset._data).
+    private = []
+    for module, path in MODULES.items():
+        if layer_of(module) != 'benchmarks':
+            continue
+        with open(path) as f:
+            tree = ast.parse(f.read(), path)
+        for node in ast.walk(tree):
+            names: List[str] = []
+            if isinstance(node, ast.ImportFrom) and (
+                    node.module or '').startswith(PACKAGE):
+                names = [node.module] + [a.name for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names
+                         if a.name.startswith(PACKAGE)]
+            elif isinstance(node, ast.Attribute) and not (
+                    isinstance(node.value, ast.Name)
+                    and node.value.id in ('self', 'cls')):
+                names = [node.attr]
+            private += [f'{path}:{node.lineno}: {name}' for name in names
+                        if _private(name)]
+    assert not private, 'private names in benchmarks:\n' + '\n'.join(
+        private)
 
 
 def test_no_import_circle():
@@ -248,7 +273,8 @@ def test_every_module_imports_on_its_own():
                PYTHONPATH=os.pathsep.join(
                    [ROOT] + [p for p in [os.environ.get('PYTHONPATH')] if p]))
     done = subprocess.run(
-        [sys.executable, '-c', _IMPORT_EACH, json.dumps(sorted(MODULES))],
+        [sys.executable, '-c', _IMPORT_EACH,
+         json.dumps(sorted(m for m in MODULES if m.startswith(PACKAGE)))],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     failed = json.loads(done.stdout.strip().splitlines()[-1])
@@ -257,9 +283,9 @@ def test_every_module_imports_on_its_own():
 
 @pytest.mark.parametrize('old, new', [
     ('metatra_pyg.predict.TrainingProtocol',
-     'metatra_pyg.checkpoint.TrainingProtocol'),
+     'metatra_pyg.engine.checkpoint.TrainingProtocol'),
     ('metatra_pyg.predict.checkpoint_protocol',
-     'metatra_pyg.checkpoint.checkpoint_protocol'),
+     'metatra_pyg.engine.checkpoint.checkpoint_protocol'),
     ('metatra_pyg.checkpoint.atomic_write', 'metatra_pyg.atomic.atomic_write'),
     ('metatra_pyg.meta.tasks.resolve_domain_groups',
      'metatra_pyg.data.domains.resolve_domain_groups'),
@@ -269,3 +295,14 @@ def test_moved_names_are_still_importable_from_their_old_module(old, new):
     get = [getattr(importlib.import_module(name.rpartition('.')[0]),
                    name.rpartition('.')[2]) for name in (old, new)]
     assert get[0] is get[1]
+
+
+@pytest.mark.parametrize('old', sorted(MOVED_MODULES))
+def test_moved_modules_keep_their_first_name(old):
+    # One module object under both names, with the spec of its new one.
+    import importlib
+    module = importlib.import_module(old)
+    assert module is importlib.import_module(MOVED_MODULES[old])
+    assert module.__spec__.name == MOVED_MODULES[old]
+    assert getattr(importlib.import_module(old.rpartition('.')[0]),
+                   old.rpartition('.')[2]) is module

@@ -1,9 +1,9 @@
 import pytest
 import torch
 
-from metatra_pyg.metrics import (ErrorAccumulator, Protocol,
-                                 concat_node_types, min_ade, min_fde,
-                                 per_agent_errors)
+from metatra_pyg.analysis.metrics import (ErrorAccumulator, Protocol,
+                                          concat_node_types, min_ade, min_fde,
+                                          per_agent_errors)
 
 # Two agents, two steps, K = 2; errors hand-computed below.
 TARGET = torch.zeros(2, 2, 2)

@@ -2,16 +2,15 @@ import numpy as np
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import model_entry, save_checkpoint
+from metatra_pyg.engine.checkpoint import model_entry, save_checkpoint
 from metatra_pyg.data import SceneSchema, TrackFormatError
 from metatra_pyg.datasets.synthetic import SCHEMA, SyntheticCrowds
 from metatra_pyg.models import MetaTra, Prediction
 from metatra_pyg.models.baselines import ConstantVelocity
-from metatra_pyg.predict import (PREDICTION_COLUMNS, TrainingProtocol,
-                                 check_schema, checkpoint_protocol,
-                                 plot_predictions,
-                                 predict_tracks, read_tracks,
-                                 write_prediction_csv)
+from metatra_pyg.apps.predict import (PREDICTION_COLUMNS, TrainingProtocol,
+                                      check_schema, checkpoint_protocol,
+                                      plot_predictions, predict_tracks,
+                                      read_tracks, write_prediction_csv)
 
 OBS, PRED = 8, 12
 SPACING = 10

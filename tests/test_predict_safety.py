@@ -7,11 +7,11 @@ import sys
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import model_entry, save_checkpoint
+from metatra_pyg.engine.checkpoint import model_entry, save_checkpoint
 from metatra_pyg.cli import main
 from metatra_pyg.datasets.synthetic import SCHEMA
 from metatra_pyg.models import MetaTra
-from metatra_pyg.predict import TrainingProtocol, check_output_path
+from metatra_pyg.apps.predict import TrainingProtocol, check_output_path
 
 
 @pytest.fixture

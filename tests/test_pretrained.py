@@ -5,13 +5,14 @@ import os.path as osp
 import pytest
 import torch
 
-from metatra_pyg import pretrained
-from metatra_pyg.checkpoint import (checkpoint_protocol, load_checkpoint,
-                                    load_model)
+from metatra_pyg.apps import pretrained
+from metatra_pyg.engine.checkpoint import (checkpoint_protocol,
+                                           load_checkpoint, load_model)
 from metatra_pyg.datasets.eth_ucy import ETHUCY
-from metatra_pyg.pretrained import (UnknownModelError, available_models,
-                                    checkpoint_path, fetch, intended_use,
-                                    models_table, read_manifest, sha256_of)
+from metatra_pyg.apps.pretrained import (UnknownModelError, available_models,
+                                         checkpoint_path, fetch, intended_use,
+                                         models_table, read_manifest,
+                                         sha256_of)
 
 ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 
@@ -102,7 +103,7 @@ def test_names_and_paths_resolve(tmp_path):
 
 
 def tiny_checkpoint(path):
-    from metatra_pyg.checkpoint import model_entry, save_checkpoint
+    from metatra_pyg.engine.checkpoint import model_entry, save_checkpoint
     from metatra_pyg.models.lstm_cvae import LSTMCVAE
     model = LSTMCVAE(['pedestrian'], obs_len=4, pred_len=3,
                      hidden_channels=4, latent_dim=2)
@@ -210,7 +211,7 @@ def test_a_user_manifest_cannot_redefine_a_shipped_name(tmp_path,
 
 
 def test_predict_with_a_model_name(tmp_path):
-    from metatra_pyg.predict import predict_tracks
+    from metatra_pyg.apps.predict import predict_tracks
     rows = [f'{10 * f},{a},{0.4 * f + a:.2f},{0.1 * a * f:.2f}'
             for f in range(8) for a in range(3)]
     path = tmp_path / 'tracks.csv'

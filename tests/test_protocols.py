@@ -7,7 +7,7 @@ import os.path as osp
 import pytest
 
 from metatra_pyg import cli
-from metatra_pyg.checkpoint import load_checkpoint
+from metatra_pyg.engine.checkpoint import load_checkpoint
 from metatra_pyg.datasets import registry
 from metatra_pyg.datasets.nba import NBAArrays
 from metatra_pyg.datasets.sdd import SDD

@@ -2,8 +2,8 @@ import csv
 import io
 
 from metatra_pyg.models.baselines import ConstantVelocity
-from metatra_pyg.scoring import (EVALUATE_CSV_COLUMNS, evaluate_folds,
-                                 evaluation_csv, non_finite)
+from metatra_pyg.apps.scoring import (EVALUATE_CSV_COLUMNS, evaluate_folds,
+                                      evaluation_csv, non_finite)
 
 
 def test_non_finite_names_the_first_bad_number():

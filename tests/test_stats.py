@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from metatra_pyg.data import Tracks
-from metatra_pyg.stats import (domain_statistics, format_table,
-                               plot_statistics, save_statistics, track_motion)
+from metatra_pyg.analysis.stats import (domain_statistics, format_table,
+                                        plot_statistics, save_statistics,
+                                        track_motion)
 
 
 def tracks(rows, name='t'):

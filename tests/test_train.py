@@ -6,13 +6,13 @@ import pytest
 import torch
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.checkpoint import load_checkpoint
+from metatra_pyg.engine.checkpoint import load_checkpoint
 from metatra_pyg.data import NeighborRelation, SceneSchema, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.train import (LATE_FIELDS, DataShards, DistributedShards,
-                               TrainConfig, domain_weights, epoch_loader,
-                               num_agents, sharded_backward, stored_config,
-                               train)
+from metatra_pyg.engine.train import (LATE_FIELDS, DataShards,
+                                      DistributedShards, TrainConfig,
+                                      domain_weights, epoch_loader, num_agents,
+                                      sharded_backward, stored_config, train)
 
 from gloo import run_gloo
 from killable import Killable
@@ -165,7 +165,7 @@ def test_a_budget_cut_says_where_it_stopped(tmp_path, capsys):
 
 
 def test_without_a_terminal_progress_is_a_status_line(capsys):
-    from metatra_pyg.training_log import TrainingLog
+    from metatra_pyg.engine.training_log import TrainingLog
     log = TrainingLog('epoch', 2, every=0.0)
     assert list(log.steps(range(3), 3, 'epoch 1/2')) == [0, 1, 2]
     lines = capsys.readouterr().err.splitlines()
@@ -193,7 +193,7 @@ def test_weight_decay_reaches_the_optimizer_and_shrinks_the_weights(
 
 
 def test_cosine_schedule_warms_up_then_decays_to_zero():
-    from metatra_pyg.train import lr_scheduler
+    from metatra_pyg.engine.train import lr_scheduler
     param = torch.nn.Parameter(torch.zeros(1))
     opt = torch.optim.Adam([param], lr=1.0)
     sched = lr_scheduler(opt, TrainConfig(epochs=10, lr_schedule='cosine',

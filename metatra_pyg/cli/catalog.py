@@ -96,7 +96,7 @@ SYNTHETIC_DOMAINS: Tuple[str, ...] = ('sparse_fast', 'plaza', 'corridor',
                                       'dense_slow', 'erratic')
 
 #: The columns of ``evaluate --csv``
-#: (:data:`metatra_pyg.scoring.EVALUATE_CSV_COLUMNS`).
+#: (:data:`metatra_pyg.apps.scoring.EVALUATE_CSV_COLUMNS`).
 EVALUATE_CSV_COLUMNS: Tuple[str, ...] = (
     'fold', 'windows', 'agents', 'minADE', 'minFDE', 'k', 'unit',
     'reduction', 'protocol')
@@ -119,7 +119,7 @@ def current() -> Dict:
     every dataset)."""
     from metatra_pyg.datasets import registry
     from metatra_pyg.datasets.synthetic import DOMAINS
-    from metatra_pyg.scoring import EVALUATE_CSV_COLUMNS as COLUMNS
+    from metatra_pyg.apps.scoring import EVALUATE_CSV_COLUMNS as COLUMNS
     datasets = {}
     for name in sorted(registry.DATASETS):
         cls = registry.dataset_class(name)

@@ -107,7 +107,7 @@ def check_outputs(outputs: Dict[str, Optional[str]],
     file, an output that is a protected file (an input, the checkpoint),
     a folder, a file under the dataset folder :obj:`root`, or an existing
     file without :obj:`overwrite`."""
-    from metatra_pyg.predict import check_output_path
+    from metatra_pyg.apps.predict import check_output_path
     given = [(flag, path) for flag, path in outputs.items()
              if path is not None]
     for i, (flag, path) in enumerate(given):
@@ -187,7 +187,7 @@ def check_args(args) -> None:
                        stats_outputs(args).items()}, {}, args.overwrite,
                       dataset_root(args))
     if args.command == 'demo':
-        from metatra_pyg.demo import REPORT_FILES
+        from metatra_pyg.apps.demo import REPORT_FILES
         check_outputs({f'--out ({name})': osp.join(args.out, name)
                        for name in REPORT_FILES}, {}, args.overwrite)
     if args.command == 'evaluate':
@@ -238,9 +238,10 @@ def check_flags_apply(args) -> None:
 
 def checkpoint_file(name_or_path: str) -> str:
     r"""The checkpoint file of :obj:`--checkpoint`: a path, or the verified
-    local file of a pretrained model's name (:mod:`metatra_pyg.pretrained`);
+    local file of a pretrained model's name
+    (:mod:`metatra_pyg.apps.pretrained`);
     an unknown model name is a usage error."""
-    from metatra_pyg.pretrained import UnknownModelError, checkpoint_path
+    from metatra_pyg.apps.pretrained import UnknownModelError, checkpoint_path
     try:
         return checkpoint_path(name_or_path)
     except UnknownModelError as e:

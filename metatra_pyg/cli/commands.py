@@ -7,15 +7,14 @@ from typing import Dict, Optional, Tuple
 
 import torch
 
-from metatra_pyg.cli.checks import (check_args, check_outputs,
-                                    dataset_options,
+from metatra_pyg.cli.checks import (check_args, check_outputs, dataset_options,
                                     dataset_root, folds_to_run, stats_options,
                                     stats_outputs)
 from metatra_pyg.cli.errors import usage_error
 from metatra_pyg.cli.run_config import (check_run_config, effective_config,
                                         load_config)
 from metatra_pyg.datasets import registry
-from metatra_pyg.scoring import evaluate_folds, evaluation_csv, non_finite
+from metatra_pyg.apps.scoring import evaluate_folds, evaluation_csv, non_finite
 
 
 def counts(dataset) -> str:
@@ -35,7 +34,7 @@ def predictor(args) -> Tuple[torch.nn.Module, Dict]:
         usage_error('give exactly one of --baseline, --checkpoint')
     options = dataset_options(args)
     if args.checkpoint:
-        from metatra_pyg.checkpoint import load_checkpoint, load_model
+        from metatra_pyg.engine.checkpoint import load_checkpoint, load_model
         model = load_model(args.checkpoint)
         extra = load_checkpoint(args.checkpoint).get('extra', {})
         args.trained = extra if isinstance(extra, dict) else {}
@@ -64,7 +63,7 @@ def samples_per_agent(args) -> int:
 
 
 def cmd_stats(args) -> None:
-    from metatra_pyg import stats
+    from metatra_pyg.analysis import stats
     tables = registry.protocol_tables(args.dataset, dataset_root(args),
                                       args.protocol, **stats_options(args))
     result = stats.domain_statistics(tables)
@@ -116,7 +115,7 @@ def cmd_evaluate(args) -> None:
 
 
 def cmd_train(args) -> None:
-    from metatra_pyg.experiment import with_budget
+    from metatra_pyg.apps.experiment import with_budget
     config = load_config(args.config)
     if args.epochs is not None:
         config['train']['epochs'] = args.epochs
@@ -142,11 +141,11 @@ def cmd_train(args) -> None:
 
 def run_training(args, config: Dict, device: Optional[str] = None,
                  processes: Optional[Dict] = None) -> None:
-    r"""Runs :func:`~metatra_pyg.experiment.train_fold` for :obj:`train`
+    r"""Runs :func:`~metatra_pyg.apps.experiment.train_fold` for :obj:`train`
     (in one process of several with :obj:`processes`, the
     :obj:`paths`/:obj:`shards` of :func:`run_training_distributed`; only the
     first one prints)."""
-    from metatra_pyg.experiment import train_fold
+    from metatra_pyg.apps.experiment import train_fold
     processes = processes or {}
     main = all(getattr(p, 'is_main', True) for p in processes.values())
     (fold, ) = folds_to_run(args)
@@ -176,15 +175,15 @@ def run_training(args, config: Dict, device: Optional[str] = None,
 
 def run_training_distributed(args, config: Dict) -> None:
     r"""``train`` as one of the processes of a :obj:`torchrun` launch:
-    data-parallel ERM (:class:`~metatra_pyg.train.DistributedShards`; at
+    data-parallel ERM (:class:`~metatra_pyg.engine.train.DistributedShards`; at
     least one data shard per process) or MGTP's parallel paths
-    (:class:`~metatra_pyg.meta.distributed.DistributedPaths`)."""
+    (:class:`~metatra_pyg.apps.distributed.DistributedPaths`)."""
     import torch.distributed as dist
 
-    from metatra_pyg.meta.distributed import DistributedPaths
+    from metatra_pyg.apps.distributed import DistributedPaths
     from metatra_pyg.meta.mgtp import MGTPConfig
     from metatra_pyg.process_group import init_distributed
-    from metatra_pyg.train import DistributedShards
+    from metatra_pyg.engine.train import DistributedShards
     device = init_distributed(device=args.device)
     try:
         world = dist.get_world_size()
@@ -205,15 +204,16 @@ def run_training_distributed(args, config: Dict) -> None:
 
 
 def cmd_demo(args) -> None:
-    from metatra_pyg.demo import run_demo
+    from metatra_pyg.apps.demo import run_demo
     torch.set_num_threads(args.threads)
     run_demo(args.out, target=args.target, epochs=args.epochs,
              seed=args.seed, data_root=args.data_root)
 
 
 def cmd_predict(args) -> None:
-    from metatra_pyg.predict import (plot_track_prediction, predict_tracks,
-                                     track_plot_paths, write_prediction_csv)
+    from metatra_pyg.apps.predict import (plot_track_prediction,
+                                          predict_tracks, track_plot_paths,
+                                          write_prediction_csv)
     torch.set_num_threads(args.threads)
     result = predict_tracks(args.checkpoint, args.input, k=args.k,
                             all_windows=args.all_windows, seed=args.seed,
@@ -239,7 +239,7 @@ def cmd_predict(args) -> None:
 
 
 def cmd_plot(args) -> None:
-    from metatra_pyg.predict import plot_predictions
+    from metatra_pyg.apps.predict import plot_predictions
     torch.set_num_threads(args.threads)
     model, options = predictor(args)
     (fold, ) = folds_to_run(args)
@@ -266,5 +266,5 @@ def cmd_plot(args) -> None:
 
 
 def cmd_models(args) -> None:
-    from metatra_pyg.pretrained import available_models, models_table
+    from metatra_pyg.apps.pretrained import available_models, models_table
     print(models_table(list(available_models().values())))

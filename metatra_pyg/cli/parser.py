@@ -100,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', help='run folder (required, unless '
                    '--print-config)')
     p.add_argument('--config', help='JSON run config (see '
-                   'metatra_pyg.experiment.DEFAULT_CONFIG; without it, '
+                   'metatra_pyg.apps.experiment.DEFAULT_CONFIG; without it, '
                    'the README\'s recipe, metatra_pyg/configs/default.json; '
                    'an "extends" entry starts from another config file)')
     p.add_argument('--print-config', action='store_true',

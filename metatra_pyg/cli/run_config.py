@@ -24,7 +24,7 @@ FLAG_OPTIONS = ('seed', 'threads', 'progress')
 
 
 def effective_config(config: Dict) -> Dict:
-    r"""A run config (:func:`~metatra_pyg.experiment.merge_config`) with
+    r"""A run config (:func:`~metatra_pyg.apps.experiment.merge_config`) with
     every default spelled out: the backbone's constructor arguments, every
     field of the ``train`` and ``mgtp`` sections but
     :data:`FLAG_OPTIONS`, and the three ``augment`` switches. What
@@ -33,7 +33,7 @@ def effective_config(config: Dict) -> Dict:
 
     from metatra_pyg import models
     from metatra_pyg.meta.mgtp import MGTPConfig
-    from metatra_pyg.train import TrainConfig
+    from metatra_pyg.engine.train import TrainConfig
     out = {'backbone': config['backbone'],
            'model': {**model_defaults(getattr(models, config['backbone'])),
                      **config['model']}}
@@ -47,16 +47,17 @@ def effective_config(config: Dict) -> Dict:
 
 def load_config(path: Optional[str]) -> Dict:
     r"""The run config of :obj:`--config` (:obj:`None`: the defaults;
-    ``"extends"`` resolved, see :func:`~metatra_pyg.experiment.read_config`),
+    ``"extends"`` resolved, see
+    :func:`~metatra_pyg.apps.experiment.read_config`),
     with one-line errors naming the file and the line (bad JSON), section
     or key (unknown, or a value of the wrong type)."""
     import dataclasses
 
     from metatra_pyg import models
-    from metatra_pyg.experiment import (DEFAULT_CONFIG, merge_config,
-                                        read_config)
+    from metatra_pyg.apps.experiment import (DEFAULT_CONFIG, merge_config,
+                                             read_config)
     from metatra_pyg.meta.mgtp import MGTPConfig
-    from metatra_pyg.train import TrainConfig
+    from metatra_pyg.engine.train import TrainConfig
     if path is None:
         return merge_config()
     where = f'--config {path}'
@@ -123,15 +124,15 @@ def check_run_config(config: Dict, where: str) -> None:
     ``train`` and ``mgtp`` sections are finite and not negative (those of
     :data:`POSITIVE_OPTIONS` positive), the sections build their configs
     and the ``model`` section builds a backbone within
-    :data:`~metatra_pyg.checkpoint.MAX_MODEL_PARAMETERS` (counted on the
+    :data:`~metatra_pyg.engine.checkpoint.MAX_MODEL_PARAMETERS` (counted on the
     meta device: nothing is allocated). Errors name :obj:`where` and the
     key."""
     import dataclasses
 
     from metatra_pyg import models
-    from metatra_pyg.checkpoint import check_model_size
+    from metatra_pyg.engine.checkpoint import check_model_size
     from metatra_pyg.meta.mgtp import MGTPConfig
-    from metatra_pyg.train import TrainConfig
+    from metatra_pyg.engine.train import TrainConfig
     for section in ('model', 'train', 'mgtp'):
         for key, value in config[section].items():
             if isinstance(value, bool) or not isinstance(

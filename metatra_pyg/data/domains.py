@@ -1,6 +1,7 @@
 r"""Domain groups: what a *domain* is when training draws scenes per domain
 (MGTP's tasks, :mod:`metatra_pyg.meta.tasks`, and ERM's
-:obj:`"domain_balanced"` sampling, :func:`metatra_pyg.train.epoch_loader`),
+:obj:`"domain_balanced"` sampling,
+:func:`metatra_pyg.engine.train.epoch_loader`),
 the :obj:`domain_groups` option of both.
 
 By default (:obj:`None` or :obj:`"scene_labels"`) every scene label of the

@@ -349,8 +349,8 @@ class TrajectoryDataset(InMemoryDataset):
     def domain_tables(cls, root: str, **options) -> List[Tuple[str, Tracks]]:
         r"""Every raw table of the dataset at :obj:`root`, tagged by domain
         and not split (for per-domain statistics, see
-        :func:`metatra_pyg.stats.domain_statistics`); nothing is processed
-        or cached.
+        :func:`metatra_pyg.analysis.stats.domain_statistics`); nothing is
+        processed or cached.
 
         Args:
             root (str): The dataset root, as for the constructor.
@@ -613,13 +613,20 @@ class TrajectoryDataset(InMemoryDataset):
             out[d].append(i)
         return {d: torch.tensor(v) for d, v in sorted(out.items())}
 
+    def sizes(self) -> Tuple[Dict[str, int], Dict[Tuple[str, ...], int]]:
+        r"""The agents per node type and the edges (relations at the last
+        observed frame) per edge type, over all scenes."""
+        scenes = [self._data] if self._indices is None else \
+            [self[i] for i in range(len(self))]
+        agents = {nt: sum(int(s[nt].x.size(0)) for s in scenes)
+                  for nt in self.schema.node_types}
+        edges = {et: sum(int(s[et].edge_index.size(1)) for s in scenes)
+                 for et in scenes[0].edge_types}
+        return agents, edges
+
     def num_agents(self) -> int:
         r"""Total number of agents over all scenes and node types."""
-        types = self.schema.node_types
-        if self._indices is None:
-            return sum(int(self._data[nt].x.size(0)) for nt in types)
-        return sum(int(self[i][nt].x.size(0)) for i in range(len(self))
-                   for nt in types)
+        return sum(self.sizes()[0].values())
 
     def __repr__(self) -> str:
         return (f'{type(self).__name__}({len(self)}, split={self.split!r}, '

@@ -145,7 +145,7 @@ def protocol_splits(name: str, root: str, protocol: str = LEAVE_ONE_OUT,
                     ) -> Tuple[TrajectoryDataset, TrajectoryDataset,
                                TrajectoryDataset]:
     r"""The :obj:`(train, val, test)` datasets of :obj:`fold` of
-    :obj:`protocol` (what :func:`metatra_pyg.experiment.train_fold` trains
+    :obj:`protocol` (what :func:`metatra_pyg.apps.experiment.train_fold` trains
     on; :obj:`fold=None` under a standard protocol); :obj:`options` go to
     the constructor."""
     check_protocol(name, protocol, fold)

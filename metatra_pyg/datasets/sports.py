@@ -23,7 +23,7 @@ from metatra_pyg.datasets.splits import protocol_domains, split_bounds
 #: Node and relation types of every sports scene; the relation of players
 #: and ball is :obj:`"ball_link"`, a name apart from the node type
 #: :obj:`"ball"` (checkpoints of its old name, :obj:`"ball"`, load
-#: renamed: :data:`metatra_pyg.checkpoint.RENAMED_EDGE_TYPES`).
+#: renamed: :data:`metatra_pyg.engine.checkpoint.RENAMED_EDGE_TYPES`).
 SPORTS_SCHEMA = SceneSchema(
     node_types=('player', 'ball'),
     relations=(

@@ -7,7 +7,7 @@ finding its layout (header or not, delimiter) from its first line, and
 resamples it to the protocol's step by
 :func:`~metatra_pyg.datasets.resample.resample_tracks` when its seconds per
 frame are known; it is also the reader of
-:func:`metatra_pyg.predict.predict_tracks`. :class:`TrackFiles`
+:func:`metatra_pyg.apps.predict.predict_tracks`. :class:`TrackFiles`
 reads a list of them, one domain per file, cuts windows of evenly spaced
 frames (see :func:`~metatra_pyg.data.sliding_windows`) and builds one scene
 graph per window.
@@ -59,7 +59,7 @@ MAX_COORDINATE = 1e12
 @dataclass
 class TrackFileFormat:
     r"""How to read a track file: the one reader of :class:`TrackFiles` and
-    :func:`metatra_pyg.predict.predict_tracks`.
+    :func:`metatra_pyg.apps.predict.predict_tracks`.
 
     A track file is UTF-8 text (with or without a byte order mark;
     :obj:`.gz` files are decompressed) with one row per agent and annotated

@@ -68,7 +68,7 @@ update makes the progress of an Adam step; this is what the benchmarks use
 compute).
 
 **Budgets.** :obj:`MGTPConfig.max_seconds` caps the CPU time of the outer
-steps (:func:`~metatra_pyg.train.cpu_seconds`, validation excluded), the
+steps (:func:`~metatra_pyg.engine.train.cpu_seconds`, validation excluded), the
 clock that ERM's :obj:`TrainConfig.max_seconds` uses too (equal compute);
 :obj:`MGTPConfig.epochs` caps the MGTP epochs defined below, the
 counterpart of ERM's :obj:`TrainConfig.epochs` (equal epochs).
@@ -108,7 +108,7 @@ defaults are the behaviour above):
 and the path index): task sampling, dataset transforms, dropout, latent
 noise and MetaMix draws inside a path depend on nothing else. Paths can thus
 run in any order or in separate processes
-(:mod:`metatra_pyg.meta.distributed`) with identical results, and a killed
+(:mod:`metatra_pyg.apps.distributed`) with identical results, and a killed
 :func:`train_mgtp` run resumes exactly.
 """
 import math
@@ -123,15 +123,16 @@ from torch import Tensor
 from torch.func import functional_call
 from torch_geometric.data import HeteroData
 
-from metatra_pyg.checkpoint import ResumableRun
+from metatra_pyg.engine.checkpoint import ResumableRun
 from metatra_pyg.data.domains import DomainGroups, check_domain_groups
 from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
-from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainTaskSampler,
-                                    MetaTask, task_seed)
+from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainTaskSampler, MetaTask,
+                                    task_seed)
 from metatra_pyg.nn.cvae import LatentStats
-from metatra_pyg.train import (cpu_seconds, seed_everything, spent_seconds,
-                               stored_config, validate, within_budget)
-from metatra_pyg.training_log import TrainingLog
+from metatra_pyg.engine.train import (cpu_seconds, seed_everything,
+                                      spent_seconds, stored_config, validate,
+                                      within_budget)
+from metatra_pyg.engine.training_log import TrainingLog
 
 OUTER_OPTIMIZERS = ('plain', 'adam')
 SERIAL_OPTIMIZERS = ('sgd', 'adam')
@@ -141,7 +142,7 @@ LR_DECAYS = ('serial', 'outer', 'both')
 LOOKAHEADS = ('sgd', 'normalized')
 #: :class:`MGTPConfig` fields added after runs were checkpointed: stored in
 #: checkpoints only when not at their defaults, so that those runs resume
-#: (see :func:`~metatra_pyg.train.stored_config`).
+#: (see :func:`~metatra_pyg.engine.train.stored_config`).
 LATE_FIELDS = ('task_sampling', 'domain_groups', 'metamix_keep_variety',
                'lr_step', 'lr_gamma', 'lr_decay', 'epochs', 'weight_decay',
                'lookahead', 'serial_lr')
@@ -149,7 +150,7 @@ LATE_FIELDS = ('task_sampling', 'domain_groups', 'metamix_keep_variety',
 
 class MetaLearnable(Protocol):
     r"""What MGTP needs of a model (the predictor protocol of
-    :mod:`metatra_pyg.evaluation` plus a loss).
+    :mod:`metatra_pyg.analysis.evaluation` plus a loss).
 
     * :obj:`loss(batch)`: the scalar training loss of a scene batch. It must
       depend on the weights only through the module's registered parameters
@@ -258,7 +259,7 @@ class MGTPConfig:
             label -> group; see
             :func:`~metatra_pyg.data.domains.resolve_domain_groups`.
         max_seconds (float): Budget of training CPU seconds (0: none);
-            see :func:`~metatra_pyg.train.within_budget`.
+            see :func:`~metatra_pyg.engine.train.within_budget`.
         epochs (float): Budget of MGTP epochs (0: none): the run stops
             after the first outer step that completes this many passes over
             the source training scenes (:func:`outer_step_limit`), the
@@ -660,7 +661,7 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
 class PathGroup:
     r"""The parallel paths one process runs, and how their end points are
     averaged. In a single process: all :obj:`C` paths, averaged locally
-    (:class:`~metatra_pyg.meta.distributed.DistributedPaths` spreads them
+    (:class:`~metatra_pyg.apps.distributed.DistributedPaths` spreads them
     over processes).
 
     Args:
@@ -795,7 +796,7 @@ def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
 
 
 def _validation_copy(model: torch.nn.Module) -> torch.nn.Module:
-    # metatra_pyg.evaluation runs on the CPU.
+    # metatra_pyg.analysis.evaluation runs on the CPU.
     device = next(model.parameters()).device
     if device.type == 'cpu':
         return model
@@ -809,7 +810,7 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
                extra: Optional[Dict] = None,
                paths: Optional[PathGroup] = None) -> Dict:
     r"""Trains :obj:`model` (in place) with MGTP, resuming from
-    :obj:`out_dir`; the counterpart of :func:`metatra_pyg.train.train`.
+    :obj:`out_dir`; the counterpart of :func:`metatra_pyg.engine.train.train`.
 
     Every outer step is checkpointed to :obj:`last.pt` (weights, outer
     optimizer, RNG state, history); every :obj:`val_every` outer steps (and
@@ -829,7 +830,7 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
             :obj:`history.json` go.
         extra (Dict, optional): JSON-able facts stored in the checkpoints.
         paths (PathGroup, optional): The paths of this process; pass a
-            :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
+            :class:`~metatra_pyg.apps.distributed.DistributedPaths` in a
             multi-process run. (default: all paths in this process)
 
     Returns:

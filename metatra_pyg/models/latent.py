@@ -5,8 +5,8 @@ axis (in :obj:`node_types` order), works in coordinates divided by
 :obj:`scale`, and draws its :obj:`K` futures from the CVAE prior. Subclasses
 implement :meth:`encode` (past features and observed positions),
 :meth:`decode` (futures from latents) and :meth:`loss`; this gives them the
-predictor protocol of :mod:`metatra_pyg.evaluation` (:meth:`sample`), the
-absolute-coordinate :meth:`predict`, and the :meth:`targets` hook of the
+predictor protocol of :mod:`metatra_pyg.analysis.evaluation` (:meth:`sample`),
+the absolute-coordinate :meth:`predict`, and the :meth:`targets` hook of the
 meta-learner.
 """
 from typing import Dict, List, Optional, Tuple
@@ -26,7 +26,8 @@ class LatentTrajectoryModel(torch.nn.Module):
     :obj:`cvae` (:class:`~metatra_pyg.nn.CVAE`) in their constructor, and
     name in :attr:`training_only` the submodules that only the training
     loss reads (the posterior side of the CVAE), which an inference-only
-    checkpoint leaves out (:func:`~metatra_pyg.checkpoint.export_checkpoint`).
+    checkpoint leaves out
+    (:func:`~metatra_pyg.engine.checkpoint.export_checkpoint`).
     """
     node_types: List[str]
     scale: float
@@ -37,15 +38,15 @@ class LatentTrajectoryModel(torch.nn.Module):
     @classmethod
     def from_pretrained(cls, name_or_path: str) -> 'LatentTrajectoryModel':
         r"""A pretrained model by name (e.g. :obj:`"eth_ucy/eth"`; see
-        :mod:`metatra_pyg.pretrained`) or a checkpoint file, with its
-        weights, in eval mode (:func:`metatra_pyg.predict.load_model`,
+        :mod:`metatra_pyg.apps.pretrained`) or a checkpoint file, with its
+        weights, in eval mode (:func:`metatra_pyg.apps.predict.load_model`,
         reached through the package root's lazy exports, so this layer does
         not import the layers above it).
 
         Raises:
             ValueError: If the checkpoint holds another class than
                 :obj:`cls`, besides the errors of
-                :func:`~metatra_pyg.predict.load_model`.
+                :func:`~metatra_pyg.apps.predict.load_model`.
         """
         import metatra_pyg
         model = metatra_pyg.load_model(name_or_path)

@@ -3,7 +3,7 @@ from dataclasses import asdict, replace
 import pytest
 import torch
 
-from metatra_pyg.checkpoint import load_checkpoint
+from metatra_pyg.engine.checkpoint import load_checkpoint
 from metatra_pyg.meta import mgtp
 from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
                                    MGTPConfig, PathGroup, adam_step,
@@ -12,7 +12,7 @@ from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
                                    outer_step_limit,
                                    run_path, scenes_drawn,
                                    serial_update, spt_step, train_mgtp)
-from metatra_pyg.train import stored_config
+from metatra_pyg.engine.train import stored_config
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 

@@ -2,10 +2,10 @@ import pytest
 import torch
 from torch_geometric.data import Batch
 
-from metatra_pyg import checkpoint
+from metatra_pyg.engine import checkpoint
 from metatra_pyg.datasets import SyntheticCrowds
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
-from metatra_pyg.train import TrainConfig, train
+from metatra_pyg.engine.train import TrainConfig, train
 
 KWARGS = dict(frames_per_split={'train': 40, 'val': 30, 'test': 30},
               obs_len=4, pred_len=3, domains=['plaza', 'corridor'])

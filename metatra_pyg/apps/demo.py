@@ -17,16 +17,16 @@ from typing import Dict, Optional
 import torch
 
 from metatra_pyg.atomic import atomic_write
-from metatra_pyg.checkpoint import TrainingProtocol, load_checkpoint
+from metatra_pyg.engine.checkpoint import TrainingProtocol, load_checkpoint
 from metatra_pyg.datasets.synthetic import (DOMAINS, FRAMES_PER_SPLIT,
                                             SyntheticCrowds, generate_domain)
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 from metatra_pyg.models.baselines import CVMS, ConstantVelocity
 from metatra_pyg.models.metatra import MetaTra
-from metatra_pyg.stats import (domain_statistics, format_table,
-                               plot_statistics)
-from metatra_pyg.train import TrainConfig, seed_everything, train
-from metatra_pyg.viz import plot_scene
+from metatra_pyg.analysis.stats import (domain_statistics, format_table,
+                                        plot_statistics)
+from metatra_pyg.engine.train import TrainConfig, seed_everything, train
+from metatra_pyg.analysis.viz import plot_scene
 
 #: The files of the report folder (besides the training run, :obj:`run/`).
 REPORT_FILES = ('report.json', 'stats.png', 'prediction.png')

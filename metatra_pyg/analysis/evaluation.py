@@ -13,7 +13,8 @@ from torch import Tensor
 from torch_geometric.loader import DataLoader
 
 from metatra_pyg.device import device_generator, optional_device
-from metatra_pyg.metrics import ErrorAccumulator, Protocol, concat_node_types
+from metatra_pyg.analysis.metrics import (ErrorAccumulator, Protocol,
+                                          concat_node_types)
 from metatra_pyg.progress import progress as progress_bar
 
 
@@ -167,7 +168,7 @@ def evaluate(model, dataset, k: int = 20, batch_size: int = 256,
         dataset: A :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         k (int): Samples per agent.
         batch_size (int): Scenes per batch.
-        reduction (str): See :mod:`metatra_pyg.metrics`.
+        reduction (str): See :mod:`metatra_pyg.analysis.metrics`.
         horizons_s (Sequence[float]): Horizons in seconds to report as well.
         node_types (Sequence[str], optional): The agent types scored (all by
             default); with :obj:`reduction="scene"` the minimum is joint

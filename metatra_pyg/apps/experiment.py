@@ -7,7 +7,7 @@ A run config is a JSON-able dict with the sections
 * ``backbone``: :obj:`"MetaTra"` (Dual-TT + CVAE) or :obj:`"LSTMCVAE"`;
 * ``model``: keyword arguments of the backbone other than the types and
   lengths, which come from the data;
-* ``train``: fields of :class:`~metatra_pyg.train.TrainConfig` (ERM);
+* ``train``: fields of :class:`~metatra_pyg.engine.train.TrainConfig` (ERM);
 * ``mgtp``: fields of :class:`~metatra_pyg.meta.MGTPConfig` (meta-learning);
 * ``augment``: ``rotate`` (random rotation of training scenes, on by
   default), ``flip`` and ``scale`` (``[low, high]``, or
@@ -31,15 +31,15 @@ from typing import Dict, Optional, Tuple
 import torch
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.checkpoint import (TrainingProtocol, load_checkpoint,
-                                    load_weights, model_entry)
+from metatra_pyg.engine.checkpoint import (TrainingProtocol, load_checkpoint,
+                                           load_weights, model_entry)
 from metatra_pyg.data.transforms import SOURCE_SPEEDS, augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.device import resolve_device
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 from metatra_pyg.models.metatra import MetaTra
-from metatra_pyg.train import TrainConfig, seed_everything, train
+from metatra_pyg.engine.train import TrainConfig, seed_everything, train
 
 METHODS = ('erm', 'mgtp')
 
@@ -96,8 +96,8 @@ def merge_config(override: Optional[Dict] = None) -> Dict:
 def with_budget(config: Dict, method: str, seconds: float) -> Dict:
     r"""A copy of :obj:`config` whose :obj:`method` (:obj:`"erm"` or
     :obj:`"mgtp"`) stops after :obj:`seconds` of training CPU time (see
-    :func:`metatra_pyg.train.cpu_seconds`): the way to compare methods at
-    equal compute."""
+    :func:`metatra_pyg.engine.train.cpu_seconds`): the way to compare methods
+    at equal compute."""
     if method not in METHODS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')
     section = 'train' if method == 'erm' else 'mgtp'
@@ -275,7 +275,7 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
             :func:`~metatra_pyg.device.resolve_device`).
         paths (optional): The MGTP paths of this process (a
             :class:`~metatra_pyg.meta.PathGroup`; a
-            :class:`~metatra_pyg.meta.distributed.DistributedPaths` in a
+            :class:`~metatra_pyg.apps.distributed.DistributedPaths` in a
             multi-process run, whose :meth:`broadcast` first gives every
             process rank 0's initial weights).
         init (str, optional): A checkpoint whose weights replace the fresh
@@ -288,8 +288,8 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
             validation scenes validate; :obj:`None` validates on every
             source domain's validation split.
         shards (optional): The ERM data shards of this process (a
-            :class:`~metatra_pyg.train.DistributedShards` in a
-            data-parallel run, see :func:`~metatra_pyg.train.train`).
+            :class:`~metatra_pyg.engine.train.DistributedShards` in a
+            data-parallel run, see :func:`~metatra_pyg.engine.train.train`).
     """
     if method not in METHODS:
         raise ValueError(f'method must be one of {METHODS} (got {method!r})')

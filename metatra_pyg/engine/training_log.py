@@ -1,5 +1,5 @@
 r"""What a training run tells its user on stderr, shared by ERM
-(:func:`metatra_pyg.train.train`) and MGTP
+(:func:`metatra_pyg.engine.train.train`) and MGTP
 (:func:`metatra_pyg.meta.mgtp.train_mgtp`): how it starts (a new run,
 resuming, extending a finished one, or nothing to do), the progress of the
 steps (:func:`~metatra_pyg.progress.progress`), one readable line per

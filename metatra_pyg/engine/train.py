@@ -1,7 +1,8 @@
 r"""ERM training on the union of the source domains.
 
 Any model with ``loss(batch) -> Tensor``, ``sample(batch, k, generator)``
-(see :mod:`metatra_pyg.evaluation`) and a ``config`` dict of constructor
+(see :mod:`metatra_pyg.analysis.evaluation`) and a ``config`` dict of
+constructor
 arguments can be trained. Model selection uses the source-domain validation
 split only (best validation minADE_K); the held-out target domain is never
 read here.
@@ -65,13 +66,13 @@ from torch.utils.data import WeightedRandomSampler
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.checkpoint import ResumableRun
+from metatra_pyg.engine.checkpoint import ResumableRun
 from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
 from metatra_pyg.device import optional_device
-from metatra_pyg.evaluation import evaluate
+from metatra_pyg.analysis.evaluation import evaluate
 from metatra_pyg.process_group import (ProcessMember, all_reduce_sum,
                                        broadcast_object)
-from metatra_pyg.training_log import TrainingLog
+from metatra_pyg.engine.training_log import TrainingLog
 
 
 @dataclass

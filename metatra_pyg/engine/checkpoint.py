@@ -17,8 +17,7 @@ import pickle
 import re
 import warnings
 from dataclasses import dataclass
-from typing import (Any, Callable, Dict, Mapping, Optional, Sequence,
-                    Tuple)
+from typing import (Any, Callable, Dict, Mapping, Optional, Sequence, Tuple)
 
 from filelock import FileLock, Timeout
 import torch
@@ -309,9 +308,9 @@ class TrainingProtocol:
     r"""What scenes of new tracks must share with a model's training data.
 
     Training stores it in the checkpoint (:obj:`extra['protocol']`, see
-    :func:`~metatra_pyg.experiment.train_fold`), so a checkpoint alone
+    :func:`~metatra_pyg.apps.experiment.train_fold`), so a checkpoint alone
     says how to turn a user's tracks into scenes
-    (:func:`~metatra_pyg.predict.predict_tracks`).
+    (:func:`~metatra_pyg.apps.predict.predict_tracks`).
 
     Args:
         schema (SceneSchema): Node types and relation rules.
@@ -369,7 +368,7 @@ def export_checkpoint(src: str, dst: str,
     :class:`~metatra_pyg.models.MetaTra`, a quarter of its weights) are left
     out and listed under :obj:`inference_only`: the copy predicts and
     encodes exactly as a full one, but it cannot start a training run
-    (:func:`~metatra_pyg.experiment.load_initial_weights` refuses it)."""
+    (:func:`~metatra_pyg.apps.experiment.load_initial_weights` refuses it)."""
     ckpt = load_checkpoint(src)
     if inference_only and not ckpt.get('inference_only'):
         ckpt['inference_only'] = list(getattr(model_class(ckpt['model']),
@@ -454,8 +453,8 @@ class ResumableRun:
         is_main (bool): Whether this process writes (one of several
             distributed processes writes).
         share (Callable, optional): Gives every process the main process's
-            value (e.g. :meth:`~metatra_pyg.train.DataShards.share`): then
-            only the main process reads :obj:`last.pt` on resume and sends
+            value (e.g. :meth:`~metatra_pyg.engine.train.DataShards.share`):
+            then only the main process reads :obj:`last.pt` on resume and sends
             it to the others. By default every process reads it.
         extendable (Sequence[str]): Limits of :obj:`config` (e.g. the
             number of epochs, the CPU budget; 0 meaning none) that may grow

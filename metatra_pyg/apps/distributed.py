@@ -13,11 +13,11 @@ Backends: gloo on CPU, NCCL on GPUs (one GPU per process,
 :obj:`cuda:LOCAL_RANK`). Launch with :obj:`torchrun`, e.g. the paper's
 :obj:`C = 4` paths on a 4-GPU machine::
 
-    torchrun --standalone --nproc_per_node=4 -m metatra_pyg.meta.distributed \
+    torchrun --standalone --nproc_per_node=4 -m metatra_pyg.apps.distributed \
         --dataset eth_ucy --root /data/eth_ucy --fold eth --out runs/mgtp-eth \
         --config mgtp.json
 
-where :obj:`mgtp.json` is a run config of :mod:`metatra_pyg.experiment`
+where :obj:`mgtp.json` is a run config of :mod:`metatra_pyg.apps.experiment`
 (e.g. :obj:`{"model": {...}, "mgtp": {...MGTPConfig fields...}}`, and
 :obj:`"backbone": "LSTMCVAE"` for the LSTM-CVAE backbone).
 :obj:`--nproc_per_node` must not exceed :obj:`C`; with fewer processes each
@@ -31,7 +31,7 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-from metatra_pyg.experiment import load_config, train_fold
+from metatra_pyg.apps.experiment import load_config, train_fold
 from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup
 # Re-exported: the process-group helpers were defined here first.
 from metatra_pyg.process_group import (ProcessMember,  # noqa: F401
@@ -67,7 +67,7 @@ class DistributedPaths(ProcessMember, PathGroup):
 def main(argv: Optional[List[str]] = None) -> None:
     r"""The :obj:`torchrun` entry point (see the module docstring)."""
     parser = argparse.ArgumentParser(
-        prog='python -m metatra_pyg.meta.distributed',
+        prog='python -m metatra_pyg.apps.distributed',
         description='MGTP with one process per group of parallel paths')
     parser.add_argument('--dataset', required=True)
     parser.add_argument('--root', required=True)
@@ -75,7 +75,7 @@ def main(argv: Optional[List[str]] = None) -> None:
                         help='the held-out target domain')
     parser.add_argument('--out', required=True)
     parser.add_argument('--config', help='JSON run config (see '
-                        'metatra_pyg.experiment)')
+                        'metatra_pyg.apps.experiment)')
     parser.add_argument('--seed', type=int, default=0)
     args = parser.parse_args(argv)
     config = load_config(args.config)

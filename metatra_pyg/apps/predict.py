@@ -45,15 +45,15 @@ from torch_geometric.loader import DataLoader
 from metatra_pyg.atomic import atomic_write, same_file, special_file_kind
 # TrainingProtocol and checkpoint_protocol live beside the checkpoints; they
 # are re-exported here, where they were defined first.
-from metatra_pyg import checkpoint
-from metatra_pyg.checkpoint import TrainingProtocol, checkpoint_protocol
+from metatra_pyg.engine import checkpoint
+from metatra_pyg.engine.checkpoint import TrainingProtocol, checkpoint_protocol
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
 from metatra_pyg.datasets.track_files import TrackFileFormat
 from metatra_pyg.device import device_generator, optional_device
-from metatra_pyg.evaluation import check_finite_samples
+from metatra_pyg.analysis.evaluation import check_finite_samples
 from metatra_pyg.models.prediction import Prediction
-from metatra_pyg.pretrained import checkpoint_path
+from metatra_pyg.apps.pretrained import checkpoint_path
 
 #: The skipped agents :func:`predict_tracks` names on stderr; one more
 #: line counts the others.
@@ -66,14 +66,14 @@ PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
 
 def load_model(name_or_path: str) -> torch.nn.Module:
     r"""The model of a checkpoint file or of a pretrained model name (e.g.
-    :obj:`"eth_ucy/eth"`, see :mod:`metatra_pyg.pretrained`), with its
+    :obj:`"eth_ucy/eth"`, see :mod:`metatra_pyg.apps.pretrained`), with its
     weights, in eval mode.
 
     Raises:
         ValueError: In one line, for an unknown name
-            (:class:`~metatra_pyg.pretrained.UnknownModelError`) or a file
+            (:class:`~metatra_pyg.apps.pretrained.UnknownModelError`) or a file
             that is not a model checkpoint
-            (:func:`metatra_pyg.checkpoint.load_model`).
+            (:func:`metatra_pyg.engine.checkpoint.load_model`).
     """
     return checkpoint.load_model(checkpoint_path(name_or_path))
 
@@ -383,7 +383,7 @@ def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],
     Args:
         model_or_checkpoint (str or torch.nn.Module): A checkpoint path, the
             name of a pretrained model (e.g. :obj:`"eth_ucy/zara1"`, see
-            :mod:`metatra_pyg.pretrained`) or a learned model (with
+            :mod:`metatra_pyg.apps.pretrained`) or a learned model (with
             :obj:`config` and :meth:`predict`, e.g.
             :class:`~metatra_pyg.models.MetaTra`).
         tracks (str, Tracks or Sequence[Tracks]): A track file (see the
@@ -483,7 +483,7 @@ def plot_track_prediction(result: TrackPrediction, out_dir: str,
                           stem: str) -> List[str]:
     r"""Saves one PNG per window of a :func:`predict_tracks` result: the
     observed tracks and the :obj:`K` predicted futures, without ground
-    truth (there is none; :func:`~metatra_pyg.viz.plot_scene`).
+    truth (there is none; :func:`~metatra_pyg.analysis.viz.plot_scene`).
 
     Args:
         result (TrackPrediction): The predictions.
@@ -493,7 +493,7 @@ def plot_track_prediction(result: TrackPrediction, out_dir: str,
     Returns:
         List[str]: The PNG paths (:func:`track_plot_paths`).
     """
-    from metatra_pyg.viz import plot_scene
+    from metatra_pyg.analysis.viz import plot_scene
     os.makedirs(out_dir, exist_ok=True)
     paths = track_plot_paths(result, out_dir, stem)
     pred = result.prediction
@@ -511,7 +511,7 @@ def plot_predictions(model: torch.nn.Module, scenes: Sequence[HeteroData],
                      names: Sequence[str], out_dir: str, k: int = 20,
                      seed: int = 0) -> List[str]:
     r"""Saves one PNG per scene with its past, :obj:`k` sampled futures and
-    ground truth (:func:`~metatra_pyg.viz.plot_scene`).
+    ground truth (:func:`~metatra_pyg.analysis.viz.plot_scene`).
 
     Args:
         model (torch.nn.Module): Any predictor (:obj:`sample(batch, k,
@@ -525,7 +525,7 @@ def plot_predictions(model: torch.nn.Module, scenes: Sequence[HeteroData],
     Returns:
         List[str]: The PNG paths.
     """
-    from metatra_pyg.viz import plot_scene
+    from metatra_pyg.analysis.viz import plot_scene
     os.makedirs(out_dir, exist_ok=True)
     generator = torch.Generator().manual_seed(seed)
     paths = []

@@ -245,7 +245,7 @@ def checkpoint_path(name_or_path: str,
     An existing file is itself; a model name of :func:`available_models`
     is its verified local file (:func:`fetch`); anything else that is not
     a model name is returned as it is (a path, whose errors
-    :func:`~metatra_pyg.checkpoint.load_checkpoint` reports).
+    :func:`~metatra_pyg.engine.checkpoint.load_checkpoint` reports).
 
     Raises:
         UnknownModelError: For a name of the form :obj:`"dataset/model"`

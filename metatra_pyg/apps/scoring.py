@@ -10,7 +10,7 @@ import sys
 from typing import Any, Dict, List, Optional, TextIO, Tuple
 
 from metatra_pyg.datasets import registry
-from metatra_pyg.evaluation import checkpoint_warnings, evaluate
+from metatra_pyg.analysis.evaluation import checkpoint_warnings, evaluate
 
 
 def non_finite(value: Any, key: str = '') -> Optional[Tuple[str, Any]]:
@@ -57,9 +57,9 @@ def evaluate_folds(dataset: str, root: str,
     (a checkpoint's :obj:`extra`), a one-line warning on stderr says when
     a fold's test domains were in its training data or the step or unit
     differ from its training protocol
-    (:func:`~metatra_pyg.evaluation.checkpoint_warnings`).
+    (:func:`~metatra_pyg.analysis.evaluation.checkpoint_warnings`).
     :obj:`device` is where the model samples (see
-    :func:`~metatra_pyg.evaluation.evaluate`).
+    :func:`~metatra_pyg.analysis.evaluation.evaluate`).
     """
     table = table if table is not None else sys.stderr
     out = {'dataset': dataset, 'k': k, 'folds': {}}

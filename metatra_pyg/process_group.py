@@ -1,8 +1,7 @@
 r"""The :mod:`torch.distributed` plumbing shared by the multi-process runs
-(data-parallel ERM, :class:`~metatra_pyg.engine.train.DistributedShards`, and
-MGTP's parallel paths, :class:`~metatra_pyg.apps.distributed.
-DistributedPaths`): the process group of a :obj:`torchrun` launch, and the
-collective operations they use.
+(the work groups of :mod:`metatra_pyg.engine.work_groups`: data-parallel
+ERM's shards and MGTP's parallel paths): the process group of a :obj:`torchrun`
+launch, and the collective operations they use.
 
 Backends: gloo on the CPU, NCCL on GPUs (one GPU per process,
 :obj:`cuda:LOCAL_RANK`).
@@ -87,56 +86,3 @@ def broadcast_object(value: Any, src: int = 0,
     box = [value]
     dist.broadcast_object_list(box, src, group=group)
     return box[0]
-
-
-class ProcessMember:
-    r"""This process's share of :obj:`num_units` units of work (ERM's data
-    shards, MGTP's paths) in an initialised process group: units
-    :obj:`rank, rank + W, ...` of :obj:`W` processes. A mixin for the
-    single-process classes that the multi-process runs replace
-    (:class:`~metatra_pyg.engine.train.DataShards`,
-    :class:`~metatra_pyg.meta.mgtp.PathGroup`); it overrides their
-    :obj:`is_main`, :meth:`total` and :meth:`broadcast`."""
-
-    def join(self, num_units: int, what: str,
-             group: Optional[dist.ProcessGroup] = None) -> None:
-        r"""Takes this process's rank in :obj:`group` (the default group if
-        :obj:`None`).
-
-        Raises:
-            RuntimeError: If :mod:`torch.distributed` is not initialised.
-            ValueError: If there are more processes than units (named by
-                :obj:`what`).
-        """
-        if not dist.is_initialized():
-            raise RuntimeError('torch.distributed is not initialised; call '
-                               'init_distributed() (or run under torchrun)')
-        self.group = group
-        self.rank = dist.get_rank(group)
-        self.world_size = dist.get_world_size(group)
-        if self.world_size > num_units:
-            raise ValueError(f'{self.world_size} processes for {num_units} '
-                             f'{what}: every process needs at least one')
-        self.num_units = num_units
-
-    @property
-    def units(self) -> range:
-        r"""The units of this process."""
-        return range(self.rank, self.num_units, self.world_size)
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
-
-    def total(self, seconds: float) -> float:
-        r"""All-reduces (sums) the CPU seconds of the processes."""
-        return all_reduce_total(seconds, self.group)
-
-    def broadcast(self, model: torch.nn.Module) -> None:
-        r"""Copies rank 0's weights to every process
-        (:func:`broadcast_parameters`)."""
-        broadcast_parameters(model, group=self.group)
-
-    def __repr__(self) -> str:
-        return (f'{self.__class__.__name__}({self.num_units}, '
-                f'rank={self.rank}, world_size={self.world_size})')

@@ -9,9 +9,9 @@ from torch_geometric.loader import DataLoader
 from metatra_pyg.engine.checkpoint import load_checkpoint
 from metatra_pyg.data import NeighborRelation, SceneSchema, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.engine.train import (LATE_FIELDS, DataShards,
-                                      DistributedShards, TrainConfig,
-                                      domain_weights, epoch_loader, num_agents,
+from metatra_pyg.engine.work_groups import DataShards, DistributedShards
+from metatra_pyg.engine.train import (LATE_FIELDS, TrainConfig, domain_weights,
+                                      epoch_loader, num_agents,
                                       sharded_backward, stored_config, train)
 
 from gloo import run_gloo

@@ -1,4 +1,6 @@
-r"""The parallel paths of MGTP as processes of :mod:`torch.distributed`.
+r"""The :obj:`torchrun` entry point of MGTP with its parallel paths as
+processes of :mod:`torch.distributed`
+(:class:`~metatra_pyg.engine.work_groups.DistributedPaths`).
 
 Each of :obj:`W` processes runs the paths :obj:`rank, rank + W, ...` of the
 :obj:`C` paths of every outer step; their end points are summed with one
@@ -25,43 +27,15 @@ runs several paths. On CPU the same command runs :obj:`W` gloo processes
 (set :obj:`OMP_NUM_THREADS` so that :obj:`W` times it fits the cores).
 """
 import argparse
-from typing import Dict, List, Optional
+from typing import List, Optional
 
 import torch
 import torch.distributed as dist
-from torch import Tensor
 
 from metatra_pyg.apps.experiment import load_config, train_fold
-from metatra_pyg.meta.mgtp import MGTPConfig, PathGroup
-# Re-exported: the process-group helpers were defined here first.
-from metatra_pyg.process_group import (ProcessMember,  # noqa: F401
-                                       all_reduce_sum, all_reduce_total,
-                                       broadcast_parameters,
-                                       init_distributed)
-
-
-class DistributedPaths(ProcessMember, PathGroup):
-    r"""The paths of this process in an initialised process group.
-
-    Args:
-        num_paths (int): :obj:`C` (at least the world size).
-        group (dist.ProcessGroup, optional): The group (the default one if
-            :obj:`None`).
-    """
-    def __init__(self, num_paths: int,
-                 group: Optional[dist.ProcessGroup] = None) -> None:
-        PathGroup.__init__(self, num_paths)
-        self.join(num_paths, 'paths', group)
-
-    @property
-    def paths(self) -> range:
-        return self.units
-
-    def average(self, totals: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        r"""All-reduces the per-process sums (one flat buffer) and divides
-        by :obj:`C`."""
-        return {n: t / self.num_paths for n, t in
-                all_reduce_sum(totals, self.group).items()}
+from metatra_pyg.engine.work_groups import DistributedPaths
+from metatra_pyg.meta.mgtp import MGTPConfig
+from metatra_pyg.process_group import init_distributed
 
 
 def main(argv: Optional[List[str]] = None) -> None:

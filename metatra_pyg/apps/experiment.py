@@ -275,7 +275,7 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
             :func:`~metatra_pyg.device.resolve_device`).
         paths (optional): The MGTP paths of this process (a
             :class:`~metatra_pyg.meta.PathGroup`; a
-            :class:`~metatra_pyg.apps.distributed.DistributedPaths` in a
+            :class:`~metatra_pyg.engine.work_groups.DistributedPaths` in a
             multi-process run, whose :meth:`broadcast` first gives every
             process rank 0's initial weights).
         init (str, optional): A checkpoint whose weights replace the fresh
@@ -288,7 +288,7 @@ def train_fold(dataset: str, root: str, fold: str, out_dir: str,
             validation scenes validate; :obj:`None` validates on every
             source domain's validation split.
         shards (optional): The ERM data shards of this process (a
-            :class:`~metatra_pyg.engine.train.DistributedShards` in a
+            :class:`~metatra_pyg.engine.work_groups.DistributedShards` in a
             data-parallel run, see :func:`~metatra_pyg.engine.train.train`).
     """
     if method not in METHODS:

@@ -175,15 +175,16 @@ def run_training(args, config: Dict, device: Optional[str] = None,
 
 def run_training_distributed(args, config: Dict) -> None:
     r"""``train`` as one of the processes of a :obj:`torchrun` launch:
-    data-parallel ERM (:class:`~metatra_pyg.engine.train.DistributedShards`; at
-    least one data shard per process) or MGTP's parallel paths
-    (:class:`~metatra_pyg.apps.distributed.DistributedPaths`)."""
+    data-parallel ERM
+    (:class:`~metatra_pyg.engine.work_groups.DistributedShards`; at least one
+    data shard per process) or MGTP's parallel paths
+    (:class:`~metatra_pyg.engine.work_groups.DistributedPaths`)."""
     import torch.distributed as dist
 
-    from metatra_pyg.apps.distributed import DistributedPaths
+    from metatra_pyg.engine.work_groups import DistributedPaths
     from metatra_pyg.meta.mgtp import MGTPConfig
     from metatra_pyg.process_group import init_distributed
-    from metatra_pyg.engine.train import DistributedShards
+    from metatra_pyg.engine.work_groups import DistributedShards
     device = init_distributed(device=args.device)
     try:
         world = dist.get_world_size()

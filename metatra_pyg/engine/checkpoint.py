@@ -453,9 +453,10 @@ class ResumableRun:
         is_main (bool): Whether this process writes (one of several
             distributed processes writes).
         share (Callable, optional): Gives every process the main process's
-            value (e.g. :meth:`~metatra_pyg.engine.train.DataShards.share`):
-            then only the main process reads :obj:`last.pt` on resume and sends
-            it to the others. By default every process reads it.
+            value (e.g.
+            :meth:`~metatra_pyg.engine.work_groups.WorkGroup.share`): then
+            only the main process reads :obj:`last.pt` on resume and sends it
+            to the others. By default every process reads it.
         extendable (Sequence[str]): Limits of :obj:`config` (e.g. the
             number of epochs, the CPU budget; 0 meaning none) that may grow
             on resume, so that a finished run can be extended; after

@@ -35,20 +35,21 @@ Devices: the model trains where its weights are, or on :obj:`device`
 (:func:`train`); batches are moved there. A resumed CUDA run restores the
 CPU random state only, so it is not bit-identical to an uninterrupted one.
 
-Data-parallel training (:obj:`TrainConfig.data_shards`, :class:`DataShards`,
-:class:`DistributedShards`): the scenes of every step's batch are cut into
-:obj:`S` shards (scenes :obj:`s, s + S, ...`); the loss of each is computed
-under its own seed (:func:`shard_seed`, so that the CVAE's noise does not
-depend on which process draws it) and weighted by its share of the batch's
-agents, because the loss is a mean over agents. Their gradients summed are
-the gradient of the batch. :obj:`W` processes (:obj:`torchrun`) compute the
-shards :obj:`rank, rank + W, ...` and sum the gradients with one
-all-reduce, so a :obj:`W`-process run gives the parameters of the
-single-process run with the same :obj:`S` (to the float rounding of the
-sum). Every process draws the same batches and augmentations; the first
-process validates and writes the checkpoints, and a resumed run reads
-:obj:`last.pt` there and sends it to the others. :obj:`S = 1` (the default)
-is the plain loop of one batch per step.
+Data-parallel training (:obj:`TrainConfig.data_shards`,
+:class:`~metatra_pyg.engine.work_groups.DataShards`,
+:class:`~metatra_pyg.engine.work_groups.DistributedShards`): the scenes of
+every step's batch are cut into :obj:`S` shards (scenes :obj:`s, s + S, ...`);
+the loss of each is computed under its own seed (:func:`shard_seed`, so that
+the CVAE's noise does not depend on which process draws it) and weighted by its
+share of the batch's agents, because the loss is a mean over agents. Their
+gradients summed are the gradient of the batch. :obj:`W` processes
+(:obj:`torchrun`) compute the shards :obj:`rank, rank + W, ...` and sum the
+gradients with one all-reduce, so a :obj:`W`-process run gives the parameters
+of the single-process run with the same :obj:`S` (to the float rounding of the
+sum). Every process draws the same batches and augmentations; the first process
+validates and writes the checkpoints, and a resumed run reads :obj:`last.pt`
+there and sends it to the others. :obj:`S = 1` (the default) is the plain loop
+of one batch per step.
 """
 import math
 import os
@@ -59,7 +60,6 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import torch
-import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader as SceneListLoader
 from torch.utils.data import WeightedRandomSampler
@@ -70,9 +70,8 @@ from metatra_pyg.engine.checkpoint import ResumableRun
 from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
 from metatra_pyg.device import optional_device
 from metatra_pyg.analysis.evaluation import evaluate
-from metatra_pyg.process_group import (ProcessMember, all_reduce_sum,
-                                       broadcast_object)
 from metatra_pyg.engine.training_log import TrainingLog
+from metatra_pyg.engine.work_groups import DataShards
 
 
 @dataclass
@@ -271,93 +270,6 @@ def validate(model: torch.nn.Module, val_set, k: int, batch_size: int,
         torch.set_rng_state(rng)
 
 
-class DataShards:
-    r"""The shards of every step's batch that this process computes, and
-    how their gradients are summed. In a single process: all :obj:`S`
-    shards, summed by autograd (:class:`DistributedShards` spreads them
-    over processes).
-
-    Args:
-        num_shards (int): :obj:`S`, :obj:`TrainConfig.data_shards`.
-    """
-    def __init__(self, num_shards: int = 1) -> None:
-        if num_shards < 1:
-            raise ValueError(f'num_shards must be >= 1 (got {num_shards})')
-        self.num_shards = num_shards
-
-    @property
-    def shards(self) -> range:
-        r"""The shard indices this process computes."""
-        return range(self.num_shards)
-
-    @property
-    def is_main(self) -> bool:
-        r"""Whether this process validates, writes checkpoints and shows
-        progress."""
-        return True
-
-    def sum_gradients(self, model: torch.nn.Module, loss: float) -> float:
-        r"""Sums the gradients of :obj:`model` and the weighted loss
-        :obj:`loss` over the processes; returns the loss of the batch."""
-        return loss
-
-    def total(self, seconds: float) -> float:
-        r"""The CPU seconds all processes spent (the same figure everywhere,
-        so that they all stop at the same step of a budget)."""
-        return seconds
-
-    def share(self, value: Any) -> Any:
-        r"""The main process's :obj:`value` in every process."""
-        return value
-
-    def broadcast(self, model: torch.nn.Module) -> None:
-        r"""Gives every process the main one's weights (nothing to do in a
-        single process)."""
-
-    def __repr__(self) -> str:
-        return f'{self.__class__.__name__}({self.num_shards})'
-
-
-class DistributedShards(ProcessMember, DataShards):
-    r"""The shards of this process in an initialised process group
-    (:func:`metatra_pyg.process_group.init_distributed`).
-
-    Args:
-        num_shards (int): :obj:`S` (at least the world size).
-        group (dist.ProcessGroup, optional): The group (the default one if
-            :obj:`None`).
-    """
-    def __init__(self, num_shards: int,
-                 group: Optional[dist.ProcessGroup] = None) -> None:
-        DataShards.__init__(self, num_shards)
-        self.join(num_shards, 'data shards (train.data_shards)', group)
-
-    @property
-    def shards(self) -> range:
-        return self.units
-
-    def sum_gradients(self, model: torch.nn.Module, loss: float) -> float:
-        r"""All-reduces (sums) the gradients, which parameters have one and
-        the loss in one flat buffer. A parameter without a gradient in
-        every process keeps none (as in a single process)."""
-        params = list(model.parameters())
-        ref = params[0]
-        parts = {f'g{i}': p.grad if p.grad is not None else
-                 torch.zeros_like(p) for i, p in enumerate(params)}
-        parts['has_grad'] = torch.tensor(
-            [p.grad is not None for p in params], dtype=ref.dtype,
-            device=ref.device)
-        parts['loss'] = torch.tensor([loss], dtype=ref.dtype,
-                                     device=ref.device)
-        summed = all_reduce_sum(parts, self.group)
-        for i, p in enumerate(params):
-            p.grad = summed[f'g{i}'] if summed['has_grad'][i] > 0 else None
-        return float(summed['loss'])
-
-    def share(self, value: Any) -> Any:
-        return broadcast_object(value, 0, self.group)
-
-
 def num_agents(scene: HeteroData) -> int:
     r"""The agents of a scene (or batch): nodes of every type."""
     return sum(scene[nt].num_nodes for nt in scene.node_types)
@@ -441,8 +353,9 @@ def train(model: torch.nn.Module, train_set, val_set, config: TrainConfig,
             :obj:`"cuda"`, ...); the model is moved there. By default where
             the model is.
         shards (DataShards, optional): The data shards of this process
-            (:class:`DistributedShards` in a data-parallel run); by default
-            all :obj:`config.data_shards` shards in this process.
+            (:class:`~metatra_pyg.engine.work_groups.DistributedShards` in
+            a data-parallel run); by default all :obj:`config.data_shards`
+            shards in this process.
 
     Returns:
         Dict: The history: per epoch the mean training loss, validation

@@ -6,11 +6,12 @@ from metatra_pyg.meta.tasks import (DOMAIN_GROUP_PRESETS, TASK_SAMPLING,
 from metatra_pyg.meta.metamix import (MIX_MODES, metamix_loss, mix_latents,
                                       pooled_posterior, variety_loss)
 from metatra_pyg.meta.mgtp import (LatentModel, MetaLearnable, MetaOptimizer,
-                                   MGTPConfig, PathGroup, adam_step,
+                                   MGTPConfig, adam_step,
                                    functional_loss, learning_rates,
                                    lookahead_step, meta_gradient,
                                    outer_step_limit, run_path, scenes_drawn,
                                    serial_update, spt_step, train_mgtp)
+from metatra_pyg.engine.work_groups import PathGroup
 
 __all__ = [
     'DOMAIN_GROUP_PRESETS', 'TASK_SAMPLING', 'DomainTaskSampler', 'MetaTask',

@@ -133,6 +133,7 @@ from metatra_pyg.engine.train import (cpu_seconds, seed_everything,
                                       spent_seconds, stored_config, validate,
                                       within_budget)
 from metatra_pyg.engine.training_log import TrainingLog
+from metatra_pyg.engine.work_groups import PathGroup
 
 OUTER_OPTIMIZERS = ('plain', 'adam')
 SERIAL_OPTIMIZERS = ('sgd', 'adam')
@@ -658,48 +659,6 @@ def run_path(model: torch.nn.Module, theta: Dict[str, Tensor],
             test_total / config.serial_steps)
 
 
-class PathGroup:
-    r"""The parallel paths one process runs, and how their end points are
-    averaged. In a single process: all :obj:`C` paths, averaged locally
-    (:class:`~metatra_pyg.apps.distributed.DistributedPaths` spreads them
-    over processes).
-
-    Args:
-        num_paths (int): :obj:`C`.
-    """
-    def __init__(self, num_paths: int) -> None:
-        if num_paths < 1:
-            raise ValueError(f'num_paths must be >= 1 (got {num_paths})')
-        self.num_paths = num_paths
-
-    @property
-    def paths(self) -> range:
-        r"""The path indices this process runs."""
-        return range(self.num_paths)
-
-    @property
-    def is_main(self) -> bool:
-        r"""Whether this process validates and writes checkpoints."""
-        return True
-
-    def average(self, totals: Dict[str, Tensor]) -> Dict[str, Tensor]:
-        r"""Sums over this process's paths, divided by :obj:`C`."""
-        return {n: t / self.num_paths for n, t in totals.items()}
-
-    def total(self, seconds: float) -> float:
-        r"""The CPU seconds all processes spent, from this process's
-        :obj:`seconds` (the same figure in every process, so that they all
-        stop at the same step of a budget)."""
-        return seconds
-
-    def broadcast(self, model: torch.nn.Module) -> None:
-        r"""Gives every process the weights of the main one before training
-        (nothing to do in a single process)."""
-
-    def __repr__(self) -> str:
-        return f'{self.__class__.__name__}({self.num_paths})'
-
-
 class MetaOptimizer:
     r"""The optimizer state MGTP carries from one outer step to the next:
     the outer optimizer of the pseudo-gradient (SGD for
@@ -830,7 +789,7 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
             :obj:`history.json` go.
         extra (Dict, optional): JSON-able facts stored in the checkpoints.
         paths (PathGroup, optional): The paths of this process; pass a
-            :class:`~metatra_pyg.apps.distributed.DistributedPaths` in a
+            :class:`~metatra_pyg.engine.work_groups.DistributedPaths` in a
             multi-process run. (default: all paths in this process)
 
     Returns:

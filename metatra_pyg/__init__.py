@@ -50,6 +50,7 @@ MOVED_MODULES: Dict[str, str] = {
     **{f'metatra_pyg.{m}': f'metatra_pyg.apps.{m}'
        for m in ('experiment', 'predict', 'pretrained', 'scoring', 'demo')},
     'metatra_pyg.meta.distributed': 'metatra_pyg.apps.distributed',
+    'metatra_pyg.datasets.resample': 'metatra_pyg.data.resample',
 }
 
 

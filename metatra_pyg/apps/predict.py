@@ -1,7 +1,7 @@
 r"""Predicting the futures of a user's own tracks with a trained model.
 
 Input: a track file, read by the same reader as ``--dataset files``
-(:class:`~metatra_pyg.datasets.track_files.TrackFileFormat`: CSV with a
+(:class:`~metatra_pyg.io.track_files.TrackFileFormat`: CSV with a
 header or whitespace-separated without one, found from the first line;
 UTF-8 with or without a byte order mark; columns :obj:`frame` (or
 :obj:`time` in seconds), :obj:`agent`, :obj:`x`, :obj:`y` and optionally
@@ -49,7 +49,7 @@ from metatra_pyg.engine import checkpoint
 from metatra_pyg.engine.checkpoint import TrainingProtocol, checkpoint_protocol
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
                               Tracks, Window, sliding_windows)
-from metatra_pyg.datasets.track_files import TrackFileFormat
+from metatra_pyg.io.track_files import TrackFileFormat
 from metatra_pyg.device import device_generator, optional_device
 from metatra_pyg.analysis.evaluation import check_finite_samples
 from metatra_pyg.models.prediction import Prediction
@@ -139,7 +139,7 @@ def read_tracks(path: str, protocol: TrainingProtocol,
 
     Raises:
         TrackFormatError: Naming file and line (see
-            :meth:`~metatra_pyg.datasets.track_files.TrackFileFormat.read`).
+            :meth:`~metatra_pyg.io.track_files.TrackFileFormat.read`).
     """
     fmt = track_format(protocol, source_dt, classes)
     tables = fmt.to_protocol(fmt.read(path), align_last=True)

@@ -7,7 +7,7 @@ the player is not on the pitch (or the ball is not tracked): that agent has
 **no row** at that frame, so a window keeps only agents present at all of
 its frames. Tracks are split by period (and at frame gaps), resampled from
 25 fps to :obj:`dt` (see
-:func:`~metatra_pyg.datasets.resample.resample_tracks`), and windowed inside
+:func:`~metatra_pyg.data.resample.resample_tracks`), and windowed inside
 each segment. The domain of a scene is its game; each game is split by time:
 the first 70% / next 10% / last 20% of its frame range are train / val /
 test (:func:`~metatra_pyg.datasets.splits.hold_out_by_frame_range`).
@@ -18,7 +18,7 @@ from typing import Dict, List, Tuple
 from torch_geometric.data import download_url
 
 from metatra_pyg.data import Tracks
-from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.data.resample import resample_tracks
 from metatra_pyg.datasets.splits import DomainTables, hold_out_by_frame_range
 from metatra_pyg.datasets.sports import SportsDataset
 from metatra_pyg.io.epts import read_metrica_epts

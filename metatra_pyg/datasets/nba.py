@@ -6,7 +6,7 @@ the GroupNet / LED array forms (:class:`NBAArrays`).
 :mod:`metatra_pyg.io.socialvae_nba`, which states the format), for the clips
 whose home team is CLE, GSW, SAS, OKC or NYK. Each clip is resampled to
 :obj:`dt` by linear interpolation on the regular grid ``k * dt`` from its
-first frame (see :func:`~metatra_pyg.datasets.resample.resample_tracks`),
+first frame (see :func:`~metatra_pyg.data.resample.resample_tracks`),
 and cut into windows of :obj:`obs_len + pred_len` steps inside the clip. The
 domain of a scene is the home team. SocialVAE's own train/test folders split
 clips, not games, and are ignored: the games of each home team are ranked by
@@ -28,7 +28,7 @@ from torch_geometric.data import download_url
 from metatra_pyg.data import (RelationRule, SceneSchema, Tracks,
                               relation_rules)
 from metatra_pyg.datasets.base import TrajectoryDataset
-from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.data.resample import resample_tracks
 from metatra_pyg.datasets.splits import (DomainTables, rank_split,
                                          split_bounds)
 from metatra_pyg.datasets.sports import SPORTS_SCHEMA, SportsDataset
@@ -55,7 +55,7 @@ STAGED_SHA256 = load_checksums('nba_staged')
 
 def clip_tables(clip: NBAClip, dt: float) -> List[Tracks]:
     r"""The clip resampled to :obj:`dt` (see
-    :func:`~metatra_pyg.datasets.resample.resample_tracks`), one table per
+    :func:`~metatra_pyg.data.resample.resample_tracks`), one table per
     gap-free segment, each with :obj:`source` the clip name."""
     return [replace(t, source=clip.name) for t in resample_tracks(
         clip.tracks, dt, SOCIALVAE_FRAME_STEP)]

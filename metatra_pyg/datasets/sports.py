@@ -5,7 +5,7 @@
   over every pair of players on the court or pitch) and ``ball`` (every
   player to the ball and the ball to every player, as two edge types).
 * tables are resampled with
-  :func:`~metatra_pyg.datasets.resample.resample_tracks` (one table per
+  :func:`~metatra_pyg.data.resample.resample_tracks` (one table per
   gap-free segment), so that the windows of a dataset never span a gap, a
   clip boundary or a half-time break.
 * :class:`SportsDataset`: the dataset base of the sports with domains (a

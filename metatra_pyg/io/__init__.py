@@ -11,6 +11,8 @@ returns validated :class:`~metatra_pyg.data.Tracks` tables and raises
 * :mod:`~metatra_pyg.io.nba_arrays`: GroupNet's and LED's NBA arrays.
 * :mod:`~metatra_pyg.io.metrica_csv`: Metrica's CSV tracking pair.
 * :mod:`~metatra_pyg.io.epts`: FIFA EPTS tracking text + XML metadata.
+* :mod:`~metatra_pyg.io.track_files`: users' own track files (CSV or
+  whitespace-separated text).
 * :mod:`~metatra_pyg.io.text`, :mod:`~metatra_pyg.io.sports`: what they
   share; :mod:`~metatra_pyg.io.integrity`: sha256 and the checksum tables
   (package data).
@@ -30,6 +32,7 @@ from metatra_pyg.io.socialvae_nba import (NBAClip, check_sides,
 from metatra_pyg.io.nba_arrays import ARRAY_FORMATS, read_nba_arrays
 from metatra_pyg.io.metrica_csv import read_metrica_csv
 from metatra_pyg.io.epts import read_epts_metadata, read_metrica_epts
+from metatra_pyg.io.track_files import TrackFileFormat, list_track_files
 
 __all__ = [
     'file_sha256', 'load_checksums', 'sha256_of', 'verify_checksums',
@@ -39,5 +42,5 @@ __all__ = [
     'read_raw_annotations', 'NBAClip', 'check_sides', 'parse_clip_name',
     'read_socialvae_clips', 'write_clip_tables', 'ARRAY_FORMATS',
     'read_nba_arrays', 'read_metrica_csv', 'read_epts_metadata',
-    'read_metrica_epts'
+    'read_metrica_epts', 'TrackFileFormat', 'list_track_files'
 ]

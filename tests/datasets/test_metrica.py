@@ -11,7 +11,7 @@ from metatra_pyg.datasets import metrica
 from metatra_pyg.datasets import registry
 from metatra_pyg.datasets.metrica import (GAMES, STAGED_SHA256, Metrica,
                                           MetricaExcerpt)
-from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.data.resample import resample_tracks
 from metatra_pyg.datasets.sports import SPORTS_SCHEMA
 from metatra_pyg.io.epts import read_epts_metadata, read_metrica_epts
 from metatra_pyg.io.integrity import verify_checksums

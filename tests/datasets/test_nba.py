@@ -12,7 +12,7 @@ from metatra_pyg.data import TrackFormatError
 from metatra_pyg.datasets import nba
 from metatra_pyg.datasets.nba import (CLIP_TABLE_SHA256, HOME_TEAMS,
                                       STAGED_SHA256, NBA, NBAArrays)
-from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.data.resample import resample_tracks
 from metatra_pyg.datasets.splits import rank_split
 from metatra_pyg.io import socialvae_nba
 from metatra_pyg.io.integrity import sha256_of, verify_checksums

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from metatra_pyg.data import NeighborRelation, TrackFormatError
-from metatra_pyg.datasets.track_files import TrackFileFormat, TrackFiles
+from metatra_pyg.datasets.track_files import TrackFiles
+from metatra_pyg.io.track_files import TrackFileFormat
 
 CLASSES = {'person': 'pedestrian', 'bike': 'cyclist'}
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from metatra_pyg.data import TrackFormatError, Tracks
-from metatra_pyg.datasets.resample import resample_tracks
+from metatra_pyg.data.resample import resample_tracks
 
 
 def toy_tracks(source_dt=0.04):

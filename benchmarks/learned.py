@@ -53,7 +53,8 @@ import torch
 
 from benchmarks.baselines import baselines
 
-from metatra_pyg.engine.checkpoint import export_checkpoint, load_model
+from metatra_pyg.engine.checkpoint import load_model
+from metatra_pyg.engine.export import export_checkpoint
 from metatra_pyg.datasets import registry
 from metatra_pyg.analysis.evaluation import evaluate, horizon_steps
 from metatra_pyg.apps.experiment import (load_config, merge_config,
@@ -206,7 +207,7 @@ def collect(args, fold: Optional[str], seed: int, result: dict,
     With ``args.weights_dtype`` ``'float16'`` or ``'int8'`` the committed
     checkpoint holds half-precision or row-quantized int8 weights, with
     ``args.inference_only`` without the training-only submodules
-    (:func:`~metatra_pyg.engine.checkpoint.export_checkpoint`), and the
+    (:func:`~metatra_pyg.engine.export.export_checkpoint`), and the
     held-out
     figures are those of that checkpoint (the float32 figures stay in the
     JSON as ``minADE_float32`` / ``minFDE_float32``). :obj:`source` is the

@@ -5,11 +5,12 @@ import os.path as osp
 import pytest
 import torch
 
-from metatra_pyg.engine.checkpoint import (ResumableRun, checkpoint_weights,
-                                           export_checkpoint, quantize_rows,
+from metatra_pyg.engine.checkpoint import (checkpoint_weights,
                                            load_checkpoint, load_model,
                                            model_entry, model_from_entry,
                                            save_checkpoint)
+from metatra_pyg.engine.export import export_checkpoint, quantize_rows
+from metatra_pyg.engine.resumable import ResumableRun
 from metatra_pyg.models import MetaTra
 from metatra_pyg.apps.predict import checkpoint_protocol
 

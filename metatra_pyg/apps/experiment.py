@@ -37,8 +37,7 @@ from metatra_pyg.data.transforms import SOURCE_SPEEDS, augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.device import resolve_device
 from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
-from metatra_pyg.models.lstm_cvae import LSTMCVAE
-from metatra_pyg.models.metatra import MetaTra
+from metatra_pyg.models import registry as model_registry
 from metatra_pyg.engine.train import TrainConfig, seed_everything, train
 
 METHODS = ('erm', 'mgtp')
@@ -180,16 +179,12 @@ def load_config(path: Optional[str]) -> Dict:
 
 
 def build_model(config: Dict, dataset) -> torch.nn.Module:
-    r"""The backbone of :obj:`config` for the scenes of :obj:`dataset`."""
-    lengths = dict(obs_len=dataset.obs_len, pred_len=dataset.pred_len)
-    if config['backbone'] == 'MetaTra':
-        return MetaTra(*dataset.schema.metadata(), **lengths,
-                       **config['model'])
-    if config['backbone'] == 'LSTMCVAE':
-        return LSTMCVAE(dataset.schema.node_types, **lengths,
-                        **config['model'])
-    raise ValueError(f'unknown backbone {config["backbone"]!r}; expected '
-                     f'"MetaTra" or "LSTMCVAE"')
+    r"""The backbone of :obj:`config` for the scenes of :obj:`dataset`
+    (:func:`metatra_pyg.models.registry.build`)."""
+    model_registry.model_class(config['backbone'], 'backbone')
+    return model_registry.build(config['backbone'], dataset.schema,
+                                obs_len=dataset.obs_len,
+                                pred_len=dataset.pred_len, **config['model'])
 
 
 def source_speed_ratio(train_set) -> float:

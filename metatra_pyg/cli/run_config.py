@@ -5,8 +5,6 @@ import json
 import math
 from typing import Any, Dict, Optional
 
-import torch
-
 from metatra_pyg.cli.errors import error_message
 
 
@@ -31,11 +29,11 @@ def effective_config(config: Dict) -> Dict:
     ``train --print-config`` prints; it reads back with ``--config``."""
     import dataclasses
 
-    from metatra_pyg import models
     from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.models.registry import model_class
     from metatra_pyg.engine.train import TrainConfig
     out = {'backbone': config['backbone'],
-           'model': {**model_defaults(getattr(models, config['backbone'])),
+           'model': {**model_defaults(model_class(config['backbone'])),
                      **config['model']}}
     for section, cls in (('train', TrainConfig), ('mgtp', MGTPConfig)):
         out[section] = {k: v for k, v in dataclasses.asdict(
@@ -53,7 +51,7 @@ def load_config(path: Optional[str]) -> Dict:
     or key (unknown, or a value of the wrong type)."""
     import dataclasses
 
-    from metatra_pyg import models
+    from metatra_pyg.models.registry import model_class
     from metatra_pyg.apps.experiment import (DEFAULT_CONFIG, merge_config,
                                              read_config)
     from metatra_pyg.meta.mgtp import MGTPConfig
@@ -64,12 +62,10 @@ def load_config(path: Optional[str]) -> Dict:
     override = read_config(path, where)
     sections = sorted(DEFAULT_CONFIG)
     backbone = override.get('backbone', DEFAULT_CONFIG['backbone'])
-    model_cls = getattr(models, backbone, None) if isinstance(
-        backbone, str) else None
-    if not isinstance(model_cls, type) or not issubclass(
-            model_cls, torch.nn.Module):
-        raise ValueError(f'{where}: unknown backbone {backbone!r}; '
-                         f'expected "MetaTra" or "LSTMCVAE"')
+    try:
+        model_cls = model_class(backbone, 'backbone')
+    except ValueError as e:
+        raise ValueError(f'{where}: {e}') from None
     model_keys = model_defaults(model_cls)
     fields = {'train': TrainConfig, 'mgtp': MGTPConfig}
     for section, values in override.items():
@@ -129,8 +125,9 @@ def check_run_config(config: Dict, where: str) -> None:
     key."""
     import dataclasses
 
-    from metatra_pyg import models
+    from metatra_pyg.data import NeighborRelation, SceneSchema
     from metatra_pyg.engine.checkpoint import check_model_size
+    from metatra_pyg.models.registry import model_class, schema_arguments
     from metatra_pyg.meta.mgtp import MGTPConfig
     from metatra_pyg.engine.train import TrainConfig
     for section in ('model', 'train', 'mgtp'):
@@ -151,12 +148,9 @@ def check_run_config(config: Dict, where: str) -> None:
     try:
         for section, cls in (('train', TrainConfig), ('mgtp', MGTPConfig)):
             dataclasses.replace(cls(), **config[section])
-        model_cls = getattr(models, config['backbone'])
-        types = {'node_types': ['agent'],
-                 'edge_types': [('agent', 'near', 'agent')]}
-        params = inspect.signature(model_cls).parameters
-        check_model_size(model_cls, {
-            **{k: v for k, v in types.items() if k in params},
-            **config['model']})
+        model_cls = model_class(config['backbone'])
+        schema = SceneSchema(('agent', ), (NeighborRelation(1.0, 'near'), ))
+        check_model_size(model_cls, {**schema_arguments(model_cls, schema),
+                                     **config['model']})
     except (TypeError, ValueError) as e:
         raise ValueError(f'{where}: {error_message(e)}') from e

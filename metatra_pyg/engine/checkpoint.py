@@ -9,26 +9,19 @@ leaves a truncated checkpoint; the temporary files a kill leaves behind are
 removed when the run resumes (:func:`remove_temp_files`). These file helpers
 live in :mod:`metatra_pyg.atomic` and are re-exported here.
 """
-import importlib
-import json
-import math
 import os
 import pickle
 import re
 import warnings
-from dataclasses import dataclass
-from typing import (Any, Callable, Dict, Mapping, Optional, Sequence, Tuple)
+from typing import Any, Dict, Mapping, Tuple
 
-from filelock import FileLock, Timeout
 import torch
 
 # Re-exported: the atomic file helpers were defined here first.
 from metatra_pyg.atomic import (atomic_save, atomic_write,  # noqa: F401
                                 remove_temp_files, temp_path)
-from metatra_pyg.data import SceneSchema
-
-#: Where model classes named in checkpoints are looked up.
-MODEL_MODULES = ('metatra_pyg.models', )
+from metatra_pyg.engine.protocol import TrainingProtocol
+from metatra_pyg.models import registry
 
 
 def save_checkpoint(obj: Dict[str, Any], path: str) -> None:
@@ -163,13 +156,9 @@ def model_entry(model: torch.nn.Module) -> Dict[str, Any]:
 
 
 def model_class(entry: Dict[str, Any]) -> type:
-    r"""The class a :func:`model_entry` names, looked up in
-    :data:`MODEL_MODULES`."""
-    for name in MODEL_MODULES:
-        module = importlib.import_module(name)
-        if hasattr(module, entry['class']):
-            return getattr(module, entry['class'])
-    raise ValueError(f'unknown model class {entry["class"]!r}')
+    r"""The class a :func:`model_entry` names
+    (:func:`metatra_pyg.models.registry.model_class`)."""
+    return registry.model_class(entry['class'], 'model class')
 
 
 #: The most parameters (and buffer entries) a model may have: 10^8, 400 MB
@@ -212,8 +201,9 @@ def model_from_entry(entry: Dict[str, Any]) -> torch.nn.Module:
     return cls(**entry['config'])
 
 
-def _prefixes(submodules) -> tuple:
-    # The state_dict key prefixes of submodules named by dotted names.
+def state_prefixes(submodules) -> tuple:
+    r"""The :obj:`state_dict` key prefixes of the submodules named by the
+    dotted names :obj:`submodules`."""
     return tuple(f'{name}.' for name in submodules or ())
 
 
@@ -260,7 +250,7 @@ def load_weights(model: torch.nn.Module, ckpt: Mapping[str, Any]) -> None:
         RuntimeError: When a weight is missing (outside those submodules),
             unexpected or of another shape.
     """
-    omitted = _prefixes(ckpt.get('inference_only'))
+    omitted = state_prefixes(ckpt.get('inference_only'))
     missing, unexpected = model.load_state_dict(checkpoint_weights(ckpt),
                                                 strict=not omitted)
     missing = [key for key in missing if not key.startswith(omitted)]
@@ -284,61 +274,6 @@ def checkpoint_weights(ckpt: Mapping[str, Any]) -> Dict[str, torch.Tensor]:
     return state
 
 
-def quantize_rows(weight: torch.Tensor) -> tuple:
-    r"""Symmetric int8 quantization per row (first axis) of a weight of at
-    least two dimensions.
-
-    Returns:
-        (Tensor, Tensor): :obj:`q` (int8, :obj:`weight`'s shape, in
-        :obj:`[-127, 127]`) and :obj:`scale` (float16, shape
-        :obj:`[rows, 1, ...]`) with :obj:`weight ~ q * scale`, the error of
-        an entry at most half its row's scale (plus the float16 rounding of
-        the scale).
-    """
-    w = weight.detach().float()
-    dims = tuple(range(1, w.dim()))
-    scale = (w.abs().amax(dim=dims, keepdim=True) / 127).half()
-    safe = scale.float().clamp_min(torch.finfo(torch.float32).tiny)
-    q = (w / safe).round().clamp(-127, 127).to(torch.int8)
-    return q, scale
-
-
-@dataclass(frozen=True)
-class TrainingProtocol:
-    r"""What scenes of new tracks must share with a model's training data.
-
-    Training stores it in the checkpoint (:obj:`extra['protocol']`, see
-    :func:`~metatra_pyg.apps.experiment.train_fold`), so a checkpoint alone
-    says how to turn a user's tracks into scenes
-    (:func:`~metatra_pyg.apps.predict.predict_tracks`).
-
-    Args:
-        schema (SceneSchema): Node types and relation rules.
-        dt (float): Seconds per step.
-        unit (str): Unit of the coordinates.
-    """
-    schema: SceneSchema
-    dt: float
-    unit: str
-
-    @classmethod
-    def of(cls, dataset) -> 'TrainingProtocol':
-        r"""The protocol of a :class:`~metatra_pyg.datasets.TrajectoryDataset`
-        (its schema and the step and unit of its scenes)."""
-        first = dataset[0]
-        return cls(dataset.schema, float(first.dt), first.unit)
-
-    def to_dict(self) -> Dict:
-        r"""A JSON-able dict (see :meth:`from_dict`)."""
-        return {'schema': self.schema.to_dict(), 'dt': self.dt,
-                'unit': self.unit}
-
-    @classmethod
-    def from_dict(cls, entry: Mapping) -> 'TrainingProtocol':
-        return cls(SceneSchema.from_dict(entry['schema']), float(entry['dt']),
-                   entry['unit'])
-
-
 def checkpoint_protocol(path: str) -> TrainingProtocol:
     r"""The training protocol stored in a checkpoint."""
     extra = load_checkpoint(path).get('extra', {})
@@ -347,225 +282,3 @@ def checkpoint_protocol(path: str) -> TrainingProtocol:
                          'training protocol (schema, dt, unit); pass it '
                          'explicitly')
     return TrainingProtocol.from_dict(extra['protocol'])
-
-
-def export_checkpoint(src: str, dst: str,
-                      dtype: torch.dtype = torch.float16,
-                      inference_only: bool = False) -> None:
-    r"""Writes a compact copy of checkpoint :obj:`src` to :obj:`dst`: the
-    same entries with the floating-point weights stored as :obj:`dtype`.
-    Half precision halves a committed benchmark's size; :obj:`torch.int8`
-    quarters it: every weight of two or more dimensions is stored as int8
-    with a float16 scale per row (:func:`quantize_rows`, the scales under
-    :obj:`weight_scales`), the other floating-point entries (biases, norms)
-    as float16. :func:`load_model` turns them back into the model's float32
-    parameters, so figures computed from :obj:`dst` reproduce exactly from
-    :obj:`dst`; they differ from those of :obj:`src` by the rounding of the
-    weights.
-
-    With :obj:`inference_only`, the submodules that the model class names in
-    :obj:`training_only` (e.g. the posterior encoder of
-    :class:`~metatra_pyg.models.MetaTra`, a quarter of its weights) are left
-    out and listed under :obj:`inference_only`: the copy predicts and
-    encodes exactly as a full one, but it cannot start a training run
-    (:func:`~metatra_pyg.apps.experiment.load_initial_weights` refuses it)."""
-    ckpt = load_checkpoint(src)
-    if inference_only and not ckpt.get('inference_only'):
-        ckpt['inference_only'] = list(getattr(model_class(ckpt['model']),
-                                              'training_only', ()))
-    prefixes = _prefixes(ckpt.get('inference_only'))
-    state, scales = {}, {}
-    for key, value in ckpt['state_dict'].items():
-        if prefixes and key.startswith(prefixes):
-            continue
-        if not value.is_floating_point():
-            state[key] = value
-        elif dtype == torch.int8 and value.dim() >= 2:
-            state[key], scales[key] = quantize_rows(value)
-        elif dtype == torch.int8:
-            state[key] = value.to(torch.float16)
-        else:
-            state[key] = value.to(dtype)
-    ckpt['state_dict'] = state
-    if scales:
-        ckpt['weight_scales'] = scales
-    ckpt['weights_dtype'] = str(dtype).replace('torch.', '')
-    save_checkpoint(ckpt, dst)
-
-
-def _limit(value: Any) -> float:
-    # A limit of a training config, 0 (or None) meaning none.
-    return math.inf if not value else float(value)
-
-
-def grown_limits(stored: Any, config: Dict[str, Any],
-                 extendable: Sequence[str], where: str) -> Optional[str]:
-    r"""What grew from the training config :obj:`stored` of a checkpoint
-    to :obj:`config` (e.g. :obj:`"epochs 10 -> 20"`), or :obj:`None` when
-    they are the same.
-
-    Raises:
-        ValueError: Naming :obj:`where`, when they differ otherwise than by
-            a larger value of the limits :obj:`extendable` (0 meaning
-            none).
-    """
-    if stored == config:
-        return None
-    stored = stored if isinstance(stored, dict) else {}
-    keys = sorted(set(stored) | set(config))
-    changed = [k for k in keys if stored.get(k) != config.get(k)]
-    bad = [k for k in changed if k not in extendable or
-           _limit(config.get(k)) < _limit(stored.get(k))]
-    if bad:
-        grow = (f'only a larger {" or ".join(extendable)} extends a run; '
-                if extendable else '')
-        diff = ', '.join(f'{k} {stored.get(k)!r} -> {config.get(k)!r}'
-                         for k in bad)
-        raise ValueError(f'{where} was written with another training config '
-                         f'({diff}); {grow}use a new output folder')
-    return ', '.join(f'{k} {stored.get(k)} -> {config.get(k)}'
-                     for k in changed)
-
-
-class ResumableRun:
-    r"""The checkpoints of a training run that can be killed and resumed:
-    :obj:`last.pt` after every step (weights, optimizer, RNG state,
-    history), :obj:`best.pt` whenever the validation minADE improves, and
-    :obj:`history.json` (the records so far) after every step and at the
-    end. Shared by ERM and MGTP training. From
-    :meth:`resume` to :meth:`finish` the writing process holds the folder's
-    :obj:`run.lock`: a second process resuming the same folder meanwhile
-    gets :obj:`RuntimeError` instead of training it twice.
-
-    Args:
-        out_dir (str): The run folder.
-        model (torch.nn.Module): The model being trained.
-        optimizer (torch.optim.Optimizer): Its optimizer.
-        config_key (str): Checkpoint key of the training config.
-        config (Dict): The training config (JSON-able); resuming a run of
-            another config raises :obj:`ValueError`.
-        step_key (str): Checkpoint key of the last finished step.
-        step_name (str): What a step is (:obj:`"epoch"`, :obj:`"step"`):
-            the history lists :obj:`<step_name>s` and
-            :obj:`best_<step_name>`.
-        extra (Dict, optional): JSON-able facts stored in the checkpoints.
-        scheduler (optional): A learning-rate scheduler to checkpoint.
-        is_main (bool): Whether this process writes (one of several
-            distributed processes writes).
-        share (Callable, optional): Gives every process the main process's
-            value (e.g.
-            :meth:`~metatra_pyg.engine.work_groups.WorkGroup.share`): then
-            only the main process reads :obj:`last.pt` on resume and sends it
-            to the others. By default every process reads it.
-        extendable (Sequence[str]): Limits of :obj:`config` (e.g. the
-            number of epochs, the CPU budget; 0 meaning none) that may grow
-            on resume, so that a finished run can be extended; after
-            :meth:`resume`, :obj:`extended` says what grew (else
-            :obj:`None`). Any other difference raises :obj:`ValueError`.
-    """
-    def __init__(self, out_dir: str, model: torch.nn.Module, optimizer,
-                 config_key: str, config: Dict[str, Any], step_key: str,
-                 step_name: str, extra: Optional[Dict] = None,
-                 scheduler=None, is_main: bool = True,
-                 share: Optional[Callable[[Any], Any]] = None,
-                 extendable: Sequence[str] = ()) -> None:
-        self.out_dir = out_dir
-        self.model, self.optimizer, self.scheduler = model, optimizer, \
-            scheduler
-        self.config_key, self.config, self.step_key = config_key, config, \
-            step_key
-        self.extra = dict(extra or {})
-        self.is_main = is_main
-        self.share = share
-        self.extendable = tuple(extendable)
-        self.extended: Optional[str] = None
-        self.last_path = os.path.join(out_dir, 'last.pt')
-        self.best_path = os.path.join(out_dir, 'best.pt')
-        self.steps, self.best = f'{step_name}s', f'best_{step_name}'
-        self.history: Dict[str, Any] = {self.steps: [], self.best: None,
-                                        'best_val_minADE': None}
-        self._lock: Optional[FileLock] = None
-
-    def _claim(self) -> None:
-        r"""Holds the run folder's :obj:`run.lock` until :meth:`finish` (or
-        the end of the process), so that two processes never train the same
-        folder at once."""
-        self._lock = FileLock(os.path.join(self.out_dir, 'run.lock'))
-        try:
-            self._lock.acquire(timeout=0)
-        except Timeout:
-            self._lock = None
-            raise RuntimeError(
-                f'{self.out_dir} is being trained by another process (its '
-                f'run.lock is held); wait for it or use another output '
-                f'folder') from None
-
-    def resume(self) -> int:
-        r"""Loads :obj:`last.pt` when there is one and returns the index of
-        the next step (0 for a new run). The temporary files of checkpoint
-        writes that a kill interrupted are removed first."""
-        if self.is_main:
-            self._claim()
-            for path in (self.last_path, self.best_path):
-                remove_temp_files(path)
-        read = self.share is None or self.is_main
-        ckpt = (load_checkpoint(self.last_path) if read and
-                os.path.isfile(self.last_path) else None)
-        if self.share is not None:
-            ckpt = self.share(ckpt)
-        if ckpt is None:
-            return 0
-        self.extended = grown_limits(ckpt.get(self.config_key), self.config,
-                                     self.extendable, self.last_path)
-        self.model.load_state_dict(ckpt['state_dict'])
-        self.optimizer.load_state_dict(ckpt['optimizer'])
-        if self.scheduler is not None:
-            self.scheduler.load_state_dict(ckpt['scheduler'])
-        torch.set_rng_state(ckpt['rng_state'])
-        self.history = json.loads(ckpt['history'])
-        return ckpt[self.step_key] + 1
-
-    def _entry(self, step: int) -> Dict[str, Any]:
-        return {'model': model_entry(self.model),
-                'state_dict': {k: v.cpu() for k, v in
-                               self.model.state_dict().items()},
-                self.config_key: self.config, self.step_key: step,
-                'extra': self.extra, 'history': json.dumps(self.history)}
-
-    def record(self, step: int, record: Dict[str, Any],
-               val: Optional[Dict] = None) -> None:
-        r"""Adds the record of finished step :obj:`step` (0-based) with its
-        validation figures, if any; writes :obj:`best.pt` on a new best and
-        :obj:`last.pt` always."""
-        if val is not None:
-            record['val_minADE'], record['val_minFDE'] = (val['minADE'],
-                                                          val['minFDE'])
-            best = self.history['best_val_minADE']
-            if best is None or val['minADE'] < best:
-                self.history[self.best] = step + 1
-                self.history['best_val_minADE'] = val['minADE']
-                if self.is_main:
-                    save_checkpoint(self._entry(step), self.best_path)
-        self.history[self.steps].append(record)
-        if self.is_main:
-            self._write_history()
-            ckpt = self._entry(step)
-            ckpt.update(optimizer=self.optimizer.state_dict(),
-                        rng_state=torch.get_rng_state())
-            if self.scheduler is not None:
-                ckpt['scheduler'] = self.scheduler.state_dict()
-            save_checkpoint(ckpt, self.last_path)
-
-    def _write_history(self) -> None:
-        text = json.dumps(self.history, indent=1).encode()
-        atomic_write(os.path.join(self.out_dir, 'history.json'),
-                     lambda f: f.write(text))
-
-    def finish(self) -> Dict[str, Any]:
-        r"""Writes :obj:`history.json` and returns the history."""
-        if self.is_main:
-            self._write_history()
-        if self._lock is not None:
-            self._lock.release()
-            self._lock = None
-        return self.history

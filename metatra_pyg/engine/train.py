@@ -66,7 +66,7 @@ from torch.utils.data import WeightedRandomSampler
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.engine.checkpoint import ResumableRun
+from metatra_pyg.engine.resumable import ResumableRun
 from metatra_pyg.data.domains import check_domain_groups, group_domain_indices
 from metatra_pyg.device import optional_device
 from metatra_pyg.analysis.evaluation import evaluate

@@ -123,7 +123,7 @@ from torch import Tensor
 from torch.func import functional_call
 from torch_geometric.data import HeteroData
 
-from metatra_pyg.engine.checkpoint import ResumableRun
+from metatra_pyg.engine.resumable import ResumableRun
 from metatra_pyg.data.domains import DomainGroups, check_domain_groups
 from metatra_pyg.meta.metamix import MIX_MODES, metamix_loss, pooled_posterior
 from metatra_pyg.meta.tasks import (TASK_SAMPLING, DomainTaskSampler, MetaTask,

@@ -27,7 +27,7 @@ class LatentTrajectoryModel(torch.nn.Module):
     name in :attr:`training_only` the submodules that only the training
     loss reads (the posterior side of the CVAE), which an inference-only
     checkpoint leaves out
-    (:func:`~metatra_pyg.engine.checkpoint.export_checkpoint`).
+    (:func:`~metatra_pyg.engine.export.export_checkpoint`).
     """
     node_types: List[str]
     scale: float

@@ -61,10 +61,7 @@ def test_loss_is_twice_differentiable(splits):
     assert any(g is not None and g.abs().sum() > 0 for g in second)
 
 
-def test_trains_with_erm_and_reloads_from_a_checkpoint(splits, tmp_path,
-                                                       monkeypatch):
-    monkeypatch.setattr(checkpoint, 'MODEL_MODULES',
-                        ('metatra_pyg.models', 'metatra_pyg.models.lstm_cvae'))
+def test_trains_with_erm_and_reloads_from_a_checkpoint(splits, tmp_path):
     train_set, val_set, _ = splits
     model = tiny()
     history = train(model, train_set, val_set,

@@ -115,8 +115,9 @@ def scene_time(checkpoint: str, num_agents: int, folder: str,
 
     from metatra_pyg.engine.checkpoint import checkpoint_protocol, load_model
     from metatra_pyg.data import SceneBuilder
-    from metatra_pyg.apps.predict import (observed_scene, observed_windows,
-                                          predict_tracks, read_tracks)
+    from metatra_pyg.apps.predict import predict_tracks, read_tracks
+    from metatra_pyg.apps.track_windows import (observed_scene,
+                                                observed_windows)
     torch.set_num_threads(1)
     model = load_model(checkpoint)
     protocol = checkpoint_protocol(checkpoint)

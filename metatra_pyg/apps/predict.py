@@ -34,34 +34,32 @@ import os
 import os.path as osp
 import sys
 from collections import defaultdict
-from dataclasses import dataclass
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import List, Mapping, Optional, Sequence, Union
 
 import numpy as np
 import torch
 from torch_geometric.data import Batch, HeteroData
 from torch_geometric.loader import DataLoader
 
-from metatra_pyg.atomic import atomic_write, same_file, special_file_kind
 # TrainingProtocol and checkpoint_protocol live beside the checkpoints; they
 # are re-exported here, where they were defined first.
 from metatra_pyg.engine import checkpoint
 from metatra_pyg.engine.checkpoint import TrainingProtocol, checkpoint_protocol
 from metatra_pyg.data import (SceneBuilder, SceneSchema, TrackFormatError,
-                              Tracks, Window, sliding_windows)
+                              Tracks)
 from metatra_pyg.io.track_files import TrackFileFormat
 from metatra_pyg.device import device_generator, optional_device
 from metatra_pyg.analysis.evaluation import check_finite_samples
 from metatra_pyg.models.prediction import Prediction
 from metatra_pyg.apps.pretrained import checkpoint_path
-
-#: The skipped agents :func:`predict_tracks` names on stderr; one more
-#: line counts the others.
-MAX_SKIPPED_LINES = 5
-
-#: The columns of the output CSV.
-PREDICTION_COLUMNS = ('window_start', 'agent', 'sample', 'step', 'frame', 'x',
-                      'y')
+# The output and the windows were defined here first; the output's names
+# are re-exported.
+from metatra_pyg.apps.prediction_files import (  # noqa: F401
+    PREDICTION_COLUMNS, TrackPrediction, check_output_path,
+    write_prediction_csv)
+from metatra_pyg.apps.track_windows import (MAX_SKIPPED_LINES,
+                                            describe_skipped, frame_spacing,
+                                            observed_scene, observed_windows)
 
 
 def load_model(name_or_path: str) -> torch.nn.Module:
@@ -147,226 +145,6 @@ def read_tracks(path: str, protocol: TrainingProtocol,
         raise TrackFormatError('no agent has rows at two consecutive '
                                'frames to resample', path)
     return tables
-
-
-def frame_spacing(tracks: Tracks) -> float:
-    r"""The spacing of the table's distinct frames.
-
-    Raises:
-        TrackFormatError: If there are fewer than two distinct frames or they
-            are not evenly spaced (naming the first row after the odd gap).
-    """
-    frames = np.unique(tracks.frame)
-    if len(frames) < 2:
-        raise TrackFormatError(f'{len(frames)} distinct frame(s); need at '
-                               'least 2 to infer the frame spacing',
-                               tracks.source)
-    gaps = np.diff(frames)
-    step = TrackFileFormat.frame_step(frames)
-    odd = np.flatnonzero(np.abs(gaps - step) > 1e-6 * step)
-    if len(odd):
-        i = int(odd[0])
-        row = int(np.flatnonzero(tracks.frame == frames[i + 1])[0])
-        raise TrackFormatError(
-            f'frames are not evenly spaced: frame {frames[i + 1]:g} follows '
-            f'{frames[i]:g} ({gaps[i]:g} apart, the smallest spacing is '
-            f'{step:g})', tracks.source, int(tracks.line[row]))
-    return step
-
-
-@dataclass(frozen=True)
-class SkippedAgent:
-    r"""An agent left out of a window for missing some observed frames.
-
-    Args:
-        window_start (float): First observed frame of the window.
-        agent (int): The agent id.
-        frames_present (int): Observed frames at which it has a row.
-    """
-    window_start: float
-    agent: int
-    frames_present: int
-
-
-def observed_windows(tracks: Tracks, obs_len: int, all_windows: bool = False
-                     ) -> Tuple[List[Window], List[SkippedAgent]]:
-    r"""The windows of :obj:`obs_len` consecutive frames to predict from.
-
-    Args:
-        tracks (Tracks): A validated table with evenly spaced frames.
-        obs_len (int): Observed steps.
-        all_windows (bool): Every window instead of the last one.
-
-    Returns:
-        (List[Window], List[SkippedAgent]): The windows (agents present at
-        all of their frames) and the agents present at only some.
-
-    Raises:
-        TrackFormatError: With fewer than :obj:`obs_len` frames, or when no
-            agent is present at all frames of a window (of the last one
-            unless :obj:`all_windows`).
-    """
-    frames = np.unique(tracks.frame)
-    if len(frames) < obs_len:
-        raise TrackFormatError(f'{len(frames)} distinct frames; the model '
-                               f'observes {obs_len}', tracks.source)
-    windows = sliding_windows(tracks, obs_len, min_agents=1)
-    first = 0 if all_windows else len(frames) - obs_len
-    windows = [w for w in windows if all_windows or w.start == first]
-    if not windows:
-        raise TrackFormatError(
-            f'no agent is present at all of {obs_len} consecutive frames '
-            f'from frame {frames[first]:g} on', tracks.source)
-    skipped = []
-    for w in windows:
-        inside = (tracks.frame >= w.frames[0]) & (tracks.frame <= w.frames[-1])
-        ids, counts = np.unique(tracks.agent[inside], return_counts=True)
-        full = set(w.agent.tolist())
-        skipped += [SkippedAgent(w.start_frame, a, c) for a, c in zip(
-            ids.tolist(), counts.tolist()) if a not in full]
-    return windows, skipped
-
-
-def describe_skipped(skipped: Sequence[SkippedAgent],
-                     obs_len: int) -> List[str]:
-    r"""One line per skipped agent, naming the windows it was left out of
-    and why."""
-    by_agent: Dict[int, List[SkippedAgent]] = defaultdict(list)
-    for s in skipped:
-        by_agent[s.agent].append(s)
-    return [f'skipped agent {a} in the window(s) starting at frame '
-            f'{", ".join(f"{s.window_start:g}" for s in items)}: present at '
-            f'{", ".join(str(s.frames_present) for s in items)} of the '
-            f'{obs_len} observed frames, not all'
-            for a, items in sorted(by_agent.items())]
-
-
-def observed_scene(window: Window, builder: SceneBuilder,
-                   domain: str) -> HeteroData:
-    r"""The scene graph of an observed-only window: :obj:`x` as usual,
-    :obj:`y` of shape :obj:`[N, pred_len, 2]` all NaN (unknown future)."""
-    future = np.full((len(window.agent), builder.pred_len, 2), np.nan)
-    padded = Window(window.tracks, window.start, window.frames, window.agent,
-                    np.concatenate([window.pos, future], axis=1))
-    return builder(padded, domain)
-
-
-@dataclass
-class TrackPrediction:
-    r"""Predicted futures of the windows of a tracks table.
-
-    Args:
-        prediction (Prediction): :obj:`K` absolute futures per agent;
-            :obj:`prediction.batch` indexes :obj:`scenes`.
-        scenes (List[HeteroData]): The observed-only scenes, in window order.
-        frame_step (float): Frame units between consecutive frames.
-        skipped (List[SkippedAgent]): Agents left out of some window.
-    """
-    prediction: Prediction
-    scenes: List[HeteroData]
-    frame_step: float
-    skipped: List[SkippedAgent]
-
-    def table(self) -> np.ndarray:
-        r"""The rows of the output CSV, sorted by window, agent, sample and
-        step, shape :obj:`[R, 7]` (columns :data:`PREDICTION_COLUMNS`)."""
-        obs_len = self.scenes[0][self.prediction.node_types[0]].x.size(1)
-        start = torch.tensor([float(s.start_frame) for s in self.scenes],
-                             dtype=torch.float64)
-        last = start + (obs_len - 1) * self.frame_step
-        parts = []
-        for nt, samples in self.prediction.samples.items():
-            k, n, t = samples.shape[:3]
-            agent = torch.cat([s[nt].agent_id for s in self.scenes])
-            scene = self.prediction.batch[nt]
-            step = torch.arange(1, t + 1, dtype=torch.float64)
-            shape = (k, n, t)
-            cols = [start[scene].view(1, n, 1).expand(shape),
-                    agent.double().view(1, n, 1).expand(shape),
-                    torch.arange(k, dtype=torch.float64).view(k, 1, 1).expand(
-                        shape), step.view(1, 1, t).expand(shape),
-                    (last[scene].view(1, n, 1) + step.view(1, 1, t) *
-                     self.frame_step).expand(shape),
-                    samples[..., 0].double(), samples[..., 1].double()]
-            parts.append(torch.stack(cols, dim=-1).reshape(-1, 7))
-        rows = torch.cat(parts).numpy()
-        return rows[np.lexsort(rows[:, 3::-1].T)]
-
-
-def check_output_path(output: str,
-                      protected: Optional[Mapping[str, str]] = None,
-                      overwrite: bool = False) -> None:
-    r"""Checks that writing :obj:`output` destroys nothing it must not.
-
-    Args:
-        output (str): The file to be written.
-        protected (Mapping[str, str], optional): Files that must never be
-            replaced (e.g. the input and the checkpoint), by the name to
-            report them by; compared by resolved real path and by inode, so
-            a symlink or hard link to one of them is caught too.
-        overwrite (bool): Whether an existing :obj:`output` (that is not
-            protected) may be replaced.
-
-    A device or a FIFO (e.g. :obj:`/dev/null`) is written in place, never
-    replaced (:func:`~metatra_pyg.atomic.atomic_write`), so it needs no
-    :obj:`overwrite`.
-
-    Raises:
-        ValueError: In one line, when :obj:`output` is empty, one of the
-            protected files, a folder, or an existing file and
-            :obj:`overwrite` is off.
-    """
-    for name, path in (protected or {}).items():
-        if path is not None and same_file(output, path):
-            raise ValueError(f'the output {output} is the same file as '
-                             f'{name} {path}; refusing to overwrite it')
-    if not output:
-        raise ValueError('the output file name is empty')
-    if osp.isdir(output):
-        raise ValueError(f'the output {output} is a folder')
-    if osp.lexists(output) and not overwrite and \
-            special_file_kind(output) is None:
-        raise ValueError(f'the output {output} exists; pass --overwrite '
-                         f'to replace it')
-
-
-def write_prediction_csv(result: TrackPrediction, path: str,
-                         overwrite: bool = True) -> None:
-    r"""Writes :meth:`TrackPrediction.table` as CSV with a header.
-
-    The file is written atomically (a temporary file beside it, then
-    renamed), so an error or a kill never leaves a partial output; when
-    :obj:`path` is a symlink, its target is replaced.
-
-    Args:
-        result (TrackPrediction): The predictions.
-        path (str): The CSV file.
-        overwrite (bool): Whether an existing file may be replaced
-            (otherwise :class:`FileExistsError` is raised).
-    """
-    if not overwrite and osp.lexists(path) and \
-            special_file_kind(path) is None:
-        raise FileExistsError(f'{path}: the output exists')
-    table = result.table()
-    atomic_write(osp.realpath(path), lambda f: _write_rows(f, table))
-
-
-#: The format of a row of :func:`write_prediction_csv`: frames with 15
-#: significant digits (integer frames up to 10^15, e.g. Unix milliseconds,
-#: come back as read), positions with 10 (a tenth of a millimetre at
-#: 10^6 m).
-_ROW_FORMAT = '%.15g,%d,%d,%d,%.15g,%.10g,%.10g\n'
-
-
-def _write_rows(f, table: np.ndarray, rows_per_write: int = 65536) -> None:
-    # The header and the rows of table [R, 7], formatted a block of rows at
-    # a time by one %-format (as np.savetxt formats each row, but without
-    # a Python call per row).
-    f.write((','.join(PREDICTION_COLUMNS) + '\n').encode())
-    for lo in range(0, len(table), rows_per_write):
-        block = table[lo:lo + rows_per_write]
-        f.write(((_ROW_FORMAT * len(block)) % tuple(block.ravel().tolist())
-                 ).encode())
 
 
 def predict_tracks(model_or_checkpoint: Union[str, torch.nn.Module],

@@ -107,7 +107,7 @@ def check_outputs(outputs: Dict[str, Optional[str]],
     file, an output that is a protected file (an input, the checkpoint),
     a folder, a file under the dataset folder :obj:`root`, or an existing
     file without :obj:`overwrite`."""
-    from metatra_pyg.apps.predict import check_output_path
+    from metatra_pyg.apps.prediction_files import check_output_path
     given = [(flag, path) for flag, path in outputs.items()
              if path is not None]
     for i, (flag, path) in enumerate(given):

@@ -138,6 +138,21 @@ def imports_of(module: str) -> Dict[str, int]:
 GRAPH = {module: imports_of(module) for module in MODULES}
 
 
+#: The most lines a module of the package may have.
+MAX_MODULE_LINES = 500
+
+
+def test_no_module_is_over_the_line_limit():
+    # One concept per module: a longer one holds more than one.
+    long = {}
+    for module, path in MODULES.items():
+        with open(path) as f:
+            lines = sum(1 for _ in f)
+        if module.startswith(PACKAGE) and lines > MAX_MODULE_LINES:
+            long[path] = lines
+    assert not long, f'modules over {MAX_MODULE_LINES} lines: {long}'
+
+
 def test_layer_table_only_names_lower_layers():
     seen: Set[str] = set()
     for layer, allowed in LAYERS.items():

@@ -33,7 +33,7 @@ from typing import Any, Dict, List, Optional, Sequence
 from torch_geometric.data import download_url
 
 from metatra_pyg.atomic import special_file_kind, temp_path
-from metatra_pyg.datasets.base import default_cache_dir
+from metatra_pyg.datasets.cache import default_cache_dir
 from metatra_pyg.io.integrity import sha256_of
 
 #: The environment variable naming extra manifests.
@@ -90,7 +90,7 @@ def package_manifest() -> str:
 
 def model_cache_dir() -> str:
     r"""Where fetched models go: :obj:`models/` in
-    :func:`~metatra_pyg.datasets.base.default_cache_dir`
+    :func:`~metatra_pyg.datasets.cache.default_cache_dir`
     (:obj:`$METATRA_CACHE`, else :obj:`~/.cache/metatra-pyg`)."""
     return osp.join(default_cache_dir(), 'models')
 

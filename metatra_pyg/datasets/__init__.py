@@ -1,7 +1,9 @@
 r"""Trajectory datasets as scene graphs."""
-from metatra_pyg.datasets.base import TrajectoryDataset, default_cache_dir
-from metatra_pyg.datasets.synthetic import (DOMAINS, CrowdParams,
-                                            SyntheticCrowds, generate_domain)
+from metatra_pyg.datasets.base import TrajectoryDataset
+from metatra_pyg.datasets.cache import default_cache_dir
+from metatra_pyg.datasets.crowd_simulation import (DOMAINS, CrowdParams,
+                                                   generate_domain)
+from metatra_pyg.datasets.synthetic import SyntheticCrowds
 from metatra_pyg.datasets.track_files import TrackFiles
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.datasets.sdd import SDD, SDDAllAgents

@@ -1,123 +1,44 @@
 r"""The base class of every trajectory dataset of the library.
 
 Processed scenes are cached in one file per dataset and split (see
-:meth:`TrajectoryDataset.save`). Unlike PyG's
-:class:`~torch_geometric.data.InMemoryDataset`, a cache is only ever read
-with :obj:`torch.load(weights_only=True)`, so a planted file cannot run
-code, and it is only reused when it records the options
-(:attr:`TrajectoryDataset.config`) and the sha256 of the raw files it was
-built from; any other file (stale, truncated, empty, refused) is rebuilt
-with a one-line notice on stderr. Caches are written atomically.
+:meth:`TrajectoryDataset.save` and :mod:`metatra_pyg.datasets.cache`). Unlike
+PyG's :class:`~torch_geometric.data.InMemoryDataset`, a cache is only ever read
+with :obj:`torch.load(weights_only=True)`, so a planted file cannot run code,
+and it is only reused when it records the options
+(:attr:`TrajectoryDataset.config`) and the sha256 of the raw files it was built
+from; any other file (stale, truncated, empty, refused) is rebuilt with a
+one-line notice on stderr. Caches are written atomically.
 """
-import dataclasses
 import hashlib
-import json
 import os
 import os.path as osp
-import pickle
 import re
 import sys
-import tempfile
 import urllib.error
-import warnings
 from collections import defaultdict
 from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
                     Tuple)
 
-import numpy as np
 import torch
 from filelock import FileLock
 from torch import Tensor
 from torch_geometric.data import HeteroData, InMemoryDataset
 from tqdm import tqdm
 
-from metatra_pyg.atomic import atomic_save, remove_temp_files
+from metatra_pyg.atomic import remove_temp_files
 from metatra_pyg.data import (SceneBuilder, SceneGraph, SceneSchema,
                               TrackFormatError, Tracks, scenes_from_tracks)
-from metatra_pyg.datasets.cache_format import decode_scenes, encode_scenes
+from metatra_pyg.datasets.cache import (CACHE_FORMAT, StaleCacheError,
+                                        default_cache_dir, default_data_root,
+                                        in_staged_data, is_writable,
+                                        options_json, read_cache,
+                                        read_cache_file, write_cache)
 from metatra_pyg.datasets.splits import SPLITS
 from metatra_pyg.io.integrity import file_sha256, verify_checksums
 
 #: Bump when the processed scene layout changes, so old caches are rebuilt
 #: (3: scene origins in float64).
 PROCESSED_VERSION = 3
-#: Marks the cache files of :meth:`TrajectoryDataset.save`; bump when what
-#: they hold besides the scenes changes (2: compact integer tensors, see
-#: :func:`compact_integers`; 3: positions, edges and slices stored once, see
-#: :mod:`metatra_pyg.datasets.cache_format`).
-CACHE_FORMAT = 'metatra-pyg processed scenes 3'
-
-#: The integer types a cache stores int64 tensors in, smallest first.
-_COMPACT_DTYPES = (torch.int8, torch.int16, torch.int32)
-
-
-def compact_integers(tree: Dict[Any, Any], path: Tuple = ()
-                     ) -> Tuple[Dict[Any, Any], List[Tuple]]:
-    r"""The nested dict of tensors :obj:`tree` (a collated
-    :meth:`~torch_geometric.data.HeteroData.to_dict`) with every int64
-    tensor stored in the smallest integer type that holds its values (edge
-    indices are per scene, so int16 or int8 mostly: a quarter to an eighth
-    of the bytes), and the key paths of those tensors;
-    :func:`restore_integers` gives back the int64 tensors, bit for bit."""
-    out, compacted = {}, []
-    for key, value in tree.items():
-        where = (*path, key)
-        if isinstance(value, dict):
-            out[key], inner = compact_integers(value, where)
-            compacted += inner
-            continue
-        if isinstance(value, Tensor) and value.dtype == torch.int64 and \
-                value.numel():
-            low, high = int(value.min()), int(value.max())
-            dtype = next((d for d in _COMPACT_DTYPES
-                          if torch.iinfo(d).min <= low and
-                          high <= torch.iinfo(d).max), None)
-            if dtype is not None:
-                value = value.to(dtype)
-                compacted.append(where)
-        out[key] = value
-    return out, compacted
-
-
-def restore_integers(tree: Dict[Any, Any],
-                     compacted: Sequence[Tuple]) -> Dict[Any, Any]:
-    r"""The int64 tensors of :func:`compact_integers` back in
-    :obj:`tree` (in place, which it returns).
-
-    Raises:
-        KeyError: When a key path is not in :obj:`tree` (a malformed
-            cache).
-    """
-    for where in compacted:
-        node = tree
-        for key in where[:-1]:
-            node = node[key]
-        node[where[-1]] = node[where[-1]].long()
-    return tree
-
-
-def _jsonable(obj: Any) -> Any:
-    # The non-JSON types that dataset options hold.
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: getattr(obj, f.name)
-                for f in dataclasses.fields(obj)}
-    if hasattr(obj, 'to_dict'):
-        return obj.to_dict()
-    if isinstance(obj, Mapping):
-        return dict(obj)
-    if isinstance(obj, (set, frozenset)):
-        return sorted(obj)
-    raise TypeError(f'dataset option {obj!r} of type {type(obj).__name__} '
-                    'is not JSON-able')
-
-
-def options_json(options: Mapping[str, Any]) -> str:
-    r"""The canonical JSON text of processing options
-    (:obj:`json.dumps(..., sort_keys=True)`; dataclasses, relation rules,
-    mappings and numpy scalars are converted)."""
-    return json.dumps(options, sort_keys=True, default=_jsonable)
 
 
 def _callable_repr(obj: Optional[Callable]) -> str:
@@ -125,86 +46,6 @@ def _callable_repr(obj: Optional[Callable]) -> str:
     if obj is None:
         return 'None'
     return re.sub('(<.*?)\\s.*(>)', r'\1\2', str(obj))
-
-
-def _one_line(error: BaseException) -> str:
-    text = str(error).strip().splitlines()
-    text = text[0] if text else ''
-    if len(text) > 120:
-        text = text[:117] + '...'
-    return f'{type(error).__name__}: {text}' if text else \
-        type(error).__name__
-
-
-def _unpickler_error(error: BaseException) -> str:
-    # The gist of torch's long weights-only message, e.g. "Unsupported
-    # operand 149".
-    text = str(error)
-    if 'WeightsUnpickler error:' in text:
-        rest = text.split('WeightsUnpickler error:', 1)[1].split('\n')
-        rest = [line.strip() for line in rest if line.strip()]
-        if rest:
-            return rest[0][:120]
-    return _one_line(error)
-
-
-class StaleCacheError(Exception):
-    r"""A processed file that must not be used: unreadable, refused by
-    :obj:`torch.load(weights_only=True)`, not a cache of this library, or
-    built from other options or raw files. The message says which, in a
-    few words."""
-
-
-def is_writable(folder: str) -> bool:
-    r"""Whether :obj:`folder` (or its nearest existing parent) is meant to
-    be written to: it has a write permission bit and a file can really be
-    created in it. Checks both, since root may write to a folder whose
-    write bits are off (e.g. a read-only copy of staged data), and
-    :func:`os.access` says yes to root regardless."""
-    folder = osp.abspath(folder)
-    while not osp.isdir(folder):
-        folder = osp.dirname(folder)
-    if not os.stat(folder).st_mode & 0o222:
-        return False
-    try:
-        with tempfile.TemporaryFile(dir=folder):
-            return True
-    except OSError:
-        return False
-
-
-def default_cache_dir() -> str:
-    r"""Where processed files go when a dataset's root is under
-    :obj:`$METATRA_DATA` or read-only: :obj:`$METATRA_CACHE`, else
-    :obj:`~/.cache/metatra-pyg`."""
-    return os.environ.get('METATRA_CACHE',
-                          osp.join(osp.expanduser('~'), '.cache',
-                                   'metatra-pyg'))
-
-
-#: The environment variable naming the folder of the staged datasets.
-DATA_VARIABLE = 'METATRA_DATA'
-
-
-def in_staged_data(root: str) -> bool:
-    r"""Whether :obj:`root` lies under :obj:`$METATRA_DATA`, the staged
-    data, which is never written to (root may write to it whatever its
-    write bits say)."""
-    staged = os.environ.get(DATA_VARIABLE)
-    if not staged:
-        return False
-    staged, root = osp.realpath(staged), osp.realpath(root)
-    return root == staged or root.startswith(staged + os.sep)
-
-
-def default_data_root(folder: str) -> str:
-    r"""Where a dataset is found without a :obj:`root`:
-    :obj:`$METATRA_DATA/<folder>` when :obj:`$METATRA_DATA` is set, else
-    :obj:`datasets/<folder>` under :func:`default_cache_dir`; never the
-    current directory."""
-    base = os.environ.get(DATA_VARIABLE) or osp.join(default_cache_dir(),
-                                                     'datasets')
-    return osp.join(base, folder)
 
 
 class TrajectoryDataset(InMemoryDataset):
@@ -287,15 +128,11 @@ class TrajectoryDataset(InMemoryDataset):
                                      type(self).__name__.lower(), key)
         self._processed_dir = processed_dir
         self._cache_record: Optional[Dict[str, Any]] = None
-        self._cache_entry: Optional[Dict[str, Any]] = None
         self._progress = False  # show a bar while processing
         super().__init__(root, transform, pre_transform, pre_filter,
                          force_reload=force_reload)
-        if self._cache_entry is None:  # _process did not run
-            self.load(self.processed_paths[0], data_cls=SceneGraph)
-        else:
-            self._use(self._cache_entry, SceneGraph)
-            self._cache_entry = None
+        self.fetch_raw()
+        self._use(self.prepare(), SceneGraph)
 
     @classmethod
     def default_root(cls) -> str:
@@ -425,11 +262,32 @@ class TrajectoryDataset(InMemoryDataset):
         return {'format': CACHE_FORMAT, 'config': self.config,
                 'raw_sha256': self.raw_sha256()}
 
-    def _download(self) -> None:
-        # PyG's, with a one-line error saying where the files go when the
-        # download fails (e.g. offline).
+    @property
+    def has_download(self) -> bool:
+        r""":obj:`False`: PyG's constructor downloads nothing; this one
+        calls :meth:`fetch_raw`."""
+        return False
+
+    @property
+    def has_process(self) -> bool:
+        r""":obj:`False`: PyG's constructor processes nothing; this one
+        calls :meth:`prepare`, which reads PyG's :obj:`pre_transform.pt`
+        and :obj:`pre_filter.pt` pickles neither (the transforms are in the
+        config)."""
+        return False
+
+    def fetch_raw(self) -> None:
+        r"""Calls :meth:`download` when a raw file is missing.
+
+        Raises:
+            OSError: In one line saying where the files go, when the
+                download fails (e.g. offline).
+        """
+        if all(osp.isfile(path) for path in self.raw_paths):
+            return
+        os.makedirs(self.raw_dir, exist_ok=True)
         try:
-            super()._download()
+            self.download()
         except urllib.error.URLError as e:
             missing = [name for name in self.raw_file_names
                        if not osp.isfile(osp.join(self.raw_dir, name))]
@@ -440,12 +298,14 @@ class TrajectoryDataset(InMemoryDataset):
                           f'({shown}; see python -m pydoc '
                           f'{type(self).__module__})') from e
 
-    def _process(self) -> None:
-        # Replaces PyG's Dataset._process, which unpickles pre_transform.pt
-        # and pre_filter.pt with weights_only=False; these files are
-        # neither read nor written here (the transforms are in the config).
-        # Several processes (parallel benchmark runs) may open the same
-        # dataset at once: one processes, the others wait and then load.
+    def prepare(self) -> Dict[str, Any]:
+        r"""The processed file of this split (:func:`~metatra_pyg.datasets.
+        cache.read_cache`): the cached one if it is a cache of these
+        options and raw files, else built by :meth:`process` (a stale file
+        is rebuilt with a one-line notice on stderr). Several processes
+        (parallel benchmark runs) may open the same dataset at once: one
+        processes under the folder's lock, the others wait and then read
+        its file."""
         os.makedirs(self.processed_dir, exist_ok=True)
         path = self.processed_paths[0]
         lock_path = osp.join(self.processed_dir, '.lock')
@@ -458,8 +318,7 @@ class TrajectoryDataset(InMemoryDataset):
             self._cache_record = record = self.cache_record()
             if not self.force_reload and osp.lexists(path):
                 try:
-                    self._cache_entry = self._read_cache(path, record)
-                    return
+                    return read_cache(path, record)
                 except StaleCacheError as e:
                     print(f'{path}: {e}; rebuilding it', file=sys.stderr)
             log = self.log and 'PYTEST_CURRENT_TEST' not in os.environ
@@ -469,12 +328,13 @@ class TrajectoryDataset(InMemoryDataset):
                       f'{type(self).__name__}...', file=sys.stderr)
             self.process()
             try:
-                self._cache_entry = self._read_cache(path, record)
+                entry = read_cache(path, record)
             except StaleCacheError as e:  # pragma: no cover
                 raise RuntimeError(f'{path}: the file just written does not '
                                    f'read back: {e}') from e
             if log:
                 print('Done!', file=sys.stderr)
+            return entry
 
     def save(self, data_list: Sequence[HeteroData], path: str,
              tracks: Sequence[Tracks] = ()) -> None:
@@ -486,68 +346,8 @@ class TrajectoryDataset(InMemoryDataset):
         positions as rows of :obj:`tracks` (the tables the windows were
         cut from) where these give them back."""
         data, slices = self.collate(data_list)
-        record = self._cache_record or self.cache_record()
-        tree, compacted = compact_integers(encode_scenes(data.to_dict(),
-                                                         slices, tracks))
-        atomic_save({**record, 'data': tree, 'compacted': compacted}, path)
-
-    @staticmethod
-    def _read_payload(path: str) -> Dict[str, Any]:
-        # The file's dict, loaded with weights_only=True only.
-        if osp.isfile(path) and osp.getsize(path) == 0:
-            raise StaleCacheError('the file is empty')
-        try:
-            with warnings.catch_warnings():  # e.g. on the pickle protocol
-                warnings.simplefilter('ignore')
-                payload = torch.load(path, map_location='cpu',
-                                     weights_only=True)
-        except pickle.UnpicklingError as e:
-            gist = _unpickler_error(e)
-            if 'global' in gist.lower():  # e.g. "Unsupported global: ..."
-                raise StaleCacheError(
-                    'torch.load(weights_only=True) refused it (it holds '
-                    'objects other than tensors and plain data)') from None
-            raise StaleCacheError(f'the file is unreadable, e.g. truncated '
-                                  f'(torch.load(weights_only=True): '
-                                  f'{gist})') from None
-        except Exception as e:
-            raise StaleCacheError(f'the file is unreadable, e.g. truncated '
-                                  f'({_one_line(e)})') from None
-        if not isinstance(payload, dict) or payload.get(
-                'format') != CACHE_FORMAT:
-            raise StaleCacheError(f'it is not a cache of the format '
-                                  f'{CACHE_FORMAT!r}')
-        if not isinstance(payload.get('data'), dict):
-            raise StaleCacheError('it lacks the scenes')
-        try:
-            payload['data'], payload['slices'] = decode_scenes(
-                restore_integers(payload['data'],
-                                 payload.get('compacted', ())))
-        except Exception as e:  # e.g. KeyError, zlib.error
-            raise StaleCacheError(f'its scenes are malformed '
-                                  f'({_one_line(e)})') from None
-        return payload
-
-    def _read_cache(self, path: str,
-                    record: Mapping[str, Any]) -> Dict[str, Any]:
-        # The file's dict if it is a valid cache of `record`, else raises
-        # StaleCacheError.
-        payload = self._read_payload(path)
-        if payload.get('config') != record['config']:
-            raise StaleCacheError('it was built with other options')
-        raw = payload.get('raw_sha256')
-        expected = record['raw_sha256']
-        if raw != expected:
-            raw = raw if isinstance(raw, dict) else {}
-            changed = sorted(n for n in set(raw) | set(expected)
-                             if raw.get(n) != expected.get(n))
-            raise StaleCacheError(f'it was built from other raw files '
-                                  f'({", ".join(map(str, changed[:3]))})')
-        try:  # a well-formed header over malformed scenes
-            return {**payload, 'data': SceneGraph.from_dict(payload['data'])}
-        except Exception as e:
-            raise StaleCacheError(f'its scenes are malformed '
-                                  f'({_one_line(e)})') from None
+        write_cache(path, self._cache_record or self.cache_record(), data,
+                    slices, tracks)
 
     def _use(self, payload: Mapping[str, Any], data_cls) -> None:
         data = payload['data']
@@ -566,7 +366,7 @@ class TrajectoryDataset(InMemoryDataset):
                 refused or not a cache of :data:`CACHE_FORMAT`.
         """
         try:
-            payload = self._read_payload(path)
+            payload = read_cache_file(path)
         except StaleCacheError as e:
             raise ValueError(f'{path}: {e}') from None
         self._use(payload, data_cls)

@@ -13,7 +13,7 @@ import torch
 
 from metatra_pyg.cli import main
 from metatra_pyg.datasets import TrackFiles
-from metatra_pyg.datasets.base import CACHE_FORMAT
+from metatra_pyg.datasets.cache import CACHE_FORMAT
 
 
 class Payload:
@@ -254,13 +254,13 @@ def test_caches_are_compact_and_load_bit_identical(tmp_path, capfd,
                                                    monkeypatch):
     # Integer tensors (edge indices, frame indices, ids) are stored in the
     # smallest integer type: the cache is smaller, the scenes the same.
-    import metatra_pyg.datasets.base as base
-    from metatra_pyg.datasets.base import compact_integers, restore_integers
+    import metatra_pyg.datasets.cache as cache
+    from metatra_pyg.datasets.cache import compact_integers, restore_integers
     for folder in ('ref', 'compact'):
         (tmp_path / folder).mkdir()
         write_hall(tmp_path / folder, frames=40, agents=6)
     with monkeypatch.context() as m:  # a cache of int64 tensors
-        m.setattr(base, 'compact_integers', lambda tree: (tree, []))
+        m.setattr(cache, 'compact_integers', lambda tree: (tree, []))
         ref = hall(tmp_path / 'ref')
         scenes = [ref[i] for i in range(len(ref))]
     built = hall(tmp_path / 'compact')

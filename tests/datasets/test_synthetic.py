@@ -291,7 +291,7 @@ def test_generated_data_and_caches_stay_out_of_the_data_root(
     # A simulator's default root is in the cache, never under the staged
     # data; a root under $METATRA_DATA caches in $METATRA_CACHE even when it
     # is writable (root ignores write bits).
-    from metatra_pyg.datasets.base import default_cache_dir
+    from metatra_pyg.datasets.cache import default_cache_dir
     monkeypatch.setenv('METATRA_DATA', str(tmp_path / 'staged'))
     monkeypatch.setenv('METATRA_CACHE', str(tmp_path / 'cache'))
     assert SyntheticCrowds.default_root().startswith(default_cache_dir())

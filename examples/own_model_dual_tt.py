@@ -55,7 +55,7 @@ class MyPredictor(torch.nn.Module):
     def __init__(self, metadata: Tuple[List[str], List[Tuple[str, str, str]]],
                  hidden: int = 16) -> None:
         super().__init__()
-        self.encoder = DualTT(metadata, FEATURES, hidden, heads=2,
+        self.encoder = DualTT(FEATURES, hidden, metadata, heads=2,
                               num_layers=1)
         self.mix = RelationAttention(2 * hidden, 2 * hidden, metadata,
                                      heads=2)

@@ -924,7 +924,7 @@ def test_the_layers_name_a_bad_input(layer):
     meta = (['pedestrian'], [('pedestrian', 'neighbor', 'pedestrian')])
     et = meta[1][0]
     if layer == 'DualTT':
-        module, x = nn.DualTT(meta, 4, 8, heads=2, num_layers=1), \
+        module, x = nn.DualTT(4, 8, meta, heads=2, num_layers=1), \
             torch.randn(3, 8, 4)
         wrong, shape = torch.randn(3, 8, 5), r'\[\*, \*, 4\]'
     else:

@@ -37,6 +37,7 @@ from torch import Tensor
 from torch_geometric.data import HeteroData
 
 from metatra_pyg.nn.cvae import LatentStats, reparameterize
+from metatra_pyg.nn.losses import best_of_k_loss
 
 #: The mixing rules of :func:`mix_latents` (:obj:`"off"`: no MetaMix).
 MIX_MODES = ('paper', 'convex', 'off')
@@ -144,9 +145,7 @@ def variety_loss(model, h: Any, past: Any, target: Tensor) -> Tensor:
     if k <= 0:
         return target.new_zeros(())
     prior = model.cvae(h, num_samples=k)
-    future = model.decoded_future(h, prior.z, past)
-    err = (future - target).norm(dim=-1).mean(-1)  # [K, N]
-    return err.min(0).values.mean()
+    return best_of_k_loss(model.decoded_future(h, prior.z, past), target)
 
 
 def metamix_loss(model, batch: HeteroData, source_mu: Tensor,

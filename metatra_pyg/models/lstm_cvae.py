@@ -31,7 +31,8 @@ from torch_geometric.nn import Linear
 
 from metatra_pyg.data.scene import NUM_FEATURES, step_features
 from metatra_pyg.models.latent import LatentTrajectoryModel
-from metatra_pyg.nn.cvae import CVAE, LatentStats, trajectory_error
+from metatra_pyg.nn.cvae import CVAE, LatentStats
+from metatra_pyg.nn.losses import trajectory_error
 
 
 def _unrolled_lstm(cell: torch.nn.LSTMCell, seq: Tensor) -> Tensor:

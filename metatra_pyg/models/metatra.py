@@ -65,7 +65,8 @@ from metatra_pyg.data.frames import (HEADINGS, INPUT_FRAMES, agent_frames,
 from metatra_pyg.data.scene import (NUM_FEATURES, step_features,
                                     time_edge_index_dict)
 from metatra_pyg.models.latent import LatentTrajectoryModel
-from metatra_pyg.nn.cvae import CVAE, LatentStats, cvae_loss
+from metatra_pyg.nn.cvae import CVAE, LatentStats
+from metatra_pyg.nn.losses import best_of_k, cvae_loss, displacement_errors
 from metatra_pyg.nn.dual_tt import DualTT
 from metatra_pyg.nn.flow_decoder import FlowDecoder, flow_loss
 from metatra_pyg.nn.mode_decoder import (ModeDecoder, ModeOutput, mode_loss,
@@ -174,8 +175,8 @@ class MetaTra(LatentTrajectoryModel):
         self.decoder_type = decoder
         self.heading = heading
         self.num_modes = num_modes
-        self.encoder = DualTT((node_types, edge_types), NUM_FEATURES,
-                              hidden_channels, heads=heads,
+        self.encoder = DualTT(NUM_FEATURES, hidden_channels,
+                              (node_types, edge_types), heads=heads,
                               num_layers=num_layers, dropout=dropout,
                               max_len=max(obs_len, pred_len),
                               edge_dim=NUM_FEATURES if edge_features else None)
@@ -367,8 +368,7 @@ class MetaTra(LatentTrajectoryModel):
         loss = self.cvae_objective(
             DecodedTrajectory(decoded.future[:1], decoded.past[:1]), past,
             target, stats.kl())
-        err = (decoded.future[1] - target).norm(dim=-1).mean(-1)  # [N]
-        return loss + err.mean()
+        return loss + displacement_errors(decoded.future[1], target).mean()
 
     def variety_loss(self, h: Tensor, past: Tensor,
                      target: Tensor) -> Tensor:
@@ -382,7 +382,7 @@ class MetaTra(LatentTrajectoryModel):
         prior = self.cvae(h, num_samples=self.variety_k)
         best = self.best_prior_sample(h, prior.z, past, target)
         future = self.decode(h, best, past).future[0]
-        return (future - target).norm(dim=-1).mean(-1).mean()
+        return displacement_errors(future, target).mean()
 
     def best_prior_sample(self, h: Tensor, z: Tensor, past: Tensor,
                           target: Tensor) -> Tensor:
@@ -395,9 +395,7 @@ class MetaTra(LatentTrajectoryModel):
         futures are decoded without autograd to pick it; only the pick is
         decoded again with gradients (in :meth:`loss`)."""
         with torch.no_grad():
-            future = self.decode(h, z, past).future
-            err = (future - target).norm(dim=-1).mean(-1)  # [K, N]
-            pick = err.argmin(0)
+            pick = best_of_k(self.decode(h, z, past).future, target)
         return z.gather(0, pick.view(1, -1, 1).expand(1, -1, z.size(-1)))
 
     def decoded_future(self, h: Tensor, z: Tensor, past: Tensor) -> Tensor:

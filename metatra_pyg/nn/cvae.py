@@ -39,6 +39,8 @@ import torch
 from torch import Tensor
 from torch_geometric.nn import MLP
 
+from metatra_pyg.nn.losses import gaussian_kl
+
 
 def reparameterize(mu: Tensor, logvar: Tensor, num_samples: int = 1,
                    generator: Optional[torch.Generator] = None) -> Tensor:
@@ -62,29 +64,6 @@ def reparameterize(mu: Tensor, logvar: Tensor, num_samples: int = 1,
     eps = torch.randn((num_samples, ) + shape, generator=generator,
                       dtype=mu.dtype, device=mu.device)
     return mu + torch.exp(0.5 * logvar) * eps
-
-
-def gaussian_kl(mu_q: Tensor, logvar_q: Tensor, mu_p: Tensor,
-                logvar_p: Tensor) -> Tensor:
-    r"""The closed-form :math:`KL(\mathcal{N}(\mu_q, \sigma_q^2) \,\|\,
-    \mathcal{N}(\mu_p, \sigma_p^2))` of diagonal Gaussians,
-
-    .. math::
-        \frac{1}{2} \sum_{j=1}^{d} \left( \log\sigma_{p,j}^2 -
-        \log\sigma_{q,j}^2 + \frac{\sigma_{q,j}^2 + (\mu_{q,j} -
-        \mu_{p,j})^2}{\sigma_{p,j}^2} - 1 \right).
-
-    Args:
-        mu_q (Tensor): Means of :math:`q`, shape :obj:`[*, d]`.
-        logvar_q (Tensor): Log-variances of :math:`q`, shape :obj:`[*, d]`.
-        mu_p (Tensor): Means of :math:`p`, shape :obj:`[*, d]`.
-        logvar_p (Tensor): Log-variances of :math:`p`, shape :obj:`[*, d]`.
-
-    Returns:
-        Tensor: The divergence per distribution, shape :obj:`[*]`.
-    """
-    ratio = (torch.exp(logvar_q) + (mu_q - mu_p)**2) * torch.exp(-logvar_p)
-    return 0.5 * (logvar_p - logvar_q + ratio - 1.0).sum(dim=-1)
 
 
 @dataclass
@@ -252,58 +231,3 @@ class CVAE(torch.nn.Module):
         return (f'{self.__class__.__name__}({self.past_channels}, '
                 f'{self.future_channels}, latent_dim={self.latent_dim}, '
                 f'hidden_channels={self.hidden_channels})')
-
-
-def trajectory_error(pred: Tensor, target: Tensor) -> Tensor:
-    r"""The mean L2 distance per step, averaged over steps, agents and
-    samples.
-
-    Args:
-        pred (Tensor): Predicted positions, shape :obj:`[K, N, T, 2]` or
-            :obj:`[N, T, 2]`.
-        target (Tensor): True positions, shape :obj:`[N, T, 2]` (shared by
-            all :obj:`K` samples).
-
-    Returns:
-        Tensor: A scalar. Its gradient at an exactly zero error is the zero
-        subgradient; its second derivative is undefined there.
-    """
-    if target.dim() != 3 or pred.shape[-3:] != target.shape:
-        raise ValueError(f'predictions of shape {list(pred.shape)} do not '
-                         f'match targets of shape {list(target.shape)}')
-    if target.size(0) == 0:
-        raise ValueError('cannot average an error over zero agents')
-    return torch.linalg.vector_norm(pred - target, dim=-1).mean()
-
-
-def cvae_loss(future_pred: Tensor, future: Tensor, past_pred: Tensor,
-              past: Tensor, kl: Tensor, zeta: float = 1.0,
-              eta: float = 1.0) -> Tensor:
-    r"""The Dual-TT objective
-    :math:`L = \|\hat{Y} - Y\| + \zeta \cdot KL(q(Z|X,Y) \,\|\, p(Z|X)) +
-    \eta \cdot \|\hat{X} - X\|`.
-
-    Both norms are :func:`trajectory_error` (mean L2 per step, averaged over
-    agents and samples); the KL term is averaged over agents.
-
-    Args:
-        future_pred (Tensor): :math:`\hat{Y}`, shape :obj:`[K, N, T_pred, 2]`
-            or :obj:`[N, T_pred, 2]`.
-        future (Tensor): :math:`Y`, shape :obj:`[N, T_pred, 2]`.
-        past_pred (Tensor): :math:`\hat{X}`, shape :obj:`[K, N, T_obs, 2]` or
-            :obj:`[N, T_obs, 2]`.
-        past (Tensor): :math:`X`, shape :obj:`[N, T_obs, 2]`.
-        kl (Tensor): Divergence per agent, shape :obj:`[N]`
-            (:meth:`LatentStats.kl`).
-        zeta (float, optional): KL weight :math:`\zeta`. (default: :obj:`1.0`)
-        eta (float, optional): Reconstruction weight :math:`\eta`.
-            (default: :obj:`1.0`)
-
-    Returns:
-        Tensor: A scalar.
-    """
-    if kl.shape != future.shape[:1]:
-        raise ValueError(f'kl must have shape [{future.size(0)}] (one value '
-                         f'per agent, got {list(kl.shape)})')
-    return (trajectory_error(future_pred, future) + zeta * kl.mean() +
-            eta * trajectory_error(past_pred, past))

@@ -58,13 +58,18 @@ class DualTT(nn.Module):
     r"""Dual Trajectory Transformer: interacted-temporal and
     temporal-interacted paths, fused by concatenation.
 
+    The arguments come in PyG's order, :obj:`in_channels, hidden_channels,
+    metadata` (as :class:`~metatra_pyg.nn.RelationAttention`); the order of
+    earlier releases, metadata first, is refused with a one-line error.
+
     Args:
-        metadata (Tuple[List[str], List[Tuple[str, str, str]]]): Node and
-            edge types, e.g. :meth:`~metatra_pyg.data.SceneSchema.metadata`.
         in_channels (int or Dict[str, int]): Step features :obj:`F` (4 for
             scene graphs), one size for all node types (a dict must give
             them all the same size); :obj:`-1` infers it on the first call.
-        hidden_channels (int): Size :obj:`H` of each path's output.
+        hidden_channels (int): Size :obj:`H` of each path's output (the
+            fused output has :obj:`2 H` channels).
+        metadata (Tuple[List[str], List[Tuple[str, str, str]]]): Node and
+            edge types, e.g. :meth:`~metatra_pyg.data.SceneSchema.metadata`.
         heads (int): Attention heads of all layers; must divide :obj:`H`.
             (default: :obj:`4`)
         num_layers (int): Encoder layers of each temporal encoder.
@@ -83,14 +88,18 @@ class DualTT(nn.Module):
             :class:`~metatra_pyg.nn.RelationAttention`); :obj:`None` for
             none. (default: :obj:`None`)
     """
-    def __init__(self, metadata: Metadata,
-                 in_channels: Union[int, Dict[NodeType, int]],
-                 hidden_channels: int, heads: int = 4, num_layers: int = 2,
+    def __init__(self, in_channels: Union[int, Dict[NodeType, int]],
+                 hidden_channels: int, metadata: Metadata, heads: int = 4,
+                 num_layers: int = 2,
                  dropout: float = 0.0, max_len: int = 64, pool: str = 'last',
                  semantic_pooling: str = 'graph',
                  add_self_loops: bool = True,
                  edge_dim: Optional[int] = None):
         super().__init__()
+        if isinstance(in_channels, (tuple, list)):
+            raise TypeError('DualTT takes (in_channels, hidden_channels, '
+                            'metadata), in PyG\'s order; the metadata came '
+                            'first')
         if isinstance(in_channels, dict):
             sizes = set(in_channels.values())
             if len(sizes) != 1:

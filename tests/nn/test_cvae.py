@@ -6,8 +6,8 @@ from torch.autograd import gradgradcheck
 from torch.distributions import Normal, kl_divergence
 from torch.func import functional_call
 
-from metatra_pyg.nn.cvae import (CVAE, LatentStats, cvae_loss, gaussian_kl,
-                                 reparameterize, trajectory_error)
+from metatra_pyg.nn.cvae import CVAE, LatentStats, reparameterize
+from metatra_pyg.nn.losses import cvae_loss, gaussian_kl, trajectory_error
 
 
 def make_cvae(dtype=torch.float32):

@@ -32,7 +32,7 @@ def toy_scenes(seed, num_agents=4, num_frames=14, obs=OBS):
 
 def model(**kwargs):
     torch.manual_seed(0)
-    return DualTT(SCHEMA.metadata(), 4, HIDDEN, heads=2, **kwargs).eval()
+    return DualTT(4, HIDDEN, SCHEMA.metadata(), heads=2, **kwargs).eval()
 
 
 def test_shapes_and_single_scene():
@@ -148,7 +148,7 @@ def test_functional_call_second_order():
 def test_gradgradcheck():
     scene = toy_scenes(5, num_agents=3, num_frames=7, obs=3)[0]
     torch.manual_seed(0)
-    dual = DualTT(SCHEMA.metadata(), 4, 4, heads=2, num_layers=1).double()
+    dual = DualTT(4, 4, SCHEMA.metadata(), heads=2, num_layers=1).double()
     _, edges, frame_edges, _ = DualTT.scene_inputs(scene)
     x_ped = scene['pedestrian'].x.double().requires_grad_()
     x_cyc = scene['cyclist'].x.double().requires_grad_()
@@ -168,13 +168,13 @@ def test_bad_input_raises():
     with pytest.raises(ValueError, match='different numbers of observed'):
         model()(x_dict, *rest)
     with pytest.raises(ValueError, match='one size'):
-        DualTT(SCHEMA.metadata(), {'pedestrian': 4, 'cyclist': 3}, HIDDEN)
+        DualTT({'pedestrian': 4, 'cyclist': 3}, HIDDEN, SCHEMA.metadata())
 
 
 def test_lazy_in_channels():
     scene = toy_scenes(6)[0]
     torch.manual_seed(0)
-    dual = DualTT(SCHEMA.metadata(), -1, HIDDEN, heads=2)
+    dual = DualTT(-1, HIDDEN, SCHEMA.metadata(), heads=2)
     out = dual(*DualTT.scene_inputs(scene))
     assert out['pedestrian'].shape == (scene['pedestrian'].num_nodes,
                                        2 * HIDDEN)
@@ -191,3 +191,8 @@ def test_repr_and_reset_parameters():
                  'it_temporal.lin.weight', 'ti_temporal.layers.0.qkv.weight',
                  'ti_relation.proj.cyclist.weight']:
         assert dict(dual.named_parameters())[name].abs().sum() > 0, name
+
+
+def test_the_old_argument_order_is_refused():
+    with pytest.raises(TypeError, match="in PyG's order"):
+        DualTT(SCHEMA.metadata(), 4, HIDDEN)

@@ -43,8 +43,8 @@ from benchmarks.learned import HERE, arm_config, command_line, commit, \
 from metatra_pyg.engine.checkpoint import load_checkpoint, load_weights
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.apps.experiment import build_model
-from metatra_pyg.meta.mgtp import (MGTPConfig, MetaOptimizer, meta_gradient,
-                                   serial_update)
+from metatra_pyg.meta import (MGTPConfig, MetaOptimizer, meta_gradient,
+                              serial_update)
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.engine.train import cpu_seconds
 

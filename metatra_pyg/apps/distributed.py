@@ -34,7 +34,7 @@ import torch.distributed as dist
 
 from metatra_pyg.apps.experiment import load_config, train_fold
 from metatra_pyg.engine.work_groups import DistributedPaths
-from metatra_pyg.meta.mgtp import MGTPConfig
+from metatra_pyg.meta.config import MGTPConfig
 from metatra_pyg.process_group import init_distributed
 
 

@@ -36,7 +36,8 @@ from metatra_pyg.engine.checkpoint import (TrainingProtocol, load_checkpoint,
 from metatra_pyg.data.transforms import SOURCE_SPEEDS, augmentation
 from metatra_pyg.datasets import registry
 from metatra_pyg.device import resolve_device
-from metatra_pyg.meta.mgtp import MGTPConfig, train_mgtp
+from metatra_pyg.meta.config import MGTPConfig
+from metatra_pyg.meta.mgtp import train_mgtp
 from metatra_pyg.models import registry as model_registry
 from metatra_pyg.engine.train import TrainConfig, seed_everything, train
 

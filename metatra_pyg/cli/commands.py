@@ -182,7 +182,7 @@ def run_training_distributed(args, config: Dict) -> None:
     import torch.distributed as dist
 
     from metatra_pyg.engine.work_groups import DistributedPaths
-    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.meta.config import MGTPConfig
     from metatra_pyg.process_group import init_distributed
     from metatra_pyg.engine.work_groups import DistributedShards
     device = init_distributed(device=args.device)

@@ -29,7 +29,7 @@ def effective_config(config: Dict) -> Dict:
     ``train --print-config`` prints; it reads back with ``--config``."""
     import dataclasses
 
-    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.meta.config import MGTPConfig
     from metatra_pyg.models.registry import model_class
     from metatra_pyg.engine.train import TrainConfig
     out = {'backbone': config['backbone'],
@@ -54,7 +54,7 @@ def load_config(path: Optional[str]) -> Dict:
     from metatra_pyg.models.registry import model_class
     from metatra_pyg.apps.experiment import (DEFAULT_CONFIG, merge_config,
                                              read_config)
-    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.meta.config import MGTPConfig
     from metatra_pyg.engine.train import TrainConfig
     if path is None:
         return merge_config()
@@ -128,7 +128,7 @@ def check_run_config(config: Dict, where: str) -> None:
     from metatra_pyg.data import NeighborRelation, SceneSchema
     from metatra_pyg.engine.checkpoint import check_model_size
     from metatra_pyg.models.registry import model_class, schema_arguments
-    from metatra_pyg.meta.mgtp import MGTPConfig
+    from metatra_pyg.meta.config import MGTPConfig
     from metatra_pyg.engine.train import TrainConfig
     for section in ('model', 'train', 'mgtp'):
         for key, value in config[section].items():

@@ -5,12 +5,14 @@ from metatra_pyg.meta.tasks import (DOMAIN_GROUP_PRESETS, TASK_SAMPLING,
                                     resolve_domain_groups, task_seed)
 from metatra_pyg.meta.metamix import (MIX_MODES, metamix_loss, mix_latents,
                                       pooled_posterior, variety_loss)
-from metatra_pyg.meta.mgtp import (LatentModel, MetaLearnable, MetaOptimizer,
-                                   MGTPConfig, adam_step,
-                                   functional_loss, learning_rates,
-                                   lookahead_step, meta_gradient,
-                                   outer_step_limit, run_path, scenes_drawn,
-                                   serial_update, spt_step, train_mgtp)
+from metatra_pyg.meta.protocols import LatentModel, MetaLearnable
+from metatra_pyg.meta.config import (MGTPConfig, learning_rates,
+                                     outer_step_limit, scenes_drawn)
+from metatra_pyg.meta.gradient import (adam_step, functional_loss,
+                                       lookahead_step, meta_gradient,
+                                       run_path, serial_update)
+from metatra_pyg.meta.optimizer import MetaOptimizer
+from metatra_pyg.meta.mgtp import spt_step, train_mgtp
 from metatra_pyg.engine.work_groups import PathGroup
 
 __all__ = [

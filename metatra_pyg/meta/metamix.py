@@ -129,7 +129,7 @@ def variety_loss(model, h: Any, past: Any, target: Tensor) -> Tensor:
 
     Args:
         model: A model with the latent hooks of
-            :class:`~metatra_pyg.meta.mgtp.LatentModel`.
+            :class:`~metatra_pyg.meta.protocols.LatentModel`.
         h: Past features (from :obj:`model.posterior`).
         past: Observed positions (from :obj:`model.posterior`).
         target (Tensor): True futures :obj:`[N, T_pred, 2]`
@@ -164,7 +164,7 @@ def metamix_loss(model, batch: HeteroData, source_mu: Tensor,
 
     Args:
         model: A model with the latent hooks of
-            :class:`~metatra_pyg.meta.mgtp.LatentModel`.
+            :class:`~metatra_pyg.meta.protocols.LatentModel`.
         batch (HeteroData): The meta-test scenes.
         source_mu (Tensor): :math:`\mu^S`, shape :obj:`[d]`.
         source_logvar (Tensor): :math:`\log\sigma^{S\,2}`, shape :obj:`[d]`.

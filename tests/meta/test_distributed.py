@@ -4,7 +4,7 @@ from gloo import run_gloo
 
 from metatra_pyg.datasets import SyntheticCrowds
 from metatra_pyg.engine.work_groups import DistributedPaths
-from metatra_pyg.meta.mgtp import MGTPConfig, MetaOptimizer, spt_step
+from metatra_pyg.meta import MGTPConfig, MetaOptimizer, spt_step
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
 

@@ -4,14 +4,13 @@ import pytest
 import torch
 
 from metatra_pyg.engine.checkpoint import load_checkpoint
-from metatra_pyg.meta import mgtp
-from metatra_pyg.meta.mgtp import (LATE_FIELDS, LatentModel, MetaOptimizer,
-                                   MGTPConfig, PathGroup, adam_step,
-                                   functional_loss, learning_rates,
-                                   lookahead_step, meta_gradient,
-                                   outer_step_limit,
-                                   run_path, scenes_drawn,
-                                   serial_update, spt_step, train_mgtp)
+from metatra_pyg.engine.work_groups import PathGroup
+from metatra_pyg.meta import (LatentModel, MetaOptimizer, MGTPConfig,
+                              adam_step, functional_loss, gradient,
+                              learning_rates, lookahead_step, meta_gradient,
+                              outer_step_limit, run_path, scenes_drawn,
+                              serial_update, spt_step, train_mgtp)
+from metatra_pyg.meta.config import LATE_FIELDS
 from metatra_pyg.engine.train import stored_config
 from metatra_pyg.meta.tasks import DomainTaskSampler
 from metatra_pyg.models.lstm_cvae import LSTMCVAE
@@ -449,13 +448,13 @@ def test_keep_variety_reaches_the_meta_test_loss(crowds, monkeypatch):
     assert losses[True] > losses[False]
     config = MGTPConfig(metamix_keep_variety=True, **SMALL)
     seen = []
-    original = mgtp.metamix_loss
+    original = gradient.metamix_loss
 
     def spy(*args):
         seen.append(args[-1])
         return original(*args)
 
-    monkeypatch.setattr(mgtp, 'metamix_loss', spy)
+    monkeypatch.setattr(gradient, 'metamix_loss', spy)
     serial_update(model, {n: p.detach().clone().requires_grad_()
                           for n, p in params.items()}, a_task(crowds),
                   config)

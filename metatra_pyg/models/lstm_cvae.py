@@ -86,7 +86,7 @@ class LSTMCVAE(LatentTrajectoryModel):
                        self.decoder_init, self.decoder, self.readout):
             module.reset_parameters()
 
-    # -- the latent hooks of metatra_pyg.meta.protocols.LatentModel ------------
+    # -- the latent hooks of metatra_pyg.meta.protocols.LatentModel -----------
     def encode(self, batch: HeteroData) -> Tuple[Tensor, Tensor]:
         r"""Past features :obj:`[N, H]` and observed positions
         :obj:`[N, T_obs, 2]` (scaled), node types concatenated in

@@ -2,7 +2,7 @@ r"""How far MGTP's look-ahead moves the weights, against one outer update.
 
 MGTP evaluates the meta-test loss at the look-ahead
 :math:`\theta' = \theta - \lambda \nabla L_S(\theta)`
-(:func:`metatra_pyg.meta.mgtp.lookahead_step`). If :math:`\theta'` is very
+(:func:`metatra_pyg.meta.gradient.lookahead_step`). If :math:`\theta'` is very
 close to :math:`\theta`, the meta-test loss is the loss at :math:`\theta`
 and meta-learning is ERM on domain-split batches. This benchmark measures,
 on the source training scenes of the ETH-UCY ``hotel`` fold (source data
@@ -38,11 +38,11 @@ from tqdm import tqdm
 from benchmarks.learned import (HERE, arm_config, command_line, commit,
                                 default_root, load_spec)
 
-from metatra_pyg.checkpoint import load_checkpoint, load_weights
+from metatra_pyg.apps.experiment import build_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY
-from metatra_pyg.experiment import build_model
-from metatra_pyg.meta.mgtp import (functional_loss, lookahead_step,
-                                   meta_gradient)
+from metatra_pyg.engine.checkpoint import load_checkpoint, load_weights
+from metatra_pyg.meta.gradient import (functional_loss, lookahead_step,
+                                       meta_gradient)
 from metatra_pyg.meta.tasks import DomainTaskSampler
 
 FOLD = 'hotel'

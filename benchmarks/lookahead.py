@@ -21,14 +21,23 @@ only) and the model of the spec's base config (the mode decoder recipe):
    :math:`(L_T(\theta') - L_T(\theta)) / L_T(\theta)`, and the cosine
    between the second- and the first-order meta-gradient.
 
-Writes ``benchmarks/results/lookahead.{json,md}``.
+Writes ``benchmarks/results/lookahead.{json,md}``. With ``--updates NAME``
+it instead counts the weight updates of the finished runs of the ablation
+``NAME`` (``runs/eth_ucy_<NAME>_<arm>/<fold>_s<seed>/history.json``): an ERM
+run's optimizer steps (epochs times batches per epoch; the last epoch may
+stop early under a CPU budget, so this is an upper bound) and an MGTP run's
+serial updates (outer steps times :obj:`C J`), into
+``benchmarks/results/<NAME>_updates.json``.
 
     METATRA_DATA=../shared/data python -m benchmarks.lookahead
+    METATRA_DATA=../shared/data python -m benchmarks.lookahead \
+        --updates mgtp_lookahead
 """
 import argparse
 import copy
 import json
 import math
+import os
 import os.path as osp
 import statistics
 
@@ -115,6 +124,36 @@ def lookahead_figures(model, tasks: list, inner_lr: float, lookahead: str,
             'cosine_second_first_order': statistics.median(cosines)}
 
 
+def update_counts(name: str, spec: dict, root: str) -> dict:
+    r"""The weight updates of every finished run of the ablation
+    :obj:`name` (see the module docstring), per arm and run."""
+    counts = {}
+    batches = {}
+    for arm in spec['arms']:
+        method, config = arm_config(spec, arm)
+        folder = osp.join(osp.dirname(HERE), 'runs', f'eth_ucy_{name}_{arm}')
+        counts[arm] = {}
+        for run in sorted(os.listdir(folder)) if osp.isdir(folder) else ():
+            path = osp.join(folder, run, 'history.json')
+            if not osp.isfile(path):
+                continue
+            with open(path) as f:
+                history = json.load(f)
+            if method == 'erm':
+                fold = run.rsplit('_s', 1)[0]
+                if fold not in batches:
+                    size = len(ETHUCY.leave_one_domain_out(fold, root)[0])
+                    batches[fold] = math.ceil(
+                        size / config['train']['batch_size'])
+                updates = len(history['epochs']) * batches[fold]
+            else:
+                mgtp = config['mgtp']
+                updates = len(history['steps']) * mgtp.get(
+                    'paths', 4) * mgtp.get('serial_steps', 4)
+            counts[arm][run] = updates
+    return counts
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     p.add_argument('--root', default=default_root())
@@ -126,9 +165,20 @@ def main() -> None:
                    default=[0.0015, 0.015, 0.15, 1.5])
     p.add_argument('--tasks', type=int, default=10)
     p.add_argument('--erm-steps', type=int, default=100)
+    p.add_argument('--updates', metavar='NAME',
+                   help='count the weight updates of the ablation NAME')
     args = p.parse_args()
     torch.set_num_threads(1)
     spec = load_spec(args.spec)
+    if args.updates:
+        out = osp.join(HERE, 'results', f'{args.updates}_updates.json')
+        with open(out, 'w') as f:
+            json.dump({'updates': update_counts(args.updates, spec,
+                                                args.root),
+                       'spec': osp.relpath(args.spec, osp.dirname(HERE)),
+                       'command': command_line()}, f, indent=1)
+        print(out)
+        return
     _, config = arm_config(spec, 'erm')
     train_set = ETHUCY.leave_one_domain_out(FOLD, args.root)[0]
     torch.manual_seed(0)

@@ -67,7 +67,8 @@ def _predict_memory_worker(checkpoint: str, tracks: str, output: str,
                            queue) -> None:
     import torch  # noqa: F401  (imported before the baseline)
 
-    from metatra_pyg import cli, predict  # noqa: F401
+    from metatra_pyg import cli  # noqa: F401
+    from metatra_pyg.apps import predict  # noqa: F401
     before = resident_kb('VmRSS')
     with open('/proc/self/clear_refs', 'w') as f:
         f.write('5')  # resets VmHWM to the current resident set

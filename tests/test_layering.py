@@ -138,6 +138,27 @@ def imports_of(module: str) -> Dict[str, int]:
 GRAPH = {module: imports_of(module) for module in MODULES}
 
 
+def test_no_module_imports_a_moved_module_by_its_first_name():
+    # MOVED_MODULES keeps old names importable for users; inside the package
+    # and the benchmarks an old name would hide an import from the layers.
+    for module, path in MODULES.items():
+        with open(path) as f:
+            tree = ast.parse(f.read(), path)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level:
+                names = [node.module or '']
+                names += [f'{names[0]}.{alias.name}' for alias in node.names]
+            else:
+                continue
+            for name in names:
+                old = next((o for o in MOVED_MODULES
+                            if name == o or name.startswith(o + '.')), None)
+                assert old is None, (f'{path}:{node.lineno} imports {old} '
+                                     f'(now {MOVED_MODULES[old]})')
+
+
 #: The most lines a module of the package may have.
 MAX_MODULE_LINES = 500
 

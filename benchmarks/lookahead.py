@@ -50,6 +50,7 @@ from benchmarks.learned import (HERE, arm_config, command_line, commit,
 from metatra_pyg.apps.experiment import build_model
 from metatra_pyg.datasets.eth_ucy import ETHUCY
 from metatra_pyg.engine.checkpoint import load_checkpoint, load_weights
+from metatra_pyg.meta.config import MGTPConfig
 from metatra_pyg.meta.gradient import (functional_loss, lookahead_step,
                                        meta_gradient)
 from metatra_pyg.meta.tasks import DomainTaskSampler
@@ -147,9 +148,9 @@ def update_counts(name: str, spec: dict, root: str) -> dict:
                         size / config['train']['batch_size'])
                 updates = len(history['epochs']) * batches[fold]
             else:
-                mgtp = config['mgtp']
-                updates = len(history['steps']) * mgtp.get(
-                    'paths', 4) * mgtp.get('serial_steps', 4)
+                mgtp = MGTPConfig(**config['mgtp'])
+                updates = (len(history['steps']) * mgtp.paths *
+                           mgtp.serial_steps)
             counts[arm][run] = updates
     return counts
 

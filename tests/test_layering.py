@@ -13,7 +13,7 @@ import os
 import os.path as osp
 import subprocess
 import sys
-from typing import Dict, List, Optional, Set
+from typing import Dict, List, Optional, Set, Tuple
 
 import pytest
 
@@ -98,15 +98,16 @@ def _known(name: str) -> Optional[str]:
     return None
 
 
-def imports_of(module: str) -> Dict[str, int]:
-    r"""The package modules :obj:`module` imports, with the line of the
-    first import of each."""
+def imported_names(module: str) -> List[Tuple[str, int]]:
+    r"""Every dotted name :obj:`module` imports (relative imports made
+    absolute; ``from pkg import name`` gives ``pkg`` and ``pkg.name``;
+    constant :func:`importlib.import_module` calls too), with its line."""
     path = MODULES[module]
     with open(path) as f:
         tree = ast.parse(f.read(), path)
     package = module if path.endswith('__init__.py') else \
         module.rpartition('.')[0]
-    found: Dict[str, int] = {}
+    found: List[Tuple[str, int]] = []
     for node in ast.walk(tree):
         names: List[str] = []
         if isinstance(node, ast.Import):
@@ -127,11 +128,19 @@ def imports_of(module: str) -> Dict[str, int]:
               and getattr(node.func, 'attr', getattr(node.func, 'id', None))
               == 'import_module'):
             names = [node.args[0].value]
-        for name in names:
-            # "from pkg import name": name is a submodule only if one exists
-            target = name if name in MODULES else _known(name)
-            if target is not None and target != module:
-                found.setdefault(target, node.lineno)
+        found += [(name, node.lineno) for name in names]
+    return found
+
+
+def imports_of(module: str) -> Dict[str, int]:
+    r"""The package modules :obj:`module` imports, with the line of the
+    first import of each."""
+    found: Dict[str, int] = {}
+    for name, line in imported_names(module):
+        # "from pkg import name": name is a submodule only if one exists
+        target = name if name in MODULES else _known(name)
+        if target is not None and target != module:
+            found.setdefault(target, line)
     return found
 
 
@@ -142,21 +151,11 @@ def test_no_module_imports_a_moved_module_by_its_first_name():
     # MOVED_MODULES keeps old names importable for users; inside the package
     # and the benchmarks an old name would hide an import from the layers.
     for module, path in MODULES.items():
-        with open(path) as f:
-            tree = ast.parse(f.read(), path)
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):
-                names = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and not node.level:
-                names = [node.module or '']
-                names += [f'{names[0]}.{alias.name}' for alias in node.names]
-            else:
-                continue
-            for name in names:
-                old = next((o for o in MOVED_MODULES
-                            if name == o or name.startswith(o + '.')), None)
-                assert old is None, (f'{path}:{node.lineno} imports {old} '
-                                     f'(now {MOVED_MODULES[old]})')
+        for name, line in imported_names(module):
+            old = next((o for o in MOVED_MODULES
+                        if name == o or name.startswith(o + '.')), None)
+            assert old is None, (f'{path}:{line} imports {old} '
+                                 f'(now {MOVED_MODULES[old]})')
 
 
 #: The most lines a module of the package may have.

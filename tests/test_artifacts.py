@@ -17,66 +17,22 @@ ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 #: models of metatra_pyg/weights). 344.8 MB after issue 30's first removal
 #: (113.1 MB), 339.1 MB when the CVAE row's checkpoints (9.6 MB) left and the
 #: mode decoder's headline (5.6 MB) came, 233.5 MB after the second removal
-#: (105.6 MB); lower it as folders leave the tree, never raise it. The
-#: target is 30 MB.
-WEIGHT_CEILING = 234_000_000
+#: (105.6 MB), 57.7 MB after the third (175.7 MB); lower it as folders leave
+#: the tree, never raise it. The target is 30 MB.
+WEIGHT_CEILING = 58_000_000
 #: The checkpoint folders that may still be tracked. Remove names as their
 #: folders leave the tree; never add one (new checkpoints are released with
 #: python -m benchmarks.artifacts pack, not committed).
 TRACKED_FOLDERS = frozenset((
     'eth_ucy_dualtt_erm',
     'eth_ucy_long_budget_erm',
-    'eth_ucy_long_budget_ml',
     'eth_ucy_long_budget_recipe_erm',
-    'eth_ucy_mgtp_clean_erm',
-    'eth_ucy_mgtp_clean_erm_balanced',
-    'eth_ucy_mgtp_clean_ml',
-    'eth_ucy_mgtp_clean_ml_first_order',
-    'eth_ucy_mgtp_clean_ml_spt',
-    'eth_ucy_mgtp_clean_ml_spt_first_order',
-    'eth_ucy_mgtp_clean_ml_spt_mm',
-    'eth_ucy_mgtp_clean_ml_spt_mm_first_order',
-    'eth_ucy_mgtp_recipe_epochs_erm',
-    'eth_ucy_mgtp_recipe_epochs_ml',
-    'eth_ucy_mgtp_recipe_epochs_ml_first_order',
-    'eth_ucy_mgtp_recipe_epochs_ml_spt',
-    'eth_ucy_mgtp_recipe_epochs_ml_spt_first_order',
-    'eth_ucy_mgtp_recipe_epochs_ml_spt_mm',
-    'eth_ucy_mgtp_recipe_epochs_ml_spt_mm_first_order',
-    'eth_ucy_mgtp_recipe_erm',
-    'eth_ucy_mgtp_recipe_erm_balanced',
-    'eth_ucy_mgtp_recipe_ml',
-    'eth_ucy_mgtp_recipe_ml_first_order',
-    'eth_ucy_mgtp_recipe_ml_spt',
-    'eth_ucy_mgtp_recipe_ml_spt_first_order',
-    'eth_ucy_mgtp_recipe_ml_spt_mm',
-    'eth_ucy_mgtp_recipe_ml_spt_mm_first_order',
-    'eth_ucy_recipe_heading_edge_scale_control',
-    'eth_ucy_recipe_heading_edge_scale_cv',
-    'eth_ucy_recipe_heading_edge_scale_flip',
-    'eth_ucy_recipe_heading_edge_scale_layers2',
-    'eth_ucy_recipe_heading_edge_scale_lr2e3',
-    'eth_ucy_recipe_heading_edge_scale_no_variety',
-    'eth_ucy_recipe_heading_edge_scale_zeta001',
-    'eth_ucy_recipe_heading_edge_scale_zeta01',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv_batch64',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv_control',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv_cosine',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv_heads8',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv_latent32',
-    'eth_ucy_recipe_heading_edge_scale_zeta01_cv_wd1e4',
     'eth_ucy_sensitivity_c1_j4',
     'eth_ucy_sensitivity_c2_j4',
     'eth_ucy_sensitivity_c4_j1',
     'eth_ucy_sensitivity_c4_j2',
     'eth_ucy_sensitivity_c4_j4',
     'eth_ucy_sensitivity_c4_j4_first_order',
-    'eth_ucy_warm_start_ml_spt_mm',
-    'nba_mgtp_erm',
-    'nba_mgtp_ml',
-    'nba_mgtp_ml_spt',
-    'nba_mgtp_ml_spt_mm',
     'nba_relations_erm',
     'nba_relations_erm_merged',
     'nba_relations_recipe_erm',
@@ -89,7 +45,6 @@ TRACKED_FOLDERS = frozenset((
     'sdd_all_relations_recipe_erm_merged',
     'sdd_mgtp_trajnet_erm',
     'sdd_mgtp_trajnet_ml',
-    'sdd_mgtp_trajnet_ml_spt',
     'sdd_mgtp_trajnet_ml_spt_mm',
     'sdd_trajnet_erm',
     'sdd_trajnet_recipe_20epochs_erm',

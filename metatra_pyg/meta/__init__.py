@@ -5,7 +5,11 @@ from metatra_pyg.meta.tasks import (DOMAIN_GROUP_PRESETS, TASK_SAMPLING,
                                     resolve_domain_groups, task_seed)
 from metatra_pyg.meta.metamix import (MIX_MODES, metamix_loss, mix_latents,
                                       pooled_posterior, variety_loss)
-from metatra_pyg.meta.protocols import LatentModel, MetaLearnable
+from metatra_pyg.meta.feature_mix import (feature_metamix_loss, mix_features,
+                                          pooled_features)
+from metatra_pyg.meta.protocols import (FeatureMixModel, LatentModel,
+                                        MetaLearnable, metamix_space,
+                                        require_metamix_space)
 from metatra_pyg.meta.config import (MGTPConfig, learning_rates,
                                      outer_step_limit, scenes_drawn)
 from metatra_pyg.meta.gradient import (adam_step, functional_loss,
@@ -18,8 +22,10 @@ from metatra_pyg.engine.work_groups import PathGroup
 __all__ = [
     'DOMAIN_GROUP_PRESETS', 'TASK_SAMPLING', 'DomainTaskSampler', 'MetaTask',
     'resolve_domain_groups', 'task_seed', 'MIX_MODES', 'metamix_loss',
-    'mix_latents', 'pooled_posterior', 'variety_loss', 'LatentModel',
-    'MetaLearnable', 'MetaOptimizer', 'MGTPConfig', 'PathGroup', 'adam_step',
+    'mix_latents', 'pooled_posterior', 'variety_loss', 'feature_metamix_loss',
+    'mix_features', 'pooled_features', 'FeatureMixModel', 'LatentModel',
+    'MetaLearnable', 'metamix_space', 'require_metamix_space',
+    'MetaOptimizer', 'MGTPConfig', 'PathGroup', 'adam_step',
     'functional_loss', 'learning_rates', 'lookahead_step', 'meta_gradient',
     'outer_step_limit', 'run_path',
     'scenes_drawn', 'serial_update', 'spt_step', 'train_mgtp'

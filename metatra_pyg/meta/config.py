@@ -54,10 +54,12 @@ class MGTPConfig:
             gradient.
         metamix (str): :obj:`"paper"` (the paper's formula),
             :obj:`"convex"` or :obj:`"off"`; see
-            :mod:`metatra_pyg.meta.metamix`.
-        metamix_keep_variety (bool): With MetaMix on, keep the model's
-            variety term in the meta-test loss (the default drops it; see
-            :mod:`metatra_pyg.meta.metamix`).
+            :mod:`metatra_pyg.meta.metamix` (the latents) and
+            :mod:`metatra_pyg.meta.feature_mix` (the features of a decoder
+            without latents).
+        metamix_keep_variety (bool): With the latent MetaMix on, keep the
+            model's variety term in the meta-test loss (the default drops
+            it; see :mod:`metatra_pyg.meta.metamix`).
         grad_clip (float): Max norm of each serial update's meta-gradient
             (0: none), with the semantics of ERM's
             :obj:`TrainConfig.grad_clip` (see the module docstring).

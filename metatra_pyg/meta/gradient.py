@@ -11,7 +11,9 @@ from torch import Tensor
 from torch.func import functional_call
 from torch_geometric.data import HeteroData
 
+from metatra_pyg.meta.feature_mix import feature_metamix_loss, pooled_features
 from metatra_pyg.meta.metamix import metamix_loss, pooled_posterior
+from metatra_pyg.meta.protocols import require_metamix_space
 from metatra_pyg.meta.tasks import DomainTaskSampler, MetaTask, task_seed
 
 from metatra_pyg.meta.config import LOOKAHEADS, MGTPConfig, serial_step_size
@@ -43,6 +45,11 @@ def _loss(model, batch: HeteroData) -> Tensor:
 
 def _pooled_source(model, batch: HeteroData) -> Tuple[Tensor, Tensor]:
     return pooled_posterior(model.posterior(batch)[2])
+
+
+def _pooled_source_features(model, batch: HeteroData
+                            ) -> Tuple[Tensor, Tensor]:
+    return pooled_features(model.encode(batch)[0])
 
 
 def _check_finite(loss: Tensor, what: str, task: MetaTask) -> None:
@@ -92,8 +99,13 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
     step.
 
     Args:
-        model (torch.nn.Module): A :class:`MetaLearnable` model (with the
-            :class:`LatentModel` hooks unless :obj:`metamix="off"`).
+        model (torch.nn.Module): A :class:`MetaLearnable` model (unless
+            :obj:`metamix="off"`, with the hooks of a MetaMix space,
+            :func:`~metatra_pyg.meta.protocols.metamix_space`: the
+            :class:`LatentModel` hooks, mixed by
+            :func:`~metatra_pyg.meta.metamix.metamix_loss`, or the
+            :class:`FeatureMixModel` hooks, mixed by
+            :func:`~metatra_pyg.meta.feature_mix.feature_metamix_loss`).
         params (Dict[str, Tensor]): :math:`\theta`, keyed like
             :meth:`named_parameters`, each requiring grad.
         task (MetaTask): The meta-train and meta-test batches.
@@ -102,9 +114,10 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
             :math:`\theta'` as a constant. (default: :obj:`False`)
         metamix (str, optional): MetaMix mode of the meta-test loss.
             (default: :obj:`"off"`)
-        keep_variety (bool, optional): With MetaMix, keep the model's
-            variety term in the meta-test loss (see
-            :func:`~metatra_pyg.meta.metamix.metamix_loss`).
+        keep_variety (bool, optional): With the latent MetaMix, keep the
+            model's variety term in the meta-test loss (see
+            :func:`~metatra_pyg.meta.metamix.metamix_loss`; the feature
+            MetaMix's objective is the model's whole loss).
             (default: :obj:`False`)
         lookahead (str, optional): How :math:`\theta'` steps
             (:func:`lookahead_step`). (default: :obj:`"sgd"`)
@@ -123,13 +136,19 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
     adapted = lookahead_step(params, train_grads, inner_lr, lookahead)
     if metamix == 'off':
         test_loss = functional_loss(model, adapted, _loss, task.meta_test)
-    else:
+    elif require_metamix_space(model) == 'latent':
         with torch.no_grad():
             source = functional_loss(model, params, _pooled_source,
                                      task.meta_train)
         test_loss = functional_loss(model, adapted, metamix_loss,
                                     task.meta_test, *source, metamix,
                                     keep_variety)
+    else:
+        with torch.no_grad():
+            source = functional_loss(model, params, _pooled_source_features,
+                                     task.meta_train)
+        test_loss = functional_loss(model, adapted, feature_metamix_loss,
+                                    task.meta_test, *source, metamix)
     _check_finite(test_loss, 'meta-test', task)
     test_grads = torch.autograd.grad(test_loss, values,
                                      materialize_grads=True)

@@ -29,6 +29,10 @@ variety term of the meta-test batch (:func:`variety_loss`) is added, so the
 meta-test objective is the model's :obj:`loss` with the MetaMix half
 averaged into its CVAE term, and comparing MetaMix on and off compares the
 mixing alone.
+
+A decoder without a latent space (MetaTra's mode decoder) gets the same
+mixing rule on its input features instead (:mod:`metatra_pyg.meta.
+feature_mix`, a deviation from the paper).
 """
 from typing import Any, Optional, Tuple
 

@@ -31,7 +31,11 @@ along :math:`-\nabla L_S` with the length :math:`\lambda \sqrt{P}`
 \|\nabla L_S\|`.
 With MetaMix on, :math:`L_T` is :func:`~metatra_pyg.meta.metamix.metamix_loss`
 with the pooled posterior of the meta-train batch at :math:`\theta` (one
-extra gradient-free posterior pass).
+extra gradient-free posterior pass); for a decoder without a latent space
+(MetaTra's mode decoder) it is
+:func:`~metatra_pyg.meta.feature_mix.feature_metamix_loss` with the pooled
+agent features of the meta-train batch (a deviation from the paper; the
+space is :func:`~metatra_pyg.meta.protocols.metamix_space`).
 
 **Serial and parallel training** (:func:`run_path`, :func:`spt_step`).
 :obj:`C` paths each start from :math:`\theta` and run :obj:`J` serial
@@ -130,7 +134,7 @@ from metatra_pyg.meta.config import (LATE_FIELDS, MGTPConfig, learning_rates,
                                      outer_step_limit)
 from metatra_pyg.meta.gradient import run_path
 from metatra_pyg.meta.optimizer import MetaOptimizer
-from metatra_pyg.meta.protocols import LatentModel
+from metatra_pyg.meta.protocols import require_metamix_space
 
 
 def spt_step(model: torch.nn.Module, sampler: DomainTaskSampler,
@@ -220,10 +224,8 @@ def train_mgtp(model: torch.nn.Module, train_set, val_set,
         Dict: The history: per outer step the mean losses, seconds and
         (when validated) the validation figures, plus the best step.
     """
-    if config.metamix != 'off' and not isinstance(model, LatentModel):
-        raise TypeError(f'{type(model).__name__} lacks the latent hooks of '
-                        f'LatentModel that MetaMix needs; set '
-                        f'metamix="off"')
+    if config.metamix != 'off':
+        require_metamix_space(model)
     paths = paths or PathGroup(config.paths)
     if paths.num_paths != config.paths:
         raise ValueError(f'{paths!r} does not run the {config.paths} paths '

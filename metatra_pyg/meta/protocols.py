@@ -1,5 +1,8 @@
 r"""What MGTP needs of a model: :class:`MetaLearnable` (a loss and
-samples) and, for MetaMix, :class:`LatentModel` (the latent hooks)."""
+samples) and, for MetaMix, :class:`LatentModel` (the latent hooks, mixed in
+the latent space) or :class:`FeatureMixModel` (the feature hooks, mixed in
+the decoder's input features); :func:`metamix_space` says which a model
+uses."""
 from typing import Any, Dict, Optional, Protocol, Tuple, runtime_checkable
 
 import torch
@@ -62,3 +65,69 @@ class LatentModel(Protocol):
 
     def targets(self, batch: HeteroData) -> Tensor:
         ...
+
+
+@runtime_checkable
+class FeatureMixModel(Protocol):
+    r"""The optional feature hooks of MetaMix for a decoder without a
+    latent space (:mod:`metatra_pyg.meta.feature_mix`; evaluated under
+    substituted parameters, like :obj:`loss`).
+
+    * :obj:`encode(batch) -> (h, past)`: the per-agent features
+      :obj:`[N, D]` the decoder reads and the observed positions, a tensor
+      with a leading agent axis (e.g. :obj:`[N, T_obs, 2]`).
+    * :obj:`feature_objective(h, past, target)`: the decoder's objective,
+      a mean over the agents of per-agent terms (so the objective of
+      :obj:`[h^T; h^mix]` with replicated :obj:`past` and :obj:`target` is
+      the mean of the two halves), with
+      :obj:`feature_objective(*encode(batch), targets(batch))` equal to
+      :obj:`loss(batch)`.
+    * :obj:`targets(batch)`: true futures :obj:`[N, T_pred, 2]` in the
+      decoder's frame.
+    """
+    def encode(self, batch: HeteroData) -> Tuple[Tensor, Tensor]:
+        ...
+
+    def feature_objective(self, h: Tensor, past: Tensor,
+                          target: Tensor) -> Tensor:
+        ...
+
+    def targets(self, batch: HeteroData) -> Tensor:
+        ...
+
+
+#: The hooks of each space MetaMix can mix in.
+METAMIX_HOOKS = {'latent': LatentModel, 'features': FeatureMixModel}
+
+_UNDECLARED = object()
+
+
+def metamix_space(model: Any) -> Optional[str]:
+    r"""Where MetaMix mixes for :obj:`model`: :obj:`"latent"`
+    (:class:`LatentModel`, :mod:`metatra_pyg.meta.metamix`),
+    :obj:`"features"` (:class:`FeatureMixModel`,
+    :mod:`metatra_pyg.meta.feature_mix`) or :obj:`None` (no MetaMix).
+
+    A model whose usable hooks depend on its configuration (MetaTra's
+    decoder) says which with an attribute :obj:`metamix_space` (a space or
+    :obj:`None`); otherwise the hooks it has decide, the latent ones first.
+    A space is only given if the model has its hooks.
+    """
+    declared = getattr(model, 'metamix_space', _UNDECLARED)
+    spaces = list(METAMIX_HOOKS) if declared is _UNDECLARED else [declared]
+    return next((space for space in spaces if space in METAMIX_HOOKS and
+                 isinstance(model, METAMIX_HOOKS[space])), None)
+
+
+def require_metamix_space(model: Any) -> str:
+    r""":func:`metamix_space` of :obj:`model`; raises :class:`TypeError`
+    for a model that supports no MetaMix."""
+    space = metamix_space(model)
+    if space is None:
+        declared = getattr(model, 'metamix_space', _UNDECLARED)
+        what = type(model).__name__ if declared is _UNDECLARED else \
+            f'{model!r} (metamix_space={declared!r})'
+        raise TypeError(f'{what} lacks the latent hooks of LatentModel and '
+                        f'the feature hooks of FeatureMixModel that MetaMix '
+                        f'needs; set metamix="off"')
+    return space

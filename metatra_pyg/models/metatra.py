@@ -20,7 +20,8 @@ by a :class:`~metatra_pyg.nn.ModeDecoder`: :obj:`K` learned mode queries give
 :obj:`K` scored hypotheses per agent in one pass, trained with a
 winner-takes-all loss (:func:`~metatra_pyg.nn.mode_loss`); its :obj:`K`
 futures are deterministic hypotheses, not independent samples, and the
-model has no latent space (no future encoder, no posterior). With
+model has no latent space (no future encoder, no posterior; MetaMix mixes
+its input features instead, :mod:`metatra_pyg.meta.feature_mix`). With
 :obj:`decoder="flow"` a :class:`~metatra_pyg.nn.FlowDecoder` samples the
 :obj:`K` futures by conditional flow matching (K independent noises carried
 to futures by a few Euler steps; no latent space either).
@@ -309,6 +310,25 @@ class MetaTra(LatentTrajectoryModel):
         return ModeOutput(from_frame(out.future, *frames), out.logits,
                           proposal)
 
+    @property
+    def metamix_space(self) -> Optional[str]:
+        r"""Where MetaMix mixes (:func:`~metatra_pyg.meta.protocols.
+        metamix_space`): the CVAE's latents, the mode decoder's input
+        features (:mod:`metatra_pyg.meta.feature_mix`), or nothing for the
+        flow decoder (its objective draws noise of its own, so the two
+        halves of the meta-test loss would not share it)."""
+        return {'cvae': 'latent', 'modes': 'features'}.get(self.decoder_type)
+
+    def feature_objective(self, h: Tensor, past: Tensor,
+                          target: Tensor) -> Tensor:
+        r"""The mode decoder's loss of features :obj:`h [N, 2H]` (the
+        feature hook of MetaMix; :meth:`loss` is it of :meth:`encode` and
+        :meth:`targets`)."""
+        if self.decoder_type != 'modes':
+            raise ValueError(f'the feature objective needs decoder="modes" '
+                             f'(got {self.decoder_type!r})')
+        return mode_loss(self.modes(h, past), target)
+
     def flow_samples(self, h: Tensor, past: Tensor, k: int,
                      generator: Optional[torch.Generator] = None) -> Tensor:
         r"""The flow decoder's :obj:`k` futures :obj:`[k, N, T_pred, 2]`
@@ -352,7 +372,7 @@ class MetaTra(LatentTrajectoryModel):
         r"""Training loss of a batch (see the module docstring)."""
         if self.decoder_type == 'modes':
             h, past = self.encode(batch)
-            return mode_loss(self.modes(h, past), self.targets(batch))
+            return self.feature_objective(h, past, self.targets(batch))
         if self.decoder_type == 'flow':
             h, past = self.encode(batch)
             return self.flow_objective(h, past, self.targets(batch))

@@ -181,6 +181,49 @@ def test_metatra_plugs_in_with_metamix(crowds):
                for p, s in zip(model.parameters(), start))
 
 
+@pytest.mark.parametrize('mode', ['paper', 'convex'])
+def test_mode_decoder_metatra_plugs_in_with_feature_metamix(crowds, mode):
+    # (The latent path would fail: the mode decoder has no posterior.)
+    torch.manual_seed(0)
+    model = MetaTra(*crowds[0].schema.metadata(), obs_len=4, pred_len=3,
+                    hidden_channels=8, heads=2, num_layers=1,
+                    decoder='modes', num_modes=4)
+    params = dict(model.named_parameters())
+    results = []
+    for _ in range(2):  # second order, and deterministic under a seed
+        torch.manual_seed(1)
+        results.append(meta_gradient(model, params, a_task(crowds), 0.0015,
+                                     metamix=mode))
+    (grads, train_loss, test_loss), (again, _, test_again) = results
+    assert grads.keys() == params.keys()
+    assert all(torch.isfinite(g).all() and g.abs().sum() > 0
+               for g in grads.values())  # reaches all, finite
+    assert torch.equal(test_loss, test_again)
+    assert all(torch.equal(grads[n], again[n]) for n in grads)
+    torch.manual_seed(1)
+    _, _, unmixed = meta_gradient(model, params, a_task(crowds), 0.0015)
+    assert not torch.equal(test_loss, unmixed)  # the mix changes L_T
+    start = [p.detach().clone() for p in model.parameters()]
+    config = MGTPConfig(outer_optimizer='adam', metamix=mode, **SMALL)
+    losses = spt_step(model, DomainTaskSampler(crowds[0], 4), config, 0,
+                      MetaOptimizer(model, config))
+    assert all(torch.isfinite(torch.tensor(v)) for v in losses.values())
+    assert any(not torch.equal(p, s)
+               for p, s in zip(model.parameters(), start))
+
+
+def test_metamix_refuses_the_flow_decoder(crowds, tmp_path):
+    torch.manual_seed(0)
+    flow = MetaTra(*crowds[0].schema.metadata(), obs_len=4, pred_len=3,
+                   hidden_channels=8, heads=2, num_layers=1, decoder='flow')
+    with pytest.raises(TypeError, match='metamix_space=None'):
+        train_mgtp(flow, crowds[0], crowds[1],
+                   MGTPConfig(outer_steps=1, **SMALL), str(tmp_path))
+    with pytest.raises(TypeError, match='feature hooks'):
+        meta_gradient(flow, dict(flow.named_parameters()), a_task(crowds),
+                      0.0015, metamix='paper')
+
+
 def test_metamix_needs_the_latent_hooks(crowds, tmp_path):
     assert not isinstance(SmoothNet(), LatentModel)
     with pytest.raises(TypeError, match='latent hooks'):

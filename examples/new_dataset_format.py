@@ -2,9 +2,11 @@ r"""Tutorial: a dataset class for a new raw format.
 
 A dataset class is thin: it names its raw files, reads them into
 :class:`~metatra_pyg.data.Tracks` tables tagged by domain, and says which
-domains each split reads; :class:`~metatra_pyg.datasets.TrajectoryDataset`
-does the rest (Social-GAN windows, scene graphs with the relation rules of
-its schema, a cache keyed by every option, checksums, the
+domains each split reads; its constructor declares only :obj:`root`,
+:obj:`split` and options of its own, and passes the options every dataset
+takes (:obj:`**options`) on. :class:`~metatra_pyg.datasets.TrajectoryDataset`
+does the rest (the shared options, Social-GAN windows, scene graphs with the
+relation rules of its schema, a cache keyed by every option, checksums, the
 leave-one-domain-out protocol). The format here is JSON lines, one object
 ``{"t": frame, "id": agent, "x": ..., "y": ...}`` per row and one file per
 domain; the script writes two such files, builds the fold that holds out
@@ -16,7 +18,7 @@ import argparse
 import json
 import os
 import os.path as osp
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -44,27 +46,26 @@ class JSONLinesCrowds(TrajectoryDataset):
         root (str, optional): Folder holding :obj:`raw/<domain>.jsonl`.
         split (str): :obj:`"train"`, :obj:`"val"` (the last 20 % of each
             source file) or :obj:`"test"` (the whole target file).
-        target (str, optional): The held-out domain.
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
-        transform, pre_transform, force_reload: As in
-            :class:`~torch_geometric.data.InMemoryDataset`.
+        **options: The options every dataset takes (:obj:`target`, the
+            held-out domain; :obj:`obs_len`, :obj:`pred_len`,
+            :obj:`relations`, ...; see
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`).
     """
     FOLDS = ('hall', 'lobby')
     data_folder = 'jsonl_demo'
-    schema = SceneSchema(('pedestrian', ), (NeighborRelation(3.0,
-                                                             'neighbor'), ))
+    node_types = ('pedestrian', )
+    default_relation_rules = (NeighborRelation(3.0, 'neighbor'), )
 
-    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
-                 target: Optional[str] = None, obs_len: int = 8,
-                 pred_len: int = 12, transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False) -> None:
-        self.target = target
-        self.split_domains = protocol_domains(self.FOLDS, target, split)
-        super().__init__(root, split, obs_len, pred_len,
-                         transform=transform, pre_transform=pre_transform,
-                         force_reload=force_reload)
+    def __init__(self, root: Optional[str] = None, split: str = 'train',
+                 **options: Any) -> None:
+        options = self.resolve_options(options)  # defaults, unknown names
+        self.split_domains = protocol_domains(self.FOLDS, options['target'],
+                                              split)
+        super().__init__(root, split, **options)
+
+    @property
+    def schema(self) -> SceneSchema:
+        return SceneSchema(self.node_types, self.relations)
 
     @property
     def raw_file_names(self) -> List[str]:

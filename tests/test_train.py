@@ -22,8 +22,8 @@ class Lines(TrajectoryDataset):
     # Straight walkers with noise, as a tiny in-memory dataset.
     FOLDS = ('a', )
 
-    def __init__(self, root, split='train', obs_len=4, pred_len=3):
-        super().__init__(root, split, obs_len, pred_len)
+    def __init__(self, root, split='train'):
+        super().__init__(root, split, obs_len=4, pred_len=3)
 
     raw_file_names = []
     checksums = {}

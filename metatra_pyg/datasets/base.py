@@ -10,6 +10,7 @@ from; any other file (stale, truncated, empty, refused) is rebuilt with a
 one-line notice on stderr. Caches are written atomically.
 """
 import hashlib
+import inspect
 import os
 import os.path as osp
 import re
@@ -26,8 +27,9 @@ from torch_geometric.data import HeteroData, InMemoryDataset
 from tqdm import tqdm
 
 from metatra_pyg.atomic import remove_temp_files
-from metatra_pyg.data import (SceneBuilder, SceneGraph, SceneSchema,
-                              TrackFormatError, Tracks, scenes_from_tracks)
+from metatra_pyg.data import (RelationRule, SceneBuilder, SceneGraph,
+                              SceneSchema, TrackFormatError, Tracks,
+                              relation_rules, scenes_from_tracks)
 from metatra_pyg.datasets.cache import (CACHE_FORMAT, StaleCacheError,
                                         default_cache_dir, default_data_root,
                                         in_staged_data, is_writable,
@@ -58,15 +60,14 @@ class TrajectoryDataset(InMemoryDataset):
     the processed scenes), :meth:`read_tracks` and the classmethod
     :meth:`domain_tables`.
 
-    Every dataset class takes one constructor contract,
-    :obj:`Cls(root, split="train", *, target=None, obs_len=..., pred_len=...,
-    relations=None, transform=None, pre_transform=None, force_reload=False,
-    **dataset_options)`: :obj:`target` is the unseen domain of the
-    leave-one-domain-out protocol (:meth:`leave_one_domain_out`, with the
-    split rules of :mod:`metatra_pyg.datasets.splits`), :obj:`relations` the
-    relation rules (the dataset's defaults if :obj:`None`), and the
-    keyword-only :obj:`dataset_options` the dataset's own (e.g. :obj:`unit`,
-    :obj:`dt`, :obj:`min_agents`, :obj:`processed_dir`, :obj:`pre_filter`).
+    Every dataset class takes one constructor contract, declared once here:
+    :obj:`Cls(root=None, split="train", *, <shared options>, <its own>)`. A
+    subclass declares only :obj:`root`, :obj:`split` and its own options and
+    passes the shared ones, :obj:`**options`, through :meth:`resolve_options`
+    to :obj:`super().__init__(root, split, **options)`; its other defaults
+    and the options it fixes are data (:attr:`default_options`,
+    :attr:`fixed_options`). :obj:`inspect.signature(Cls)` (:obj:`help`, the
+    docs, the command line) shows the whole contract with its defaults.
 
     The processed file is named after a hash of :attr:`config` and also
     records :attr:`config` and the sha256 of every raw file; it is read with
@@ -78,19 +79,27 @@ class TrajectoryDataset(InMemoryDataset):
             writable, :obj:`processed/`); by default
             :meth:`default_root`, as for the command line.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
-        min_agents (int): Fewest agents of a kept window.
-        processed_dir (str, optional): Where to cache processed scenes;
-            defaults to :obj:`root/processed`, or to a folder under
-            :func:`default_cache_dir` when :obj:`root` is not writable.
+        target (str, optional): The unseen domain of the
+            leave-one-domain-out protocol (:meth:`leave_one_domain_out`, the
+            rules of :mod:`~metatra_pyg.datasets.splits`); :obj:`None`: the
+            dataset's standard protocol, where it has one.
+        obs_len (int): Observed steps. (default: :obj:`8`)
+        pred_len (int): Predicted steps. (default: :obj:`12`)
+        relations (Sequence[RelationRule], optional): Relation rules, their
+            dicts or :obj:`"merged"` (see
+            :func:`~metatra_pyg.data.relation_rules`), in the unit of the
+            positions; :attr:`default_relation_rules` if :obj:`None`.
         transform, pre_transform, pre_filter, force_reload: As in
             :class:`torch_geometric.data.InMemoryDataset`; the repr (without
             addresses) of :obj:`pre_transform` and :obj:`pre_filter` is part
             of :attr:`config`, so changing them rebuilds the cache.
+        min_agents (int): Fewest agents of a kept window. (default: :obj:`2`)
         even_spacing (bool): Drop windows whose frames are not evenly spaced
             (see :func:`~metatra_pyg.data.sliding_windows`); :obj:`False`
-            keeps the Social-GAN rule.
+            keeps the Social-GAN rule. (default: :obj:`False`)
+        processed_dir (str, optional): Where to cache processed scenes;
+            defaults to :obj:`root/processed`, or to a folder under
+            :func:`default_cache_dir` when :obj:`root` is not writable.
     """
     splits = SPLITS
     #: Folder of the raw files under :obj:`root` (PyG's :obj:`"raw"`), or
@@ -103,19 +112,30 @@ class TrajectoryDataset(InMemoryDataset):
     #: Whether the dataset writes its own raw files (a simulator): then its
     #: default root is in the cache, never under :obj:`$METATRA_DATA`.
     generated: bool = False
+    #: The class's defaults of shared options, e.g. :obj:`{"min_agents": 1}`.
+    default_options: Dict[str, Any] = {}
+    #: The shared options its protocol fixes (passing one is an error).
+    fixed_options: Tuple[str, ...] = ()
+    #: The relation rules when :obj:`relations` is :obj:`None`.
+    default_relation_rules: Sequence[RelationRule] = ()
 
-    def __init__(self, root: Optional[str], split: str, obs_len: int,
-                 pred_len: int, min_agents: int = 2,
-                 processed_dir: Optional[str] = None,
+    def __init__(self, root: Optional[str] = None, split: str = 'train', *,
+                 target: Optional[str] = None, obs_len: int = 8,
+                 pred_len: int = 12,
+                 relations: Optional[Sequence[RelationRule]] = None,
                  transform: Optional[Callable] = None,
                  pre_transform: Optional[Callable] = None,
                  pre_filter: Optional[Callable] = None,
-                 force_reload: bool = False,
-                 even_spacing: bool = False) -> None:
+                 force_reload: bool = False, min_agents: int = 2,
+                 even_spacing: bool = False,
+                 processed_dir: Optional[str] = None) -> None:
         if split not in self.splits:
             raise ValueError(f'split must be one of {self.splits} '
                              f'(got {split!r})')
         self.split = split
+        self.target = target
+        self.relations = relation_rules(relations,
+                                        self.default_relation_rules)
         self.obs_len = obs_len
         self.pred_len = pred_len
         self.min_agents = min_agents
@@ -133,6 +153,52 @@ class TrajectoryDataset(InMemoryDataset):
                          force_reload=force_reload)
         self.fetch_raw()
         self._use(self.prepare(), SceneGraph)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        # inspect.signature(cls): its own parameters, then the shared ones.
+        super().__init_subclass__(**kwargs)
+        unknown = (set(cls.default_options) | set(cls.fixed_options)) - set(
+            TrajectoryDataset.shared_options())
+        if unknown:
+            raise TypeError(f'{cls.__name__}: {sorted(unknown)} are not '
+                            f'shared options')
+        own = list(inspect.signature(cls.__init__).parameters.values())[1:]
+        if own and own[-1].kind is inspect.Parameter.VAR_KEYWORD:
+            own = own[:-1] + list(cls.shared_options().values())
+        cls.__signature__ = inspect.Signature(own)
+
+    @classmethod
+    def shared_options(cls) -> Dict[str, inspect.Parameter]:
+        r"""The shared options the class takes (the keyword-only parameters
+        of :class:`TrajectoryDataset`, less :attr:`fixed_options`), with
+        its defaults (:attr:`default_options`)."""
+        params = inspect.signature(TrajectoryDataset.__init__).parameters
+        return {name: p.replace(default=cls.default_options.get(name,
+                                                                p.default))
+                for name, p in params.items()
+                if p.kind is p.KEYWORD_ONLY and name not in cls.fixed_options}
+
+    @classmethod
+    def resolve_options(cls, options: Mapping[str, Any]) -> Dict[str, Any]:
+        r"""Every shared option of a constructor call: as given in
+        :obj:`options`, else the class's default (:meth:`shared_options`).
+
+        Raises:
+            TypeError: For an unknown option (one line naming it and the
+                class, as Python's).
+            ValueError: For one of :attr:`fixed_options` (one line).
+        """
+        shared = cls.shared_options()
+        for name in options:
+            if name in cls.fixed_options:
+                raise ValueError(f'{cls.__name__} takes no {name}: the '
+                                 f'dataset fixes it (got '
+                                 f'{options[name]!r})')
+            if name not in shared:
+                raise TypeError(f'{cls.__name__}() got an unexpected '
+                                f'keyword argument {name!r}')
+        return {name: options.get(name, p.default)
+                for name, p in shared.items()}
 
     @classmethod
     def default_root(cls) -> str:

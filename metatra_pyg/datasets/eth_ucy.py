@@ -41,12 +41,12 @@ import math
 import os.path as osp
 import re
 from dataclasses import replace
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from torch_geometric.data import download_url
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
-                              SceneSchema, relation_rules)
+                              SceneSchema)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import (SPLITS, DomainTables,
                                          protocol_domains)
@@ -313,42 +313,30 @@ class ETHUCY(TrajectoryDataset):
             :meth:`default_root`)
         split (str): :obj:`"train"`, :obj:`"val"` (the other scenes' early
             and late frames) or :obj:`"test"` (the held-out scenes' files).
-        target (str, optional): The held-out domain, one of :obj:`FOLDS`;
-            :obj:`None` is the :data:`ALL_SCENES` protocol (every scene's
-            :obj:`_train` files to train, their :obj:`_val` files to
-            validate and test; see the module docstring).
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
-        relations (Sequence[RelationRule], optional): Relation rules, their
-            dicts or :obj:`"merged"` (see
-            :func:`~metatra_pyg.data.relation_rules`), radii
-            in meters; :data:`RELATIONS` if :obj:`None`.
-        transform, pre_transform, force_reload, processed_dir, pre_filter:
-            See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
-        min_agents (int): Fewest pedestrians of a kept window.
-        even_spacing (bool): Drop the windows that span a time gap (frames
-            more than 10 apart where nobody is present); :obj:`False` (the
-            default) keeps them, exactly as Social-GAN does.
         eth_test_scale (float): Factor on the positions of the eth fold's
             test split (other folds and splits ignore it); 0.6 is MID's
             convention (see the module docstring). (default: :obj:`1.0`)
+        **options: The shared options of
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`: here
+            :obj:`target` is one of :obj:`FOLDS`, or :obj:`None` for the
+            :data:`ALL_SCENES` protocol (every scene's :obj:`_train` files
+            to train, their :obj:`_val` files to validate and test; see the
+            module docstring); the radii of :obj:`relations` are in meters
+            (:data:`RELATIONS` if :obj:`None`); :obj:`min_agents` counts
+            pedestrians; :obj:`even_spacing=True` drops the windows that
+            span a time gap (frames more than 10 apart where nobody is
+            present), :obj:`False` keeps them, exactly as Social-GAN does.
     """
     FOLDS = FOLDS
     node_types = ('pedestrian', )
     standard_protocol = ALL_SCENES
     data_folder = 'eth_ucy'
+    default_relation_rules = RELATIONS
 
     def __init__(self, root: Optional[str] = None, split: str = 'train', *,
-                 target: Optional[str] = None, obs_len: int = 8,
-                 pred_len: int = 12,
-                 relations: Optional[Sequence[RelationRule]] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False, min_agents: int = 2,
-                 even_spacing: bool = False,
-                 processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None,
-                 eth_test_scale: float = 1.0) -> None:
+                 eth_test_scale: float = 1.0, **options: Any) -> None:
+        options = self.resolve_options(options)
+        target = options['target']
         if target is not None:
             _check_choice('target', target, FOLDS)
         if (isinstance(eth_test_scale, bool)
@@ -357,14 +345,10 @@ class ETHUCY(TrajectoryDataset):
                         and math.isfinite(eth_test_scale))):
             raise ValueError(f'eth_test_scale must be a positive number '
                              f'(got {eth_test_scale!r})')
-        self.target = target
         #: The factor on the positions of this split's files.
         self.position_scale = (float(eth_test_scale)
                                if (split, target) == ('test', 'eth') else 1.0)
-        self.relations = relation_rules(relations, RELATIONS)
-        super().__init__(root, split, obs_len, pred_len, min_agents,
-                         processed_dir, transform, pre_transform, pre_filter,
-                         force_reload, even_spacing)
+        super().__init__(root, split, **options)
 
     @classmethod
     def domain_tables(cls, root: str) -> DomainTables:

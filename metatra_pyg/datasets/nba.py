@@ -21,12 +21,11 @@ converted to meters.
 import os
 import os.path as osp
 from dataclasses import replace
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from torch_geometric.data import download_url
 
-from metatra_pyg.data import (RelationRule, SceneSchema, Tracks,
-                              relation_rules)
+from metatra_pyg.data import SceneSchema, Tracks
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.data.resample import resample_tracks
 from metatra_pyg.datasets.splits import (DomainTables, rank_split,
@@ -157,36 +156,25 @@ class NBAArrays(TrajectoryDataset):
             ``{split}.npy``; LED ``past.npy`` and ``future.npy`` (one split
             per folder, named by :obj:`split`).
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        target (None): Always :obj:`None` (see above).
-        obs_len, pred_len (int, optional): The format's steps; other values
-            are refused.
-        relations (Sequence[RelationRule], optional): Relation rules, their
-            dicts or :obj:`"merged"` (see
-            :func:`~metatra_pyg.data.relation_rules`); those
-            of :data:`~metatra_pyg.datasets.sports.SPORTS_SCHEMA` if
-            :obj:`None`.
-        transform, pre_transform, force_reload, min_agents: As in
-            :class:`~metatra_pyg.datasets.TrajectoryDataset`.
-        processed_dir, pre_filter: As in
-            :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         fmt (str): :obj:`"groupnet"` or :obj:`"led"`.
+        **options: The shared options of
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`, but
+            :obj:`obs_len` and :obj:`pred_len` (the format's steps, fixed:
+            :attr:`fixed_options`); :obj:`target` is always :obj:`None` (see
+            above), :obj:`relations` default to those of
+            :data:`~metatra_pyg.datasets.sports.SPORTS_SCHEMA`.
     """
     raw_folder = None  # the files lie in root itself
     data_folder = 'nba'
     domain = 'nba'
     node_types = SPORTS_SCHEMA.node_types
+    fixed_options = ('obs_len', 'pred_len')
+    default_relation_rules = SPORTS_SCHEMA.relations
 
     def __init__(self, root: Optional[str] = None, split: str = 'train', *,
-                 target: Optional[str] = None,
-                 obs_len: Optional[int] = None,
-                 pred_len: Optional[int] = None,
-                 relations: Optional[Sequence[RelationRule]] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False, fmt: str = 'groupnet',
-                 min_agents: int = 2, processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None) -> None:
-        if target is not None:
+                 fmt: str = 'groupnet', **options: Any) -> None:
+        options = self.resolve_options(options)
+        if options['target'] is not None:
             raise ValueError(f'{type(self).__name__} has the single domain '
                              f'{self.domain!r} (the arrays carry no team or '
                              f'game identities); use NBA.'
@@ -196,16 +184,8 @@ class NBAArrays(TrajectoryDataset):
                              f'(got {fmt!r})')
         self.fmt = fmt
         spec = ARRAY_FORMATS[fmt]
-        for name, given, steps in (('obs_len', obs_len, spec.obs_len),
-                                   ('pred_len', pred_len, spec.pred_len)):
-            if given is not None and given != steps:
-                raise ValueError(f'{name} of the {fmt} arrays is {steps} '
-                                 f'(got {given})')
-        self.relations = relation_rules(relations,
-                                        SPORTS_SCHEMA.relations)
-        super().__init__(root, split, spec.obs_len, spec.pred_len, min_agents,
-                         processed_dir, transform, pre_transform, pre_filter,
-                         force_reload)
+        super().__init__(root, split, obs_len=spec.obs_len,
+                         pred_len=spec.pred_len, **options)
 
     @property
     def raw_file_names(self) -> List[str]:

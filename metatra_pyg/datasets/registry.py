@@ -84,8 +84,9 @@ def folds(name: str, root: Optional[str] = None,
 
 def accepted_options(name: str, options: Dict) -> Dict:
     r"""The entries of :obj:`options` (not :obj:`None`) that the dataset's
-    constructor takes."""
-    params = inspect.signature(dataset_class(name).__init__).parameters
+    constructor takes (its signature: its own options and the shared
+    ones, see :class:`~metatra_pyg.datasets.base.TrajectoryDataset`)."""
+    params = inspect.signature(dataset_class(name)).parameters
     return {k: v for k, v in options.items()
             if v is not None and k in params}
 
@@ -93,7 +94,7 @@ def accepted_options(name: str, options: Dict) -> Dict:
 def default_option(name: str, option: str):
     r"""The default of a constructor argument of the dataset, e.g. its
     :obj:`pred_len`."""
-    params = inspect.signature(dataset_class(name).__init__).parameters
+    params = inspect.signature(dataset_class(name)).parameters
     return params[option].default
 
 

@@ -9,12 +9,12 @@ See :obj:`datasets/sdd/README.md` for sources, license and the root layout.
 """
 import os
 import os.path as osp
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from torch_geometric.data import download_url
 
 from metatra_pyg.data import (RelationRule, SceneSchema, TrackFormatError,
-                              Tracks, relation_rules)
+                              Tracks)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import (DomainTables, check_target,
                                          leave_one_out_tables, split_by_time)
@@ -92,18 +92,13 @@ class _SDDBase(TrajectoryDataset):
     group_pairs: Optional[Tuple[Tuple[str, str], ...]] = None
     #: Name of the protocol without :obj:`target`, in processed file names.
     standard_protocol: str
+    default_options = {'min_agents': 1}
 
     def __init__(self, root: Optional[str] = None, split: str = 'train', *,
-                 target: Optional[str] = None, obs_len: int = 8,
-                 pred_len: int = 12,
-                 relations: Optional[Sequence[RelationRule]] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False, unit: str = 'px',
-                 min_agents: int = 1, val_fraction: float = 0.2,
+                 unit: str = 'px', val_fraction: float = 0.2,
                  recordings: Optional[Sequence[str]] = None,
-                 processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None) -> None:
+                 **options: Any) -> None:
+        options = self.resolve_options(options)
         if unit not in self.units:
             raise ValueError(f'unit must be one of {self.units} (got '
                              f'{unit!r})')
@@ -112,18 +107,23 @@ class _SDDBase(TrajectoryDataset):
         if unknown:
             raise ValueError(f'unknown recordings {unknown} (known: '
                              f'{every})')
-        check_target(target, self.FOLDS)
+        check_target(options['target'], self.FOLDS)
         self.unit = unit
-        self.target = target
         self.val_fraction = val_fraction
         self.subset = (None if recordings is None else
                        tuple(sorted(set(recordings))))
-        self.relations = relation_rules(relations or None, default_relations(
-            1.0 if unit == 'm' else NOMINAL_PIXELS_PER_METER,
-            self.group_pairs))
-        super().__init__(root, split, obs_len, pred_len, min_agents,
-                         processed_dir, transform, pre_transform, pre_filter,
-                         force_reload)
+        # An empty sequence of relations means the defaults too.
+        options['relations'] = options['relations'] or None
+        super().__init__(root, split, **options)
+
+    @property
+    def default_relation_rules(self) -> Tuple[RelationRule, ...]:
+        r"""Neighbours within 3 m and groups
+        (:func:`~metatra_pyg.datasets.track_files.default_relations`),
+        the radii in :obj:`unit` (25 px/m for pixels)."""
+        return default_relations(
+            1.0 if self.unit == 'm' else NOMINAL_PIXELS_PER_METER,
+            self.group_pairs)
 
     @property
     def schema(self) -> SceneSchema:
@@ -281,24 +281,18 @@ class SDD(_SDDBase):
             :obj:`sdd_trajnet_pixels.csv.gz` (filled by :meth:`download`);
             e.g. :obj:`$METATRA_DATA/sdd`.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        target (str, optional): Unseen location of the leave-one-out
-            protocol.
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps (:obj:`obs_len + pred_len <= 20`).
-        relations (Sequence[RelationRule], optional): Relation rules, their
-            dicts or :obj:`"merged"` (see
-            :func:`~metatra_pyg.data.relation_rules`), radii
-            in :obj:`unit`.
-        transform, pre_transform, force_reload, processed_dir, pre_filter:
-            See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         unit (str): :obj:`"px"` (read from the pixel table) or :obj:`"m"`
             (from the TrajNet files).
-        min_agents (int): Fewest pedestrians of a kept window (1, as PECNet
-            and Y-net count single pedestrians).
         val_fraction (float): Share of each scene's frames held out for
             validation.
         recordings (Sequence[str], optional): Only these scene ids (e.g. for
             quick runs); all by default.
+        **options: The shared options of
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`: here
+            :obj:`target` is the unseen location of the leave-one-out
+            protocol, :obj:`obs_len + pred_len <= 20`, the radii of
+            :obj:`relations` are in :obj:`unit` and :obj:`min_agents`
+            defaults to 1 (as PECNet and Y-net count single pedestrians).
     """
     parts = TRAJNET_SCENES
     FOLDS = LOCATIONS

@@ -13,10 +13,10 @@
   protocol (:func:`~metatra_pyg.datasets.splits.protocol_domains`).
 """
 import math
-from typing import (Any, Callable, Dict, Optional, Sequence, Tuple, Union)
+from typing import Any, Dict, Optional, Sequence, Tuple, Union
 
-from metatra_pyg.data import (NeighborRelation, RelationRule, SceneSchema,
-                              TeamRelation, relation_rules)
+from metatra_pyg.data import (NeighborRelation, SceneSchema,
+                              TeamRelation)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import protocol_domains, split_bounds
 
@@ -50,37 +50,29 @@ class SportsDataset(TrajectoryDataset):
     Args:
         root (str, optional): Folder holding the source files.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        target (str, optional): The held-out domain.
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
-        relations (Sequence[RelationRule], optional): Relation rules, their
-            dicts or :obj:`"merged"` (see
-            :func:`~metatra_pyg.data.relation_rules`); those
-            of :data:`SPORTS_SCHEMA` if :obj:`None`.
-        transform, pre_transform, force_reload, processed_dir, pre_filter:
-            As in :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         domains (str or Sequence[str], optional): The domains to keep (all of
             :obj:`FOLDS` if :obj:`None`); not with :obj:`target`.
         dt (float): Seconds per step the tracks are resampled to.
         split_fractions (Sequence[float]): Train, val and test fractions.
-        min_agents (int): Fewest agents of a kept window.
+        **options: The shared options of
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`: here
+            :obj:`target` is the held-out domain, :obj:`obs_len` and
+            :obj:`pred_len` default to 5 and 10 (the NBA protocol) and
+            :obj:`relations` to those of :data:`SPORTS_SCHEMA`.
     """
     raw_folder = None  # the files lie in root itself
     FOLDS: Tuple[str, ...] = ()
     node_types = SPORTS_SCHEMA.node_types
+    default_options = {'obs_len': 5, 'pred_len': 10}
+    default_relation_rules = SPORTS_SCHEMA.relations
 
     def __init__(self, root: Optional[str] = None, split: str = 'train', *,
-                 target: Optional[str] = None, obs_len: int = 5,
-                 pred_len: int = 10,
-                 relations: Optional[Sequence[RelationRule]] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False,
                  domains: Union[str, Sequence[str], None] = None,
                  dt: float = 0.4,
                  split_fractions: Sequence[float] = (0.7, 0.1, 0.2),
-                 min_agents: int = 2, processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None) -> None:
+                 **options: Any) -> None:
+        options = self.resolve_options(options)
+        target = options['target']
         if target is not None and domains is not None:
             raise ValueError('give domains or target, not both')
         if isinstance(domains, str):
@@ -92,17 +84,12 @@ class SportsDataset(TrajectoryDataset):
                              f'{self.FOLDS} (got {domains})')
         if not dt > 0:
             raise ValueError(f'dt must be positive (got {dt})')
-        self.target = target
         self.selected_domains = tuple(sorted(set(
             protocol_domains(domains, target, split))))
         self.dt = float(dt)
         self.split_fractions = tuple(float(f) for f in split_fractions)
         self.cuts = split_bounds(self.split_fractions)
-        self.relations = relation_rules(relations,
-                                        SPORTS_SCHEMA.relations)
-        super().__init__(root, split, obs_len, pred_len, min_agents,
-                         processed_dir, transform, pre_transform, pre_filter,
-                         force_reload)
+        super().__init__(root, split, **options)
 
     @property
     def whole_domains(self) -> bool:

@@ -4,11 +4,11 @@ data: :class:`SyntheticCrowds` simulates every domain
 and scenes as the real datasets.
 """
 from types import MappingProxyType
-from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
-                    Tuple, Union)
+from typing import (Any, Dict, List, Mapping, Optional, Sequence, Tuple,
+                    Union)
 
-from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
-                              SceneSchema, Tracks, relation_rules)
+from metatra_pyg.data import (GroupRelation, NeighborRelation, SceneSchema,
+                              Tracks)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.crowd_simulation import (DOMAINS, GENERATOR_VERSION,
                                                    CrowdParams,
@@ -79,57 +79,42 @@ class SyntheticCrowds(TrajectoryDataset):
     Args:
         root (str, optional): Folder for the processed scenes.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        target (str, optional): The held-out domain (a name of
-            :obj:`domains`): :obj:`"test"` is then that domain alone,
-            :obj:`"train"` / :obj:`"val"` the other domains; without it,
-            every split simulates every domain.
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
-        relations (Sequence[RelationRule], optional): Relation rules, their
-            dicts or :obj:`"merged"` (see
-            :func:`~metatra_pyg.data.relation_rules`); those
-            of :data:`SCHEMA` if :obj:`None`.
-        transform, pre_transform, force_reload, processed_dir, pre_filter:
-            See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
         domains (Sequence[str or CrowdParams], optional): The domains, by
             name of :data:`~metatra_pyg.datasets.crowd_simulation.DOMAINS` or
             as parameters; all built-in domains if :obj:`None`.
         frames_per_split (Mapping[str, int]): Simulated frames of each
             domain, per split.
         seed (int): Base seed of the simulations.
-        min_agents (int): Fewest agents of a kept window.
+        **options: The shared options of
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`: here
+            :obj:`target` is the held-out domain (a name of
+            :obj:`domains`): :obj:`"test"` is then that domain alone,
+            :obj:`"train"` / :obj:`"val"` the other domains; without it,
+            every split simulates every domain. :obj:`relations` default to
+            those of :data:`SCHEMA`.
     """
     #: The built-in target domains of :meth:`leave_one_domain_out`.
     FOLDS: Tuple[str, ...] = tuple(DOMAINS)
     data_folder = 'synthetic'
     generated = True
+    default_relation_rules = SCHEMA.relations
 
     def __init__(self, root: Optional[str] = None, split: str = 'train', *,
-                 target: Optional[str] = None, obs_len: int = 8,
-                 pred_len: int = 12,
-                 relations: Optional[Sequence[RelationRule]] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False,
                  domains: Optional[Sequence[Union[str, CrowdParams]]] = None,
                  frames_per_split: Mapping[str, int] = FRAMES_PER_SPLIT,
-                 seed: int = 0, min_agents: int = 2,
-                 processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None) -> None:
+                 seed: int = 0, **options: Any) -> None:
+        options = self.resolve_options(options)
         params = resolve_domains(domains)
-        kept = protocol_domains([p.name for p in params], target, split)
+        kept = protocol_domains([p.name for p in params], options['target'],
+                                split)
         self.domain_params = [p for p in params if p.name in kept]
-        self.target = target
         missing = set(self.splits) - set(frames_per_split)
         if missing:
             raise ValueError(f'frames_per_split lacks the splits '
                              f'{sorted(missing)}')
         self.frames_per_split = dict(frames_per_split)
         self.seed = seed
-        self.relations = relation_rules(relations, SCHEMA.relations)
-        super().__init__(root, split, obs_len, pred_len, min_agents,
-                         processed_dir, transform, pre_transform, pre_filter,
-                         force_reload)
+        super().__init__(root, split, **options)
 
     @property
     def raw_file_names(self) -> List[str]:

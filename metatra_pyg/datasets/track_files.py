@@ -9,7 +9,7 @@ from typing import (Any, Callable, Dict, List, Mapping, Optional, Sequence,
                     Tuple, Union)
 
 from metatra_pyg.data import (GroupRelation, NeighborRelation, RelationRule,
-                              SceneSchema, TrackFormatError, relation_rules)
+                              SceneSchema, TrackFormatError)
 from metatra_pyg.datasets.base import TrajectoryDataset
 from metatra_pyg.datasets.splits import (DomainTables, check_target,
                                          leave_one_out_tables, split_by_time)
@@ -137,34 +137,24 @@ class TrackFiles(TrajectoryDataset):
             resampled to :obj:`dt`. Without it, consecutive annotated frames
             are taken to be :obj:`dt` apart (integer frames more than 1
             apart only; see :class:`TrackFileFormat`).
-        obs_len (int): Observed steps.
-        pred_len (int): Predicted steps.
         split (str): :obj:`"train"`, :obj:`"val"` or :obj:`"test"`.
-        target (str, optional): Unseen domain of the leave-one-domain-out
-            protocol.
+            (default: :obj:`"test"`)
         val_fraction (float): Share of each file's frames held out for
             validation.
-        min_agents (int): Fewest agents of a kept window (2: the
-            Social-GAN rule, as for ETH-UCY).
-        relations (Sequence[RelationRule], optional): Relation rules, their
-            dicts or :obj:`"merged"` (see
-            :func:`~metatra_pyg.data.relation_rules`);
-            defaults to :func:`default_relations` (only for :obj:`unit="m"`).
-        even_spacing (bool): Drop windows whose frames are not evenly
-            spaced (see :func:`~metatra_pyg.data.sliding_windows`).
-        processed_dir, transform, pre_transform, pre_filter, force_reload:
-            See :class:`~metatra_pyg.datasets.TrajectoryDataset`.
+        **options: The shared options of
+            :class:`~metatra_pyg.datasets.TrajectoryDataset`: here
+            :obj:`target` is the unseen domain of the leave-one-domain-out
+            protocol, :obj:`min_agents` is 2 (the Social-GAN rule, as for
+            ETH-UCY), :obj:`even_spacing` defaults to :obj:`True` and
+            :obj:`relations` to :func:`default_relations` (only for
+            :obj:`unit="m"`).
     """
     raw_folder = None  # the files lie in root itself
     data_folder = 'files'
+    default_options = {'even_spacing': True}
+    default_relation_rules = default_relations()
 
     def __init__(self, root: Optional[str] = None, split: str = 'test', *,
-                 target: Optional[str] = None, obs_len: int = 8,
-                 pred_len: int = 12,
-                 relations: Optional[Sequence[RelationRule]] = None,
-                 transform: Optional[Callable] = None,
-                 pre_transform: Optional[Callable] = None,
-                 force_reload: bool = False,
                  files: Optional[Sequence[str]] = None,
                  dt: float = 0.4, unit: str = 'm',
                  columns: Optional[Sequence[Optional[str]]] = None,
@@ -173,13 +163,11 @@ class TrackFiles(TrajectoryDataset):
                  domain_of: DomainOf = None,
                  classes: Optional[Mapping[str, str]] = None,
                  source_dt: Optional[float] = None,
-                 val_fraction: float = 0.2, min_agents: int = 2,
-                 even_spacing: bool = True,
-                 processed_dir: Optional[str] = None,
-                 pre_filter: Optional[Callable] = None) -> None:
+                 val_fraction: float = 0.2, **options: Any) -> None:
+        options = self.resolve_options(options)
         self.format = TrackFileFormat(dt, unit, columns, delimiter, header,
                                       classes, source_dt)
-        if relations is None and unit != 'm':
+        if options['relations'] is None and unit != 'm':
             raise ValueError(f'give relations (with radii in {unit!r}); the '
                              'default relations are in meters')
         root = self.default_root() if root is None else root
@@ -188,15 +176,12 @@ class TrackFiles(TrajectoryDataset):
         if not self.files:
             raise ValueError('files is empty')
         self.val_fraction = val_fraction
-        self.relations = relation_rules(relations or None,
-                                        default_relations())
         self.file_domains = file_domains(self.files, domain_of)
-        check_target(target, list(self.file_domains.values()))
-        self.target = target
+        check_target(options['target'], list(self.file_domains.values()))
         self._root = osp.expanduser(root)
-        super().__init__(root, split, obs_len, pred_len, min_agents,
-                         processed_dir, transform, pre_transform, pre_filter,
-                         force_reload, even_spacing)
+        # An empty sequence of relations means the defaults too.
+        options['relations'] = options['relations'] or None
+        super().__init__(root, split, **options)
 
     @classmethod
     def domain_tables(cls, root: str, files: Optional[Sequence[str]] = None,

@@ -14,6 +14,9 @@ an epoch of the mode decoder costs about a third of one of the CVAE.
 (the flow decoder, :class:`~metatra_pyg.nn.FlowDecoder`, 10 Euler steps,
 ``last_moving`` heading, 10 epochs; the mode decoder with its refinement
 stage, ``refine=True``, 10 epochs): they are reported, not chosen from.
+``--second-round`` runs the arms of :data:`SECOND_ROUND` (the mode decoder
+for 60 epochs), tried after the headline missed its targets; the rule then
+runs over the arms of both rounds (``chosen_second_round``).
 Each new arm runs the five leave-one-scene-out folds with seed 0 through
 :mod:`benchmarks.learned` (resumable; finished runs are skipped).
 
@@ -54,6 +57,14 @@ EXTRA_ARMS = {
     'modes + refinement, scale [0.7, 2.0] (after the choice)': (
         'decoder_modes_refine.json', 'decoder_modes_refine'),
 }
+#: A second round, after the headline was chosen: its targets were missed and
+#: most 30-epoch runs selected one of their last epochs, so the budget is
+#: doubled (learning rate halved every 30). ``--second-round`` runs it; the
+#: same rule then runs again over the arms of both rounds.
+SECOND_ROUND = {
+    'modes, scale [0.7, 2.0], 60 epochs (second round)': (
+        'decoder_modes_60epochs.json', 'decoder_modes_60epochs'),
+}
 FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0
 
@@ -88,6 +99,8 @@ def markdown(study: dict) -> str:
              '| --- | --- | --- | --- |']
     for label, row in study['arms'].items():
         mark = ' (chosen)' if label == study['chosen'] else ''
+        if label == study.get('chosen_second_round'):
+            mark += ' (chosen in the second round)'
         lines.append(f'| {label}{mark} | {row["best_val_minADE"]:.4f} | '
                      f'{row["minADE"]:.3f} / {row["minFDE"]:.3f} | '
                      f'{row["train_cpu_seconds"]:.0f} |')
@@ -107,17 +120,28 @@ def main() -> None:
     p.add_argument('--jobs', type=int, default=2)
     p.add_argument('--extra', action='store_true',
                    help='also run the arms added after the choice')
+    p.add_argument('--second-round', action='store_true',
+                   help='also run the arms of the second round')
     p.add_argument('--no-train', action='store_true',
                    help='only collect the finished runs')
     args = p.parse_args()
     extra = EXTRA_ARMS if args.extra else {
         label: arm for label, arm in EXTRA_ARMS.items()
         if osp.isfile(osp.join(HERE, 'results', f'eth_ucy_{arm[1]}.json'))}
-    for config, name in [*ARMS.values(), *extra.values()]:
+    second = SECOND_ROUND if args.second_round else {
+        label: arm for label, arm in SECOND_ROUND.items()
+        if osp.isfile(osp.join(HERE, 'results', f'eth_ucy_{arm[1]}.json'))}
+    for config, name in [*ARMS.values(), *extra.values(), *second.values()]:
         if config is not None:
             run_arm(config, name, args.jobs, not args.no_train)
     arms = {label: arm_row(name) for label, (_, name) in ARMS.items()}
     chosen = min(arms, key=lambda label: arms[label]['best_val_minADE'])
+    rounds = {'chosen': chosen}
+    if second:
+        arms.update({label: arm_row(name)
+                     for label, (_, name) in second.items()})
+        rounds['chosen_second_round'] = min(
+            arms, key=lambda label: arms[label]['best_val_minADE'])
     arms.update({label: arm_row(name) for label, (_, name) in extra.items()})
     study = {
         'rule': 'lowest mean over the five folds of the best source-'
@@ -125,9 +149,10 @@ def main() -> None:
         'protocol': 'ETH-UCY leave one scene out, K=20, per-agent minimum, '
                     'meters, 8 observed + 12 predicted steps; 10 epochs on '
                     'one CPU thread per run',
-        'seed': SEED, 'arms': arms, 'chosen': chosen,
+        'seed': SEED, 'arms': arms, **rounds,
         'command': 'python -m benchmarks.decoder_study'
-                   + (' --extra' if extra else '')}
+                   + (' --extra' if extra else '')
+                   + (' --second-round' if second else '')}
     out = osp.join(HERE, 'results', 'decoder_study')
     with open(out + '.json', 'w') as f:
         json.dump(study, f, indent=1)

@@ -77,6 +77,13 @@ def run_arm(config: str, name: str, jobs: int, train: bool = True) -> None:
                    + ([] if train else ['--no-train']), check=True)
 
 
+def finished(arms: dict) -> dict:
+    r"""The arms of :obj:`arms` whose benchmark has its results file."""
+    return {label: arm for label, arm in arms.items()
+            if osp.isfile(osp.join(HERE, 'results',
+                                   f'eth_ucy_{arm[1]}.json'))}
+
+
 def arm_row(name: str) -> dict:
     r"""The seed-0 figures of benchmark ``eth_ucy_<name>``, per fold."""
     with open(osp.join(HERE, 'results', f'eth_ucy_{name}.json')) as f:
@@ -125,12 +132,8 @@ def main() -> None:
     p.add_argument('--no-train', action='store_true',
                    help='only collect the finished runs')
     args = p.parse_args()
-    extra = EXTRA_ARMS if args.extra else {
-        label: arm for label, arm in EXTRA_ARMS.items()
-        if osp.isfile(osp.join(HERE, 'results', f'eth_ucy_{arm[1]}.json'))}
-    second = SECOND_ROUND if args.second_round else {
-        label: arm for label, arm in SECOND_ROUND.items()
-        if osp.isfile(osp.join(HERE, 'results', f'eth_ucy_{arm[1]}.json'))}
+    extra = EXTRA_ARMS if args.extra else finished(EXTRA_ARMS)
+    second = SECOND_ROUND if args.second_round else finished(SECOND_ROUND)
     for config, name in [*ARMS.values(), *extra.values(), *second.values()]:
         if config is not None:
             run_arm(config, name, args.jobs, not args.no_train)

@@ -52,6 +52,22 @@ def _pooled_source_features(model, batch: HeteroData
     return pooled_features(model.encode(batch)[0])
 
 
+def _feature_metamix_loss(model, batch: HeteroData, source_mu: Tensor,
+                          source_logvar: Tensor, mode: str,
+                          keep_variety: bool) -> Tensor:
+    # The feature objective is the model's whole loss: no variety term to
+    # keep or drop.
+    return feature_metamix_loss(model, batch, source_mu, source_logvar, mode)
+
+
+def _metamix_hooks(space: str) -> Tuple[Callable, Callable]:
+    # Per MetaMix space (metamix_space): the pooled statistics of the
+    # meta-train batch at theta and the mixed meta-test loss at theta'.
+    if space == 'latent':
+        return _pooled_source, metamix_loss
+    return _pooled_source_features, _feature_metamix_loss
+
+
 def _check_finite(loss: Tensor, what: str, task: MetaTask) -> None:
     if not torch.isfinite(loss):
         raise FloatingPointError(
@@ -136,19 +152,13 @@ def meta_gradient(model: torch.nn.Module, params: Dict[str, Tensor],
     adapted = lookahead_step(params, train_grads, inner_lr, lookahead)
     if metamix == 'off':
         test_loss = functional_loss(model, adapted, _loss, task.meta_test)
-    elif require_metamix_space(model) == 'latent':
+    else:
+        pooled, mixed_loss = _metamix_hooks(require_metamix_space(model))
         with torch.no_grad():
-            source = functional_loss(model, params, _pooled_source,
-                                     task.meta_train)
-        test_loss = functional_loss(model, adapted, metamix_loss,
+            source = functional_loss(model, params, pooled, task.meta_train)
+        test_loss = functional_loss(model, adapted, mixed_loss,
                                     task.meta_test, *source, metamix,
                                     keep_variety)
-    else:
-        with torch.no_grad():
-            source = functional_loss(model, params, _pooled_source_features,
-                                     task.meta_train)
-        test_loss = functional_loss(model, adapted, feature_metamix_loss,
-                                    task.meta_test, *source, metamix)
     _check_finite(test_loss, 'meta-test', task)
     test_grads = torch.autograd.grad(test_loss, values,
                                      materialize_grads=True)

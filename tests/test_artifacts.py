@@ -17,38 +17,16 @@ ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 #: models of metatra_pyg/weights). 344.8 MB after issue 30's first removal
 #: (113.1 MB), 339.1 MB when the CVAE row's checkpoints (9.6 MB) left and the
 #: mode decoder's headline (5.6 MB) came, 233.5 MB after the second removal
-#: (105.6 MB), 57.7 MB after the third (175.7 MB); lower it as folders leave
-#: the tree, never raise it. The target is 30 MB.
-WEIGHT_CEILING = 58_000_000
+#: (105.6 MB), 57.7 MB after the third (175.7 MB), 9.5 MB after the fourth
+#: (48.2 MB), which left the headline and the round-trip benchmark; lower it
+#: as folders leave the tree, never raise it. The target was 30 MB.
+WEIGHT_CEILING = 9_600_000
 #: The checkpoint folders that may still be tracked. Remove names as their
 #: folders leave the tree; never add one (new checkpoints are released with
 #: python -m benchmarks.artifacts pack, not committed).
 TRACKED_FOLDERS = frozenset((
     'eth_ucy_dualtt_erm',
-    'eth_ucy_long_budget_erm',
     'eth_ucy_long_budget_recipe_erm',
-    'eth_ucy_sensitivity_c1_j4',
-    'eth_ucy_sensitivity_c2_j4',
-    'eth_ucy_sensitivity_c4_j1',
-    'eth_ucy_sensitivity_c4_j2',
-    'eth_ucy_sensitivity_c4_j4',
-    'eth_ucy_sensitivity_c4_j4_first_order',
-    'nba_relations_erm',
-    'nba_relations_erm_merged',
-    'nba_relations_recipe_erm',
-    'nba_relations_recipe_erm_merged',
-    'nba_short_erm',
-    'nba_short_recipe_erm',
-    'sdd_all_relations_erm',
-    'sdd_all_relations_erm_merged',
-    'sdd_all_relations_recipe_erm',
-    'sdd_all_relations_recipe_erm_merged',
-    'sdd_mgtp_trajnet_erm',
-    'sdd_mgtp_trajnet_ml',
-    'sdd_mgtp_trajnet_ml_spt_mm',
-    'sdd_trajnet_erm',
-    'sdd_trajnet_recipe_20epochs_erm',
-    'sdd_trajnet_recipe_erm',
 ))
 #: A small benchmark for the pack/fetch round trip (2 files, 0.6 MB).
 SMALL = 'eth_ucy_long_budget_recipe_erm'

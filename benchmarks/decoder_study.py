@@ -14,9 +14,12 @@ an epoch of the mode decoder costs about a third of one of the CVAE.
 (the flow decoder, :class:`~metatra_pyg.nn.FlowDecoder`, 10 Euler steps,
 ``last_moving`` heading, 10 epochs; the mode decoder with its refinement
 stage, ``refine=True``, 10 epochs): they are reported, not chosen from.
-``--second-round`` runs the arms of :data:`SECOND_ROUND` (the mode decoder
-for 60 epochs), tried after the headline missed its targets; the rule then
-runs over the arms of both rounds (``chosen_second_round``).
+``--second-round`` runs the arms of :data:`SECOND_ROUND`, tried after the
+headline missed its targets: the mode decoder for 60 epochs (the budget), and
+with hidden size 128 for 12 epochs (capacity: an epoch costs 2.5 times one
+of hidden size 64, so 12 epochs are about the chosen arm's 30 in training CPU
+time); the rule then runs over the arms of both rounds
+(``chosen_second_round``).
 Each new arm runs the five leave-one-scene-out folds with seed 0 through
 :mod:`benchmarks.learned` (resumable; finished runs are skipped).
 
@@ -57,13 +60,17 @@ EXTRA_ARMS = {
     'modes + refinement, scale [0.7, 2.0] (after the choice)': (
         'decoder_modes_refine.json', 'decoder_modes_refine'),
 }
-#: A second round, after the headline was chosen: its targets were missed and
-#: most 30-epoch runs selected one of their last epochs, so the budget is
-#: doubled (learning rate halved every 30). ``--second-round`` runs it; the
-#: same rule then runs again over the arms of both rounds.
+#: A second round, after the headline was chosen and missed its targets: most
+#: 30-epoch runs selected one of their last epochs, so the budget is doubled
+#: (learning rate halved every 30); and capacity, not studied in the first
+#: round, at the chosen arm's training CPU time (hidden size 128, 12 epochs,
+#: learning rate halved every 6). ``--second-round`` runs it; the same rule
+#: then runs again over the arms of both rounds.
 SECOND_ROUND = {
     'modes, scale [0.7, 2.0], 60 epochs (second round)': (
         'decoder_modes_60epochs.json', 'decoder_modes_60epochs'),
+    'modes, scale [0.7, 2.0], hidden 128, 12 epochs (second round)': (
+        'decoder_modes_hidden128.json', 'decoder_modes_hidden128'),
 }
 FOLDS = ('eth', 'hotel', 'univ', 'zara1', 'zara2')
 SEED = 0

@@ -162,6 +162,15 @@ class TrajectoryDataset(InMemoryDataset):
         if unknown:
             raise TypeError(f'{cls.__name__}: {sorted(unknown)} are not '
                             f'shared options')
+        if cls.__init__ is TrajectoryDataset.__init__ and (
+                cls.default_options or cls.fixed_options):
+            # The base constructor has the contract's defaults, not the
+            # class's: without its own __init__ they would be ignored.
+            raise TypeError(f'{cls.__name__}: default_options and '
+                            f'fixed_options need an __init__(self, root='
+                            f'None, split="train", **options) that passes '
+                            f'self.resolve_options(options) to '
+                            f'super().__init__')
         own = list(inspect.signature(cls.__init__).parameters.values())[1:]
         if own and own[-1].kind is inspect.Parameter.VAR_KEYWORD:
             own = own[:-1] + list(cls.shared_options().values())

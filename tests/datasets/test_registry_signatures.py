@@ -150,6 +150,16 @@ def test_defaults_name_shared_options():
                                              {'min_agent': 1}})
 
 
+def test_defaults_need_a_constructor_that_resolves_them():
+    # The base constructor alone would keep min_agents=2.
+    for data in ({'default_options': {'min_agents': 1}},
+                 {'fixed_options': ('obs_len', )}):
+        with pytest.raises(TypeError, match=r'^NoInit: default_options and '
+                           r'fixed_options need an __init__'):
+            type('NoInit', (TrajectoryDataset, ), data)
+    type('Plain', (TrajectoryDataset, ), {})  # nothing to resolve: fine
+
+
 @pytest.mark.parametrize('name,options,file_name', CACHE_KEYS)
 def test_cache_keys_are_those_of_before(name, options, file_name,
                                         unprocessed):

@@ -45,9 +45,8 @@ PROCESSED_VERSION = 3
 
 def _callable_repr(obj: Optional[Callable]) -> str:
     # PyG's key of a pre_transform / pre_filter: its repr without addresses.
-    if obj is None:
-        return 'None'
-    return re.sub('(<.*?)\\s.*(>)', r'\1\2', str(obj))
+    return 'None' if obj is None else re.sub('(<.*?)\\s.*(>)', r'\1\2',
+                                             str(obj))
 
 
 class TrajectoryDataset(InMemoryDataset):
@@ -163,14 +162,10 @@ class TrajectoryDataset(InMemoryDataset):
             raise TypeError(f'{cls.__name__}: {sorted(unknown)} are not '
                             f'shared options')
         if cls.__init__ is TrajectoryDataset.__init__ and (
-                cls.default_options or cls.fixed_options):
-            # The base constructor has the contract's defaults, not the
-            # class's: without its own __init__ they would be ignored.
-            raise TypeError(f'{cls.__name__}: default_options and '
-                            f'fixed_options need an __init__(self, root='
-                            f'None, split="train", **options) that passes '
-                            f'self.resolve_options(options) to '
-                            f'super().__init__')
+                cls.default_options or cls.fixed_options):  # else ignored
+            raise TypeError(f'{cls.__name__}: default_options and fixed_'
+                            f'options need an __init__ that passes '
+                            f'self.resolve_options(options) to super()')
         own = list(inspect.signature(cls.__init__).parameters.values())[1:]
         if own and own[-1].kind is inspect.Parameter.VAR_KEYWORD:
             own = own[:-1] + list(cls.shared_options().values())
@@ -305,9 +300,8 @@ class TrajectoryDataset(InMemoryDataset):
     # -- shared behaviour --------------------------------------------------
     @property
     def raw_dir(self) -> str:
-        if self.raw_folder is None:
-            return self.root
-        return osp.join(self.root, self.raw_folder)
+        return (self.root if self.raw_folder is None
+                else osp.join(self.root, self.raw_folder))
 
     @property
     def processed_dir(self) -> str:
@@ -339,16 +333,14 @@ class TrajectoryDataset(InMemoryDataset):
 
     @property
     def has_download(self) -> bool:
-        r""":obj:`False`: PyG's constructor downloads nothing; this one
-        calls :meth:`fetch_raw`."""
+        r""":obj:`False`: this constructor calls :meth:`fetch_raw`."""
         return False
 
     @property
     def has_process(self) -> bool:
-        r""":obj:`False`: PyG's constructor processes nothing; this one
-        calls :meth:`prepare`, which reads PyG's :obj:`pre_transform.pt`
-        and :obj:`pre_filter.pt` pickles neither (the transforms are in the
-        config)."""
+        r""":obj:`False`: this constructor calls :meth:`prepare`, which
+        unpickles neither PyG's :obj:`pre_transform.pt` nor
+        :obj:`pre_filter.pt` (the transforms are in the config)."""
         return False
 
     def fetch_raw(self) -> None:

@@ -57,8 +57,9 @@ from metatra_pyg.engine.checkpoint import load_model
 from metatra_pyg.engine.export import export_checkpoint
 from metatra_pyg.datasets import registry
 from metatra_pyg.analysis.evaluation import evaluate, horizon_steps
-from metatra_pyg.apps.experiment import (load_config, merge_config,
-                                         resolve_extends, train_fold,
+from metatra_pyg.apps.experiment import (EXTENDS, load_config,
+                                         merge_config, resolve_extends,
+                                         train_fold, update_config,
                                          with_budget)
 from metatra_pyg.meta import MGTPConfig
 
@@ -96,17 +97,33 @@ ARM_SETTINGS = ('method', 'init', 'options', 'weights_dtype',
                 'inference_only')
 
 
-def load_spec(path: str) -> dict:
+def load_spec(path: str, chain: tuple = ()) -> dict:
     r"""A benchmark spec (``benchmarks/configs/ablation.json`` and
     friends). Its ``base`` run config may start from a run config file: an
     ``"extends"`` entry, a path relative to the spec's folder (e.g.
     ``{"extends": "recipe_current.json", "train": {"epochs": 1000}}``, see
-    :func:`~metatra_pyg.apps.experiment.resolve_extends`)."""
+    :func:`~metatra_pyg.apps.experiment.resolve_extends`). A spec may start
+    from another spec the same way, with an ``"extends"`` entry of its own:
+    its entries replace the other's, except ``base``, which updates the
+    other's section by section (:func:`update_config`), and ``arms``, which
+    replace or add arms by name (e.g. the same arms at another budget)."""
     with open(path) as f:
         spec = json.load(f)
     spec['base'] = resolve_extends(spec.get('base', {}), osp.dirname(path),
                                    f'{path}: base')
-    return spec
+    parent = spec.pop(EXTENDS, None)
+    if parent is None:
+        return spec
+    parent = osp.normpath(osp.join(osp.dirname(path), parent))
+    chain = (*chain, osp.realpath(path))
+    if osp.realpath(parent) in chain:
+        raise ValueError(f'{path}: extends {parent}, which extends it back')
+    if not osp.isfile(parent):
+        raise FileNotFoundError(f'{path}: extends {parent}: no such file')
+    other = load_spec(parent, chain)
+    return {**other, **spec,
+            'base': update_config(other['base'], spec['base']),
+            'arms': {**other['arms'], **spec.get('arms', {})}}
 
 
 def arm_config(spec: dict, name: str) -> tuple:

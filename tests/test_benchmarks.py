@@ -29,6 +29,32 @@ MGTP_KEYS = {'model', 'state_dict', 'extra', 'history', 'mgtp_config',
              'inference_only'}
 
 
+def test_a_spec_extends_another(tmp_path):
+    learned = importlib.import_module('benchmarks.learned')
+
+    def write(name, spec):
+        with open(tmp_path / name, 'w') as f:
+            json.dump(spec, f)
+        return str(tmp_path / name)
+
+    write('a.json', {'seeds': [0, 1, 2], 'budget_cpu_seconds': 240,
+                     'base': {'train': {'epochs': 10, 'lr': 0.002}},
+                     'arms': {'erm': {'method': 'erm'},
+                              'ml': {'method': 'mgtp'}}})
+    spec = learned.load_spec(write('b.json', {
+        'extends': 'a.json', 'seeds': [0], 'base': {'train': {'epochs': 30}},
+        'arms': {'ml': {'method': 'mgtp', 'mgtp': {'paths': 4}}}}))
+    assert spec == {'seeds': [0], 'budget_cpu_seconds': 240,
+                    'base': {'train': {'epochs': 30, 'lr': 0.002}},
+                    'arms': {'erm': {'method': 'erm'},
+                             'ml': {'method': 'mgtp', 'mgtp': {'paths': 4}}}}
+    write('a.json', {'extends': 'b.json', 'arms': {}})
+    with pytest.raises(ValueError, match='which extends it back'):
+        learned.load_spec(str(tmp_path / 'b.json'))
+    with pytest.raises(FileNotFoundError, match='extends .*c.json: no such'):
+        learned.load_spec(write('d.json', {'extends': 'c.json'}))
+
+
 @pytest.mark.parametrize('name', sorted(
     f[:-3] for f in os.listdir(BENCHMARKS)
     if f.endswith('.py') and f != '__init__.py'))
